@@ -1,0 +1,3 @@
+from apf_viz.cli import main
+
+main()

@@ -1,0 +1,404 @@
+"""The four named planners, built on the fields of :mod:`apf_viz.fields`.
+
+A planner turns a scene's obstacles, its goal and a set of gains into a
+:class:`FieldModel`: arrays over vehicles that :func:`evaluate` reads to give the
+potential and the force, broken down by source, at any array of points. Vehicles
+flying different planners stack into one model (obstacle lists padded), so a batch of
+them is evaluated in one call.
+
+- ``khatib``: Khatib's APF, eqs (5)-(9).
+- ``modified``: the paper's modified APF, eqs (10)-(17) and (44)-(53).
+- ``zhu``: the Zhu et al. (2008) baseline as reconstructed here (see :func:`zhu_agents`).
+- ``virtual``: the paper's proposed method, ``modified`` plus a virtual obstacle in
+  every gap narrower than the robot's width (see :func:`virtual_discs`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from apf_viz import fields
+
+
+@dataclass(frozen=True)
+class PlannerParams:
+    """Gains and ranges of a planner. Each planner reads the fields it lists in
+    :attr:`Planner.uses` and has its own defaults (:data:`PLANNERS`)."""
+
+    k_a: float = 1.0
+    """Attraction gain, N/m: K_a of eqs (10)-(12), k_a of eq (5)."""
+    d_l: float = 10.0
+    """Distance from the goal beyond which the attraction saturates at ``k_a d_l``, m
+    (eqs (44)-(47)). ``inf`` never saturates (Khatib)."""
+    k_r: float = 900.0
+    """Repulsion gain: K_r of eq (13), N m^2; for ``khatib`` the eta of eq (7), N m^3."""
+    d_o: float = 15.0
+    """Range of the repulsion, measured from an obstacle's surface, m: d_o of
+    eqs (50)-(53), rho_0 of eq (7)."""
+    damping: float = 2.0
+    """Velocity damping xi, N s/m: the ``-xi xdot`` of eq (6), in every planner."""
+    sensing_range: float = 25.0
+    """An obstacle counts once its surface comes this close to the vehicle, m, and
+    stays known after (the area is unknown in advance)."""
+    robot_width: float = 16.0
+    """Gaps between obstacle surfaces narrower than this are closed, m (``virtual``).
+    Not the airframe's width (0.96 m) but the narrowest gap the planner flies through:
+    16 m closes the gaps of Figs. 7 and 8 (13 and 15 m between surfaces) and not that
+    of Fig. 9 (17 m), as in the paper."""
+    zhu_agents: int = 2
+    """Number of internal agents in Zhu et al.'s chain (``zhu``)."""
+    zhu_agent_radius: float = 3.4
+    """Largest radius of an internal agent, m (``zhu``): the chain spans gaps up to
+    ``2 zhu_agents zhu_agent_radius``."""
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if f.type == "int":
+                if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                    raise ValueError(f"{f.name} must be a non-negative integer, got {value!r}")
+            elif not isinstance(value, (int, float)) or isinstance(value, bool):
+                raise ValueError(f"{f.name} must be a number, got {value!r}")
+            elif math.isnan(value) or value < 0 or (math.isinf(value) and f.name != "d_l"):
+                raise ValueError(f"{f.name} must be finite and >= 0, got {value!r}")
+        if self.d_o <= 0:
+            raise ValueError(f"d_o must be > 0, got {self.d_o!r}")
+
+
+@dataclass(frozen=True)
+class VirtualDiscs:
+    """Virtual obstacles of one vehicle: discs that count once both of their parent
+    obstacles are known."""
+
+    centres: np.ndarray
+    """Centres, m, shape ``(V, 2)``."""
+    radii: np.ndarray
+    """Radii, m, shape ``(V,)``."""
+    parents: np.ndarray
+    """Indices of the two real obstacles that make each disc, shape ``(V, 2)``."""
+
+    @staticmethod
+    def empty() -> VirtualDiscs:
+        return VirtualDiscs(np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2), dtype=np.intp))
+
+
+def close_pairs(obstacles: np.ndarray, width: float) -> np.ndarray:
+    """Pairs ``(i, j)``, ``i < j``, of obstacles whose gap (distance between their
+    surfaces, m) is narrower than ``width``, m. ``obstacles`` is ``(M, 3)``: x, y,
+    radius in m. Returns shape ``(P, 2)``."""
+    m = len(obstacles)
+    i, j = np.triu_indices(m, k=1)
+    distance = np.hypot(*(obstacles[i, :2] - obstacles[j, :2]).T)
+    gap = distance - obstacles[i, 2] - obstacles[j, 2]
+    keep = gap < width
+    return np.stack([i[keep], j[keep]], axis=1)
+
+
+def virtual_discs(obstacles: np.ndarray, params: PlannerParams) -> VirtualDiscs:
+    """The paper's virtual obstacles (Section IV, Fig. 3): for every pair of obstacles
+    whose gap is narrower than the robot's width, a disc centred on the pair's midpoint
+    with a diameter equal to their distance.
+
+    The disc repels with the same law and gains as a real obstacle (eqs (22), (25),
+    (28), (31)), measured from its rim: as a disc it turns the local minimum into a
+    saddle the vehicle slides off (notes, section 4), where a point repulsor at the
+    midpoint would only move the minimum back."""
+    pairs = close_pairs(obstacles, params.robot_width)
+    a, b = obstacles[pairs[:, 0], :2], obstacles[pairs[:, 1], :2]
+    return VirtualDiscs(0.5 * (a + b), 0.5 * np.hypot(*(b - a).T), pairs)
+
+
+def zhu_agents(obstacles: np.ndarray, params: PlannerParams) -> VirtualDiscs:
+    """The Zhu et al. (2008) baseline, reconstructed: the paper cites a virtual obstacle
+    "formed by several internal agents" that closes the gap of Fig. 7 but not that of
+    Fig. 8, and gives no formulas (notes, section 5).
+
+    Reconstruction: a chain of ``zhu_agents`` agents, discs of at most
+    ``zhu_agent_radius``, links the two obstacles of a pair when it can span the gap
+    between their surfaces, ``gap <= 2 n r``. The agents then tile the gap (each of
+    radius ``gap / 2n``, centred along the segment) and repel like obstacles (the
+    modified law, measured from their rims), so the pair becomes one barrier the
+    vehicle goes round, as with the paper's disc. A wider gap the chain cannot span
+    stays open: that is the weak spot, and the local minimum of the two obstacles
+    remains. The agents' span is fixed where the paper's disc grows with the gap,
+    which is the difference the paper's Figs. 7 and 8 show. The defaults (2 agents of
+    up to 3.4 m) span 13.6 m: the gap of Fig. 7 (13 m between surfaces) but not that of
+    Fig. 8 (15 m). Spread evenly with holes instead, agents leave gaps too small to
+    trap the vehicle, and the baseline would pass Fig. 8, contrary to the paper.
+    """
+    n, r = params.zhu_agents, params.zhu_agent_radius
+    if n == 0 or len(obstacles) < 2:
+        return VirtualDiscs.empty()
+    pairs = close_pairs(obstacles, 2 * n * r)
+    if len(pairs) == 0:
+        return VirtualDiscs.empty()
+    a, b = obstacles[pairs[:, 0]], obstacles[pairs[:, 1]]
+    axis = b[:, :2] - a[:, :2]
+    distance = np.hypot(*axis.T)
+    axis = axis / distance[:, None]
+    gap = distance - a[:, 2] - b[:, 2]
+    t = (2 * np.arange(n) + 1) / (2 * n)  # agent centres along the gap, as fractions
+    along = a[:, 2][:, None] + gap[:, None] * t[None, :]
+    centres = a[:, None, :2] + along[..., None] * axis[:, None, :]
+    radii = np.repeat(gap / (2 * n), n)
+    return VirtualDiscs(centres.reshape(-1, 2), radii, np.repeat(pairs, n, axis=0))
+
+
+@dataclass(frozen=True)
+class Planner:
+    """A named planner: its repulsion law, its virtual obstacles and its defaults."""
+
+    name: str
+    title: str
+    uses: tuple[str, ...]
+    """The :class:`PlannerParams` fields this planner reads."""
+    defaults: PlannerParams
+    khatib_repulsion: bool
+    """Eq (7) (``U = 1/2 eta (1/rho - 1/rho_0)^2``) if true, eq (13) (``K_r / rho``) if not."""
+    virtual: Callable[[np.ndarray, PlannerParams], VirtualDiscs] | None = None
+
+    def params(self, **overrides: float) -> PlannerParams:
+        """This planner's defaults with ``overrides`` applied."""
+        return dataclasses.replace(self.defaults, **overrides)
+
+
+_COMMON = ("k_a", "k_r", "d_o", "damping", "sensing_range")
+_MODIFIED_DEFAULTS = PlannerParams()
+
+PLANNERS: dict[str, Planner] = {
+    p.name: p
+    for p in [
+        Planner(
+            "khatib",
+            "Khatib's APF, eqs (5)-(9)",
+            _COMMON,
+            PlannerParams(k_a=0.2, d_l=math.inf, k_r=30000.0, d_o=15.0),
+            khatib_repulsion=True,
+        ),
+        Planner(
+            "modified",
+            "Modified APF, eqs (10)-(17), (44)-(53)",
+            _COMMON[:1] + ("d_l",) + _COMMON[1:],
+            _MODIFIED_DEFAULTS,
+            khatib_repulsion=False,
+        ),
+        Planner(
+            "zhu",
+            "Zhu et al. (2008), internal agents",
+            _COMMON[:1] + ("d_l",) + _COMMON[1:] + ("zhu_agents", "zhu_agent_radius"),
+            _MODIFIED_DEFAULTS,
+            khatib_repulsion=False,
+            virtual=zhu_agents,
+        ),
+        Planner(
+            "virtual",
+            "Modified APF with virtual obstacles (proposed)",
+            _COMMON[:1] + ("d_l",) + _COMMON[1:] + ("robot_width",),
+            _MODIFIED_DEFAULTS,
+            khatib_repulsion=False,
+            virtual=virtual_discs,
+        ),
+    ]
+}
+"""Every planner by name, in the order the paper introduces them."""
+
+
+def get_planner(name: str) -> Planner:
+    try:
+        return PLANNERS[name]
+    except KeyError:
+        raise ValueError(f"unknown planner {name!r} (choose from {', '.join(PLANNERS)})") from None
+
+
+@dataclass(frozen=True)
+class FieldModel:
+    """The field of N vehicles as arrays over vehicles (leading axis N).
+
+    Obstacle and virtual-obstacle lists are padded to a common length; ``*_valid``
+    marks the real entries."""
+
+    goal: np.ndarray
+    """Goal positions, m, ``(N, 2)``."""
+    k_a: np.ndarray
+    """Attraction gains, N/m, ``(N,)``."""
+    d_l: np.ndarray
+    """Saturation distances, m, ``(N,)``."""
+    rep_quadratic: np.ndarray
+    """``a`` of :func:`apf_viz.fields.repulsion`, N m^3, ``(N,)``."""
+    rep_linear: np.ndarray
+    """``b`` of :func:`apf_viz.fields.repulsion`, N m^2, ``(N,)``."""
+    d_o: np.ndarray
+    """Repulsion ranges, m, ``(N,)``."""
+    damping: np.ndarray
+    """Damping xi, N s/m, ``(N,)``."""
+    sensing_range: np.ndarray
+    """Sensing ranges, m, ``(N,)``."""
+    obstacle_centres: np.ndarray
+    """Real obstacles, m, ``(N, M, 2)``."""
+    obstacle_radii: np.ndarray
+    """Their radii, m, ``(N, M)``."""
+    obstacle_valid: np.ndarray
+    """``(N, M)`` bool."""
+    virtual_centres: np.ndarray
+    """Virtual obstacles, m, ``(N, V, 2)``."""
+    virtual_radii: np.ndarray
+    """Their radii, m, ``(N, V)``."""
+    virtual_parents: np.ndarray
+    """The two real obstacles that make each, ``(N, V, 2)`` indices into M."""
+    virtual_valid: np.ndarray
+    """``(N, V)`` bool."""
+
+    @property
+    def n(self) -> int:
+        return len(self.goal)
+
+    def take(self, index: Sequence[int] | np.ndarray) -> FieldModel:
+        """The model of the vehicles at ``index``."""
+        index = np.asarray(index, dtype=np.intp)
+        return FieldModel(**{f.name: getattr(self, f.name)[index] for f in dataclasses.fields(self)})
+
+    def virtual_active(self, known: np.ndarray) -> np.ndarray:
+        """Which virtual obstacles count, ``(N, V)`` bool, given which real obstacles
+        are ``known`` ``(N, M)``: those whose two parents are both known."""
+        if self.virtual_parents.shape[1] == 0:
+            return self.virtual_valid
+        a = np.take_along_axis(known, self.virtual_parents[..., 0], axis=1)
+        b = np.take_along_axis(known, self.virtual_parents[..., 1], axis=1)
+        return self.virtual_valid & a & b
+
+
+def build_model(
+    planner: Planner, params: PlannerParams, obstacles: np.ndarray, goal: Sequence[float]
+) -> FieldModel:
+    """The field model (N = 1) of ``planner`` with ``params`` for ``obstacles``
+    ``(M, 3)`` (x, y, radius in m) and ``goal`` (x, y in m)."""
+    obstacles = np.asarray(obstacles, dtype=float).reshape(-1, 3)
+    discs = planner.virtual(obstacles, params) if planner.virtual else VirtualDiscs.empty()
+    if planner.khatib_repulsion:
+        quadratic, linear = params.k_r, 0.0
+    else:
+        quadratic, linear = 0.0, params.k_r
+
+    def one(x: float) -> np.ndarray:
+        return np.array([float(x)])
+
+    m, v = len(obstacles), len(discs.radii)
+    return FieldModel(
+        goal=np.asarray(goal, dtype=float).reshape(1, 2),
+        k_a=one(params.k_a),
+        d_l=one(params.d_l),
+        rep_quadratic=one(quadratic),
+        rep_linear=one(linear),
+        d_o=one(params.d_o),
+        damping=one(params.damping),
+        sensing_range=one(params.sensing_range),
+        obstacle_centres=obstacles[None, :, :2].copy(),
+        obstacle_radii=obstacles[None, :, 2].copy(),
+        obstacle_valid=np.ones((1, m), dtype=bool),
+        virtual_centres=discs.centres.reshape(1, v, 2),
+        virtual_radii=discs.radii.reshape(1, v),
+        virtual_parents=discs.parents.reshape(1, v, 2).astype(np.intp),
+        virtual_valid=np.ones((1, v), dtype=bool),
+    )
+
+
+def _pad(arrays: list[np.ndarray], length: int, fill: float | bool | int) -> np.ndarray:
+    out = []
+    for a in arrays:
+        pad = [(0, 0)] * a.ndim
+        pad[1] = (0, length - a.shape[1])
+        out.append(np.pad(a, pad, constant_values=fill))
+    return np.concatenate(out, axis=0)
+
+
+def stack_models(models: Sequence[FieldModel]) -> FieldModel:
+    """One model of all vehicles of ``models``, obstacle lists padded to a common
+    length (padding is far away, zero-sized and invalid)."""
+    m = max(x.obstacle_radii.shape[1] for x in models)
+    v = max(x.virtual_radii.shape[1] for x in models)
+    out = {}
+    for f in dataclasses.fields(FieldModel):
+        arrays = [getattr(x, f.name) for x in models]
+        if f.name.startswith("obstacle_"):
+            out[f.name] = _pad(arrays, m, False if f.name.endswith("valid") else 0)
+        elif f.name.startswith("virtual_"):
+            out[f.name] = _pad(arrays, v, False if f.name.endswith("valid") else 0)
+        else:
+            out[f.name] = np.concatenate(arrays, axis=0)
+    # Padding obstacles sit at the origin with radius 0 but are invalid: never active.
+    return FieldModel(**out)
+
+
+@dataclass(frozen=True)
+class FieldEval:
+    """Potential and force at a set of points, broken down by source."""
+
+    potential: np.ndarray
+    """Total potential, J, shape ``S`` (the points' shape without the last axis)."""
+    attraction: np.ndarray
+    """Attraction, N, ``S + (2,)``."""
+    repulsion: np.ndarray
+    """Each real obstacle's repulsion, N, ``S + (M, 2)``."""
+    virtual: np.ndarray
+    """Each virtual obstacle's repulsion, N, ``S + (V, 2)``."""
+    damping: np.ndarray
+    """Damping ``-xi v``, N, ``S + (2,)`` (zero where no velocity was given)."""
+
+    @property
+    def field(self) -> np.ndarray:
+        """Force of the potential alone (attraction and every repulsion), N, eq (9)."""
+        return self.attraction + self.repulsion.sum(axis=-2) + self.virtual.sum(axis=-2)
+
+    @property
+    def total(self) -> np.ndarray:
+        """Resultant force, N: the field and the damping, eqs (6), (9), (16)-(17)."""
+        return self.field + self.damping
+
+
+def evaluate(
+    model: FieldModel,
+    points: np.ndarray,
+    known: np.ndarray | None = None,
+    velocity: np.ndarray | None = None,
+) -> FieldEval:
+    """Potential and force of ``model`` at ``points``.
+
+    Args:
+        model: N vehicles' fields.
+        points: positions, m: ``(N, 2)``, one per vehicle; or, for a model of one
+            vehicle, any ``(..., 2)`` (a grid for the potential surface, say).
+        known: which real obstacles each vehicle has sensed, ``(N, M)`` bool; ``None``
+            counts every obstacle (the whole map, as for a surface of the full field).
+        velocity: vehicles' velocities, m/s, shaped like ``points``, for the damping.
+    """
+    points = np.asarray(points, dtype=float)
+    known = model.obstacle_valid if known is None else known & model.obstacle_valid
+    att_u, att_f = fields.attraction(points, model.goal, model.k_a, model.d_l)
+    rep_u, rep_f = fields.repulsion(
+        points,
+        model.obstacle_centres,
+        model.obstacle_radii,
+        known,
+        model.rep_quadratic,
+        model.rep_linear,
+        model.d_o,
+    )
+    virt_u, virt_f = fields.repulsion(
+        points,
+        model.virtual_centres,
+        model.virtual_radii,
+        model.virtual_active(known),
+        model.rep_quadratic,
+        model.rep_linear,
+        model.d_o,
+    )
+    if velocity is None:
+        damping = np.zeros_like(att_f)
+    else:
+        damping = -model.damping[..., None] * np.asarray(velocity, dtype=float)
+    return FieldEval(att_u + rep_u.sum(axis=-1) + virt_u.sum(axis=-1), att_f, rep_f, virt_f, damping)

@@ -1,0 +1,214 @@
+"""Corke's quadrotor: parameters and rigid-body dynamics, vectorised over vehicles.
+
+Conventions (the paper's eqs (32)-(37) use Corke's z-down frame; any consistent
+rigid-body model with the four rotor speeds as inputs serves, notes section 2):
+
+- World frame: x east, y north, z up, metres. Gravity is ``-g`` along z.
+- Body frame: x forward (towards rotor 1), y left (towards rotor 2), z up along the
+  thrust. Attitude is Z-Y-X Euler angles ``(roll phi, pitch theta, yaw psi)``, rad:
+  ``R = Rz(psi) Ry(theta) Rx(phi)`` maps body to world.
+- Rotors 1-4 sit on the +x, +y, -x, -y arms at distance ``d`` from the hub. Rotors 1
+  and 3 spin clockwise seen from above, 2 and 4 counter-clockwise. Rotor ``i`` at speed
+  ``w_i`` (rad/s) gives thrust ``b w_i^2`` along body z and reaction torque
+  ``+-k w_i^2`` about it.
+
+Per vehicle the state is 12 numbers (:data:`POS`, :data:`VEL`, :data:`EULER`,
+:data:`RATES` index it)::
+
+    x, y, z [m]   vx, vy, vz [m/s]   roll, pitch, yaw [rad]   p, q, r [rad/s]
+
+with ``(p, q, r)`` the body angular rates. A batch is an array of shape ``(N, 12)``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+POS = slice(0, 3)
+VEL = slice(3, 6)
+EULER = slice(6, 9)
+RATES = slice(9, 12)
+STATE_SIZE = 12
+
+
+@dataclass(frozen=True)
+class QuadrotorParams:
+    """Corke's quadrotor (Robotics, Vision and Control; notes, section 6)."""
+
+    mass: float = 4.0
+    """Mass M, kg."""
+    jx: float = 0.082
+    """Moment of inertia about body x, kg m^2."""
+    jy: float = 0.082
+    """Moment of inertia about body y, kg m^2."""
+    jz: float = 0.149
+    """Moment of inertia about body z, kg m^2."""
+    arm_length: float = 0.315
+    """Distance d from the hub to each rotor, m."""
+    rotor_radius: float = 0.165
+    """Rotor radius r, m."""
+    air_density: float = 1.184
+    """Air density rho, kg/m^3."""
+    thrust_coefficient: float = 0.0048
+    """Ct; the torque coefficient is ``Cq = Ct sqrt(Ct / 2)``."""
+    gravity: float = 9.81
+    """Gravitational acceleration g, m/s^2."""
+    rotor_speed_min: float = 0.0
+    """Lowest rotor speed, rad/s."""
+    rotor_speed_max: float = 1300.0
+    """Highest rotor speed, rad/s (1.5 times hover: thrust up to 2.3 M g)."""
+
+    def __post_init__(self) -> None:
+        for name, value in vars(self).items():
+            if not math.isfinite(value):
+                raise ValueError(f"{name} must be finite, got {value!r}")
+        for name in ("mass", "jx", "jy", "jz", "arm_length", "rotor_radius", "air_density",
+                     "thrust_coefficient", "gravity"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        if not 0 <= self.rotor_speed_min < self.hover_speed < self.rotor_speed_max:
+            raise ValueError(
+                f"rotor speeds must satisfy 0 <= rotor_speed_min < hover ({self.hover_speed:.0f} rad/s)"
+                f" < rotor_speed_max, got {self.rotor_speed_min!r} and {self.rotor_speed_max!r}"
+            )
+
+    @property
+    def b(self) -> float:
+        """Thrust constant ``Ct rho pi r^2 r^2``, N/(rad/s)^2 (1.3234e-5)."""
+        return self.thrust_coefficient * self.air_density * math.pi * self.rotor_radius**4
+
+    @property
+    def k(self) -> float:
+        """Torque constant ``Cq rho pi r^2 r^3``, N m/(rad/s)^2 (1.0697e-7)."""
+        cq = self.thrust_coefficient * math.sqrt(self.thrust_coefficient / 2)
+        return cq * self.air_density * math.pi * self.rotor_radius**5
+
+    @property
+    def hover_speed(self) -> float:
+        """Rotor speed at which the four rotors carry the weight, ``sqrt(M g / 4 b)``, rad/s."""
+        return math.sqrt(self.mass * self.gravity / (4 * self.b))
+
+    @property
+    def body_radius(self) -> float:
+        """Radius of the disc that holds the whole vehicle, rotors included, m."""
+        return self.arm_length + self.rotor_radius
+
+    def mixer(self) -> np.ndarray:
+        """Matrix ``A`` with ``[T, tau_x, tau_y, tau_z] = A @ w^2`` (thrust N, torques
+        N m), the z-up form of eqs (35)-(37)."""
+        b, k, d = self.b, self.k, self.arm_length
+        return np.array(
+            [
+                [b, b, b, b],
+                [0.0, d * b, 0.0, -d * b],
+                [-d * b, 0.0, d * b, 0.0],
+                [k, -k, k, -k],
+            ]
+        )
+
+
+@dataclass(frozen=True)
+class Fleet:
+    """Parameters of N vehicles as arrays over vehicles, for the vectorised step."""
+
+    mass: np.ndarray
+    """kg, ``(N,)``."""
+    inertia: np.ndarray
+    """``(jx, jy, jz)``, kg m^2, ``(N, 3)``."""
+    gravity: np.ndarray
+    """m/s^2, ``(N,)``."""
+    mixer: np.ndarray
+    """``(N, 4, 4)``: rotor speeds squared to thrust and torques."""
+    mixer_inv: np.ndarray
+    """``(N, 4, 4)``: thrust and torques to rotor speeds squared."""
+    speed_min: np.ndarray
+    """rad/s, ``(N,)``."""
+    speed_max: np.ndarray
+    """rad/s, ``(N,)``."""
+    hover_speed: np.ndarray
+    """rad/s, ``(N,)``."""
+    body_radius: np.ndarray
+    """m, ``(N,)``."""
+
+    @staticmethod
+    def of(params: list[QuadrotorParams]) -> Fleet:
+        mixers = np.stack([p.mixer() for p in params])
+        return Fleet(
+            mass=np.array([p.mass for p in params]),
+            inertia=np.array([[p.jx, p.jy, p.jz] for p in params]),
+            gravity=np.array([p.gravity for p in params]),
+            mixer=mixers,
+            mixer_inv=np.linalg.inv(mixers),
+            speed_min=np.array([p.rotor_speed_min for p in params]),
+            speed_max=np.array([p.rotor_speed_max for p in params]),
+            hover_speed=np.array([p.hover_speed for p in params]),
+            body_radius=np.array([p.body_radius for p in params]),
+        )
+
+    def take(self, index: np.ndarray) -> Fleet:
+        return Fleet(**{k: v[index] for k, v in vars(self).items()})
+
+
+def hover_state(position: np.ndarray, yaw: np.ndarray | float = 0.0) -> np.ndarray:
+    """States ``(N, 12)`` at rest at ``position`` ``(N, 3)``, m, level, with ``yaw`` rad."""
+    position = np.atleast_2d(np.asarray(position, dtype=float))
+    state = np.zeros((len(position), STATE_SIZE))
+    state[:, POS] = position
+    state[:, 8] = yaw
+    return state
+
+
+def thrust_direction(euler: np.ndarray) -> np.ndarray:
+    """Body z axis in the world frame, ``R e_z``, for Euler angles ``(N, 3)``; the
+    z-up form of the bracketed terms of eqs (32)-(34)."""
+    s, c = np.sin(euler), np.cos(euler)
+    sr, sp, sy = s[:, 0], s[:, 1], s[:, 2]
+    cr, cp, cy = c[:, 0], c[:, 1], c[:, 2]
+    return np.stack([cy * sp * cr + sy * sr, sy * sp * cr - cy * sr, cp * cr], axis=1)
+
+
+def step(state: np.ndarray, rotor_speeds: np.ndarray, fleet: Fleet, dt: float, n: int = 1) -> None:
+    """Advance ``state`` ``(N, 12)`` in place by ``n`` steps of ``dt`` seconds with the
+    rotor speeds ``(N, 4)``, rad/s, held.
+
+    Newton-Euler rigid body, z up::
+
+        m dv/dt = T R e_z - m g e_z                       (eqs (32)-(34))
+        J dw/dt = tau - w x (J w)                         (eqs (35)-(37))
+        d(phi, theta, psi)/dt = W(phi, theta) w           (Z-Y-X Euler kinematics)
+
+    with ``[T, tau] = A w^2`` (:meth:`QuadrotorParams.mixer`), integrated with the
+    semi-implicit (symplectic) Euler method: velocities first, then positions and
+    angles from the new velocities. It is first order but conserves energy well and
+    is stable at the 1 kHz default for this vehicle's dynamics.
+    """
+    u = np.einsum("nij,nj->ni", fleet.mixer, rotor_speeds * rotor_speeds)
+    thrust_acc = u[:, 0] / fleet.mass
+    torque = u[:, 1:]
+    jx, jy, jz = fleet.inertia[:, 0], fleet.inertia[:, 1], fleet.inertia[:, 2]
+    gravity = fleet.gravity
+    pos, vel, euler, rates = state[:, POS], state[:, VEL], state[:, EULER], state[:, RATES]
+    omega_dot = np.empty_like(rates)
+    euler_dot = np.empty_like(euler)
+    for _ in range(n):
+        acc = thrust_acc[:, None] * thrust_direction(euler)
+        acc[:, 2] -= gravity
+        vel += acc * dt
+        pos += vel * dt
+        p, q, r = rates[:, 0], rates[:, 1], rates[:, 2]
+        omega_dot[:, 0] = (torque[:, 0] - (jz - jy) * q * r) / jx
+        omega_dot[:, 1] = (torque[:, 1] - (jx - jz) * p * r) / jy
+        omega_dot[:, 2] = (torque[:, 2] - (jy - jx) * p * q) / jz
+        rates += omega_dot * dt
+        s, c = np.sin(euler[:, :2]), np.cos(euler[:, :2])
+        sr, cr, cp = s[:, 0], c[:, 0], c[:, 1]
+        tp = s[:, 1] / cp
+        p, q, r = rates[:, 0], rates[:, 1], rates[:, 2]
+        qs_rc = q * sr + r * cr
+        euler_dot[:, 0] = p + qs_rc * tp
+        euler_dot[:, 1] = q * cr - r * sr
+        euler_dot[:, 2] = qs_rc / cp
+        euler += euler_dot * dt

@@ -1,0 +1,523 @@
+"""Planner -> controller -> dynamics, for N vehicles at once; outcomes and recording.
+
+Every control period (``control_dt``) each running vehicle senses the obstacles within
+its range, evaluates its planner's field, and the controller sets its rotor speeds;
+the rigid body then advances ``control_dt / dt`` physics steps with those speeds held.
+The state of all vehicles is held as arrays over vehicles: one vehicle is the case
+N = 1 of the same code. Vehicles that end drop out of the working arrays.
+
+A run ends with one :class:`Outcome`. Stalls are told apart by the shape of the field
+where the vehicle stopped (see :meth:`Simulation._classify_stall`): a true local
+minimum ends the run; a saddle (an unstable equilibrium, such as the one an exactly
+symmetric scene puts in front of a virtual obstacle) is left by a small push along the
+direction in which the potential falls, as any disturbance would. Both are
+deterministic: the same scene and parameters give the same trajectory.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from apf_viz import quadrotor
+from apf_viz.controller import ControllerParams, Gains, control
+from apf_viz.planners import FieldModel, PlannerParams, build_model, evaluate, get_planner, stack_models
+from apf_viz.quadrotor import Fleet, QuadrotorParams
+
+if TYPE_CHECKING:
+    from apf_viz.scene import Scene
+
+
+class Outcome(enum.Enum):
+    """How a run ended."""
+
+    RUNNING = "running"
+    GOAL = "goal"
+    """Within the goal tolerance."""
+    LOCAL_MINIMUM = "local_minimum"
+    """Stopped away from the goal in a true local minimum of the potential."""
+    COLLISION = "collision"
+    """The vehicle's body touched an obstacle."""
+    DIVERGED = "diverged"
+    """A non-finite state, a flip, or a departure from the altitude band."""
+    TIMEOUT = "timeout"
+    """Still flying at ``t_max``."""
+
+
+_CODES = list(Outcome)
+
+
+@dataclass(frozen=True)
+class SimParams:
+    """Time steps, limits and the stall logic of a simulation."""
+
+    dt: float = 0.001
+    """Physics step, s (1 kHz)."""
+    control_dt: float = 0.005
+    """Period of sensing, planner and controller, s; a whole number of physics steps."""
+    record_dt: float = 0.05
+    """Period of the recorded trajectory, s; a whole number of control periods."""
+    t_max: float = 240.0
+    """Simulated time after which a run ends in ``timeout``, s."""
+    stall_radius: float = 1.0
+    """A vehicle that stays within this distance of a point, m (wide enough to hold
+    the limit cycle a vehicle can settle into at the jump of the modified repulsion at
+    ``d_o``), ..."""
+    stall_time: float = 5.0
+    """... for this long, s, ..."""
+    stall_force: float = 0.5
+    """... with its mean net field force below this, N, has stalled."""
+    probe_radius: float = 0.5
+    """Radius of the ring on which a stall point's potential is probed, m."""
+    escape_force: float = 2.0
+    """Push along the falling direction to leave a saddle, N."""
+    escape_distance: float = 2.0
+    """The push lasts until the vehicle is this far from the saddle, m, ..."""
+    escape_timeout: float = 10.0
+    """... or for at most this long, s."""
+    max_escapes: int = 3
+    """Saddle escapes allowed per run; a vehicle stalled again after them has stopped
+    in a ``local_minimum``."""
+    altitude_band: float = 2.0
+    """Largest departure from the flight altitude before ``diverged``, m."""
+    flip_tilt_deg: float = 80.0
+    """Tilt beyond which the vehicle has flipped (``diverged``), deg."""
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not math.isfinite(value) or value < 0:
+                raise ValueError(f"{f.name} must be finite and >= 0, got {value!r}")
+        if self.dt <= 0:
+            raise ValueError(f"dt must be > 0, got {self.dt!r}")
+        for name, unit in (("control_dt", self.dt), ("record_dt", self.control_dt)):
+            ratio = getattr(self, name) / unit
+            if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
+                raise ValueError(f"{name} must be a whole multiple (>= 1) of {unit!r} s, got {getattr(self, name)!r}")
+
+    @property
+    def substeps(self) -> int:
+        """Physics steps per control period."""
+        return round(self.control_dt / self.dt)
+
+    @property
+    def record_every(self) -> int:
+        """Control periods per recorded sample."""
+        return round(self.record_dt / self.control_dt)
+
+
+@dataclass(frozen=True)
+class Vehicle:
+    """One vehicle to fly: a scene, a planner and every parameter."""
+
+    scene: Scene
+    planner: str
+    params: PlannerParams
+    quadrotor: QuadrotorParams = QuadrotorParams()
+    controller: ControllerParams = ControllerParams()
+
+
+DEFAULT_PLANNER = "virtual"
+
+
+def make_vehicle(
+    scene: Scene, planner: str | None = None, overrides: Mapping[str, Mapping[str, Any]] | None = None
+) -> Vehicle:
+    """The vehicle that flies ``scene`` with ``planner`` (default: the scene's, else
+    ``virtual``): that planner's defaults, then the scene's overrides, then
+    ``overrides`` (by table: ``planner``, ``quadrotor``, ``controller``)."""
+    overrides = overrides or {}
+    spec = get_planner(planner or scene.planner or DEFAULT_PLANNER)
+    params = scene.params("planner", spec.defaults)
+    params = dataclasses.replace(params, **dict(overrides.get("planner", {})))
+    quad = dataclasses.replace(scene.params("quadrotor"), **dict(overrides.get("quadrotor", {})))
+    ctrl = dataclasses.replace(scene.params("controller"), **dict(overrides.get("controller", {})))
+    return Vehicle(scene, spec.name, params, quad, ctrl)
+
+
+def sim_params(scene: Scene, overrides: Mapping[str, Any] | None = None) -> SimParams:
+    """The scene's ``[sim]`` table over the defaults, then ``overrides``."""
+    return dataclasses.replace(scene.params("sim"), **dict(overrides or {}))
+
+
+COLUMNS: tuple[tuple[str, str], ...] = (
+    ("t", "s"),
+    ("x", "m"), ("y", "m"), ("z", "m"),
+    ("vx", "m/s"), ("vy", "m/s"), ("vz", "m/s"),
+    ("roll", "deg"), ("pitch", "deg"), ("yaw", "deg"),
+    ("p", "rad/s"), ("q", "rad/s"), ("r", "rad/s"),
+    ("w1", "rad/s"), ("w2", "rad/s"), ("w3", "rad/s"), ("w4", "rad/s"),
+    ("F_att_x", "N"), ("F_att_y", "N"),
+    ("F_rep_x", "N"), ("F_rep_y", "N"),
+    ("F_virtual_x", "N"), ("F_virtual_y", "N"),
+    ("F_damp_x", "N"), ("F_damp_y", "N"),
+    ("F_x", "N"), ("F_y", "N"),
+    ("potential", "J"),
+    ("clearance", "m"),
+)  # fmt: skip
+"""Columns of a recorded trajectory: name and unit. ``F_rep`` sums the real obstacles'
+repulsion, ``F_virtual`` the virtual obstacles'; ``F`` is the resultant the controller
+flies (with an escape push, if one is under way); ``clearance`` is the distance from the
+vehicle's body to the nearest obstacle's surface."""
+
+
+@dataclass(frozen=True)
+class Event:
+    """Something that happened to a vehicle during a run."""
+
+    t: float
+    """Simulated time, s."""
+    kind: str
+    """``"saddle_escape"`` or ``"local_minimum"``."""
+    position: tuple[float, float]
+    """Where, m."""
+    direction: tuple[float, float] | None = None
+    """For an escape: the unit direction of the push."""
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """One vehicle's run: outcome, figures and trajectory."""
+
+    vehicle: Vehicle
+    outcome: Outcome
+    time_s: float
+    """Simulated time at the end, s."""
+    steps: int
+    """Physics steps taken."""
+    path_length_m: float
+    """Horizontal distance flown, m."""
+    min_clearance_m: float
+    """Smallest distance between the vehicle's body and an obstacle's surface, m."""
+    max_tilt_deg: float
+    """Largest tilt from level, deg."""
+    final_position: tuple[float, float, float]
+    """x, y, z at the end, m."""
+    trajectory: np.ndarray
+    """Recorded samples, ``(T, len(COLUMNS))``."""
+    events: tuple[Event, ...] = ()
+
+    def summary(self) -> dict[str, Any]:
+        """The figures as a JSON-ready dict."""
+        return {
+            "scene": self.vehicle.scene.name,
+            "planner": self.vehicle.planner,
+            "outcome": self.outcome.value,
+            "time_s": round(self.time_s, 6),
+            "path_length_m": round(self.path_length_m, 4),
+            "min_clearance_m": round(self.min_clearance_m, 4),
+            "max_tilt_deg": round(self.max_tilt_deg, 4),
+            "final_position": [round(v, 4) for v in self.final_position],
+            "steps": self.steps,
+            "escapes": sum(e.kind == "saddle_escape" for e in self.events),
+        }
+
+
+@dataclass
+class _Working:
+    """Arrays of the vehicles still running (rows match ``ids``)."""
+
+    ids: np.ndarray
+    state: np.ndarray
+    known: np.ndarray
+    model: FieldModel
+    fleet: Fleet
+    gains: Gains
+    altitude: np.ndarray
+    tolerance: np.ndarray
+    anchor: np.ndarray
+    stall_timer: np.ndarray
+    force_mean: np.ndarray
+    xy_mean: np.ndarray
+    escape_dir: np.ndarray
+    escape_from: np.ndarray
+    escape_start: np.ndarray
+    escapes: np.ndarray
+
+    def take(self, keep: np.ndarray) -> _Working:
+        """The rows where ``keep`` is true."""
+        index = np.flatnonzero(keep)
+        out = {}
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            out[f.name] = value[index] if isinstance(value, np.ndarray) else value.take(index)
+        return _Working(**out)
+
+
+class Simulation:
+    """N vehicles flown together at fixed steps. Deterministic; no wall clock."""
+
+    def __init__(self, vehicles: Sequence[Vehicle], params: SimParams = SimParams()):
+        if not vehicles:
+            raise ValueError("a simulation needs at least one vehicle")
+        self.vehicles = list(vehicles)
+        self.params = params
+        n = len(self.vehicles)
+        models = [
+            build_model(get_planner(v.planner), v.params, v.scene.obstacle_array(), v.scene.goal)
+            for v in self.vehicles
+        ]
+        model = stack_models(models)
+        fleet = Fleet.of([v.quadrotor for v in self.vehicles])
+        start = np.array([[*v.scene.start, v.scene.altitude] for v in self.vehicles])
+        state = quadrotor.hover_state(start)
+        self.t = 0.0
+        self.steps = 0
+        self._tick = 0
+        self._w = _Working(
+            ids=np.arange(n),
+            state=state,
+            known=np.zeros(model.obstacle_valid.shape, dtype=bool),
+            model=model,
+            fleet=fleet,
+            gains=Gains.of([v.controller for v in self.vehicles]),
+            altitude=np.array([v.scene.altitude for v in self.vehicles]),
+            tolerance=np.array([v.scene.goal_tolerance for v in self.vehicles]),
+            anchor=start[:, :2].copy(),
+            stall_timer=np.zeros(n),
+            force_mean=np.zeros((n, 2)),
+            xy_mean=start[:, :2].copy(),
+            escape_dir=np.zeros((n, 2)),
+            escape_from=np.zeros((n, 2)),
+            escape_start=np.full(n, -np.inf),
+            escapes=np.zeros(n, dtype=int),
+        )
+        self.rotor_speeds = np.repeat(fleet.hover_speed[:, None], 4, axis=1)
+        self.outcome = np.zeros(n, dtype=int)
+        self.end_time = np.zeros(n)
+        self.end_steps = np.zeros(n, dtype=int)
+        self.path_length = np.zeros(n)
+        self.min_clearance = np.full(n, np.inf)
+        self.max_tilt = np.zeros(n)
+        self.final_state = state.copy()
+        self.events: list[list[Event]] = [[] for _ in range(n)]
+        self._records: list[tuple[np.ndarray, np.ndarray]] = []
+        self._finals: dict[int, np.ndarray] = {}
+
+    @property
+    def running(self) -> bool:
+        return len(self._w.ids) > 0
+
+    def outcomes(self) -> list[Outcome]:
+        return [_CODES[c] for c in self.outcome]
+
+    def run(self) -> list[RunResult]:
+        """Step until every vehicle has ended; the results in the vehicles' order."""
+        while self.running:
+            self.step()
+        return self.results()
+
+    def step(self) -> None:
+        """One control period for every running vehicle."""
+        w, p = self._w, self.params
+        state = w.state
+        xy, vel_xy = state[:, 0:2].copy(), state[:, 3:5]
+
+        # Where each vehicle stands: distances to every obstacle's surface.
+        diff = xy[:, None, :] - w.model.obstacle_centres
+        surface = np.sqrt(diff[..., 0] ** 2 + diff[..., 1] ** 2) - w.model.obstacle_radii
+        surface = np.where(w.model.obstacle_valid, surface, np.inf)
+        clearance = surface.min(axis=1, initial=np.inf) - w.fleet.body_radius
+        euler = state[:, 6:8]
+        tilt_cos = np.cos(euler[:, 0]) * np.cos(euler[:, 1])
+        tilt = np.degrees(np.arccos(np.clip(tilt_cos, -1.0, 1.0)))
+        ids = w.ids
+        self.min_clearance[ids] = np.minimum(self.min_clearance[ids], clearance)
+        self.max_tilt[ids] = np.maximum(self.max_tilt[ids], tilt)
+
+        # Sense, plan, control.
+        w.known |= surface <= w.model.sensing_range[:, None]
+        ev = evaluate(w.model, xy, w.known, vel_xy)
+        field = ev.field
+        force = field + ev.damping
+        pushing = self.t - w.escape_start < p.escape_timeout
+        if pushing.any():
+            away = np.hypot(*(xy - w.escape_from).T)
+            pushing &= away < p.escape_distance
+            force = force + (p.escape_force * pushing)[:, None] * w.escape_dir
+        rotors = control(state, force, w.altitude, w.fleet, w.gains)
+
+        ended = self._check(w, xy, field, clearance, tilt_cos, pushing)
+        if self._tick % p.record_every == 0 or ended.any():
+            self._record(w, ev, force, rotors, clearance, ended)
+        if ended.any():
+            self._end(ended)
+            w = self._w
+            if not len(w.ids):
+                return
+            rotors, xy = rotors[~ended], xy[~ended]
+        quadrotor.step(w.state, rotors, w.fleet, p.dt, p.substeps)
+        self.path_length[w.ids] += np.hypot(*(w.state[:, 0:2] - xy).T)
+        self.rotor_speeds[w.ids] = rotors
+        self.t += p.control_dt
+        self.steps += p.substeps
+        self._tick += 1
+
+    def _check(
+        self,
+        w: _Working,
+        xy: np.ndarray,
+        field: np.ndarray,
+        clearance: np.ndarray,
+        tilt_cos: np.ndarray,
+        pushing: np.ndarray,
+    ) -> np.ndarray:
+        """Outcomes reached at this instant; updates the stall logic. Returns which
+        rows of the working set have ended."""
+        p = self.params
+        code = np.zeros(len(w.ids), dtype=int)
+        to_goal = np.hypot(*(xy - w.model.goal).T)
+        code[self.t >= p.t_max] = _CODES.index(Outcome.TIMEOUT)
+        code[to_goal <= w.tolerance] = _CODES.index(Outcome.GOAL)
+        code[clearance < 0] = _CODES.index(Outcome.COLLISION)
+        bad = (
+            ~np.isfinite(w.state).all(axis=1)
+            | (tilt_cos < math.cos(math.radians(p.flip_tilt_deg)))
+            | (np.abs(w.state[:, 2] - w.altitude) > p.altitude_band)
+        )
+        code[bad] = _CODES.index(Outcome.DIVERGED)
+
+        # Stall: stayed near one point for stall_time with a small mean field force.
+        moved = np.hypot(*(xy - w.anchor).T) > p.stall_radius
+        w.anchor[moved] = xy[moved]
+        w.stall_timer = np.where(moved, 0.0, w.stall_timer + p.control_dt)
+        rate = min(1.0, 4.0 * p.control_dt / max(p.stall_time, p.control_dt))
+        w.force_mean += rate * (field - w.force_mean)
+        w.xy_mean += rate * (xy - w.xy_mean)
+        stalled = (
+            (code == 0)
+            & ~pushing
+            & (w.stall_timer >= p.stall_time)
+            & (np.hypot(*w.force_mean.T) < p.stall_force)
+        )
+        for row in np.flatnonzero(stalled):
+            if self._classify_stall(w, row, w.xy_mean[row].copy()):
+                code[row] = _CODES.index(Outcome.LOCAL_MINIMUM)
+        self.outcome[w.ids] = code
+        return code != 0
+
+    def _classify_stall(self, w: _Working, row: int, centre: np.ndarray) -> bool:
+        """Is the stall of working row ``row`` (around ``centre``, the vehicle's recent
+        mean position) a local minimum? If not, start a push off it.
+
+        First the lowest point of the potential within ``stall_radius`` of the centre
+        is found on a polar grid (the vehicle may be circling the equilibrium). Then
+        the potential is probed on a ring of ``probe_radius`` around that point, 32
+        directions starting left of the goal direction and turning counter-clockwise.
+        If no probe lies lower, the point is a local minimum (this holds at a kink of
+        the potential too, where a finite-difference curvature would not). If some do,
+        the point is a saddle, and the vehicle is pushed towards the lowest probe; of
+        probes equally low (an exactly symmetric scene) the first wins, so the push
+        turns left of the goal direction whatever the scene's orientation. After
+        ``max_escapes`` pushes a further stall counts as a minimum.
+        """
+        p = self.params
+        vid = int(w.ids[row])
+        model = w.model.take([row])
+        known = w.known[row : row + 1]
+        heading = w.model.goal[row] - centre
+        heading = heading / max(float(np.hypot(*heading)), 1e-12)
+        left = math.atan2(heading[1], heading[0]) + math.pi / 2
+        angles = left + np.arange(32) * (2 * math.pi / 32)
+        dirs = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+
+        grid = p.stall_radius * np.linspace(0.0, 1.0, 9)[:, None, None] * dirs[None]
+        grid = centre + grid.reshape(-1, 2)[31:]  # the centre once, then 8 rings
+        lowest = grid[int(np.argmin(evaluate(model, grid, known).potential))]
+        if np.hypot(*(lowest - w.model.goal[row])) <= w.tolerance[row] + p.stall_radius:
+            w.stall_timer[row] = 0.0  # a slow final approach, not a stall
+            return False
+        u0 = float(evaluate(model, lowest[None], known).potential[0])
+        drop = u0 - evaluate(model, lowest + p.probe_radius * dirs, known).potential
+        tol = 1e-9 * (1.0 + abs(u0))
+        point = (float(lowest[0]), float(lowest[1]))
+        if drop.max() <= tol or w.escapes[row] >= p.max_escapes:
+            self.events[vid].append(Event(self.t, "local_minimum", point))
+            return True
+        best = int(np.flatnonzero(drop >= drop.max() - tol)[0])
+        w.escape_dir[row] = dirs[best]
+        w.escape_from[row] = lowest
+        w.escape_start[row] = self.t
+        w.escapes[row] += 1
+        w.stall_timer[row] = 0.0
+        self.events[vid].append(Event(self.t, "saddle_escape", point, (float(dirs[best, 0]), float(dirs[best, 1]))))
+        return False
+
+    def _record(
+        self,
+        w: _Working,
+        ev: Any,
+        force: np.ndarray,
+        rotors: np.ndarray,
+        clearance: np.ndarray,
+        ended: np.ndarray,
+    ) -> None:
+        s = w.state
+        rows = np.empty((len(w.ids), len(COLUMNS)))
+        rows[:, 0] = self.t
+        rows[:, 1:7] = s[:, 0:6]
+        rows[:, 7:10] = np.degrees(s[:, 6:9])
+        rows[:, 10:13] = s[:, 9:12]
+        rows[:, 13:17] = rotors
+        rows[:, 17:19] = ev.attraction
+        rows[:, 19:21] = ev.repulsion.sum(axis=-2)
+        rows[:, 21:23] = ev.virtual.sum(axis=-2)
+        rows[:, 23:25] = ev.damping
+        rows[:, 25:27] = force
+        rows[:, 27] = ev.potential
+        rows[:, 28] = clearance
+        if self._tick % self.params.record_every == 0:
+            self._records.append((w.ids.copy(), rows))
+        else:  # an end between samples: keep the last row of the vehicles that ended
+            self._records.append((w.ids[ended], rows[ended]))
+
+    def _end(self, ended: np.ndarray) -> None:
+        w = self._w
+        ids = w.ids[ended]
+        self.end_time[ids] = self.t
+        self.end_steps[ids] = self.steps
+        self.final_state[ids] = w.state[ended]
+        self._w = w.take(~ended)
+
+    def snapshot_state(self) -> np.ndarray:
+        """States of all vehicles ``(N, 12)``: running ones now, ended ones at their end."""
+        out = self.final_state.copy()
+        out[self._w.ids] = self._w.state
+        return out
+
+    def results(self) -> list[RunResult]:
+        """Results of every vehicle (those still running are reported as running)."""
+        state = self.snapshot_state()
+        per_vehicle: list[list[np.ndarray]] = [[] for _ in self.vehicles]
+        for ids, rows in self._records:
+            for i, row in zip(ids, rows):
+                per_vehicle[i].append(row)
+        out = []
+        for i, v in enumerate(self.vehicles):
+            running = i in set(self._w.ids.tolist())
+            out.append(
+                RunResult(
+                    vehicle=v,
+                    outcome=_CODES[self.outcome[i]],
+                    time_s=self.t if running else float(self.end_time[i]),
+                    steps=self.steps if running else int(self.end_steps[i]),
+                    path_length_m=float(self.path_length[i]),
+                    min_clearance_m=float(self.min_clearance[i]),
+                    max_tilt_deg=float(self.max_tilt[i]),
+                    final_position=tuple(float(x) for x in state[i, 0:3]),
+                    trajectory=np.array(per_vehicle[i]).reshape(-1, len(COLUMNS)),
+                    events=tuple(self.events[i]),
+                )
+            )
+        return out
+
+
+def simulate(vehicles: Sequence[Vehicle], params: SimParams = SimParams()) -> list[RunResult]:
+    """Fly ``vehicles`` together to their ends."""
+    return Simulation(vehicles, params).run()
