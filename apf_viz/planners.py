@@ -155,6 +155,8 @@ class Planner:
 
     name: str
     title: str
+    color: tuple[int, int, int]
+    """RGB 0-255 of this planner's paths and vehicle, in figures and in the app."""
     uses: tuple[str, ...]
     """The :class:`PlannerParams` fields this planner reads."""
     defaults: PlannerParams
@@ -176,6 +178,7 @@ PLANNERS: dict[str, Planner] = {
         Planner(
             "khatib",
             "Khatib's APF, eqs (5)-(9)",
+            (214, 39, 40),
             _COMMON,
             PlannerParams(k_a=0.2, d_l=math.inf, k_r=30000.0, d_o=15.0),
             khatib_repulsion=True,
@@ -183,6 +186,7 @@ PLANNERS: dict[str, Planner] = {
         Planner(
             "modified",
             "Modified APF, eqs (10)-(17), (44)-(53)",
+            (255, 127, 14),
             _COMMON[:1] + ("d_l",) + _COMMON[1:],
             _MODIFIED_DEFAULTS,
             khatib_repulsion=False,
@@ -190,6 +194,7 @@ PLANNERS: dict[str, Planner] = {
         Planner(
             "zhu",
             "Zhu et al. (2008), internal agents",
+            (44, 160, 44),
             _COMMON[:1] + ("d_l",) + _COMMON[1:] + ("zhu_agents", "zhu_agent_radius"),
             _MODIFIED_DEFAULTS,
             khatib_repulsion=False,
@@ -198,6 +203,7 @@ PLANNERS: dict[str, Planner] = {
         Planner(
             "virtual",
             "Modified APF with virtual obstacles (proposed)",
+            (31, 119, 180),
             _COMMON[:1] + ("d_l",) + _COMMON[1:] + ("robot_width",),
             _MODIFIED_DEFAULTS,
             khatib_repulsion=False,

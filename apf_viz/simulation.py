@@ -65,14 +65,12 @@ class SimParams:
     """Period of the recorded trajectory, s; a whole number of control periods."""
     t_max: float = 240.0
     """Simulated time after which a run ends in ``timeout``, s."""
-    stall_radius: float = 1.0
-    """A vehicle that stays within this distance of a point, m (wide enough to hold
-    the limit cycle a vehicle can settle into at the jump of the modified repulsion at
-    ``d_o``), ..."""
+    stall_radius: float = 3.0
+    """A vehicle that stays within this distance of a point, m, ..."""
     stall_time: float = 5.0
-    """... for this long, s, ..."""
-    stall_force: float = 0.5
-    """... with its mean net field force below this, N, has stalled."""
+    """... for this long, s, has stalled: its mean speed is below
+    ``stall_radius / stall_time``. The radius is wide enough to hold the limit cycle a
+    vehicle can fall into where the modified repulsion jumps at ``d_o``."""
     probe_radius: float = 0.5
     """Radius of the ring on which a stall point's potential is probed, m."""
     escape_force: float = 2.0
@@ -233,8 +231,8 @@ class _Working:
     tolerance: np.ndarray
     anchor: np.ndarray
     stall_timer: np.ndarray
-    force_mean: np.ndarray
-    xy_mean: np.ndarray
+    xy_sum: np.ndarray
+    xy_count: np.ndarray
     escape_dir: np.ndarray
     escape_from: np.ndarray
     escape_start: np.ndarray
@@ -281,8 +279,8 @@ class Simulation:
             tolerance=np.array([v.scene.goal_tolerance for v in self.vehicles]),
             anchor=start[:, :2].copy(),
             stall_timer=np.zeros(n),
-            force_mean=np.zeros((n, 2)),
-            xy_mean=start[:, :2].copy(),
+            xy_sum=np.zeros((n, 2)),
+            xy_count=np.zeros(n, dtype=int),
             escape_dir=np.zeros((n, 2)),
             escape_from=np.zeros((n, 2)),
             escape_start=np.full(n, -np.inf),
@@ -355,9 +353,9 @@ class Simulation:
         quadrotor.step(w.state, rotors, w.fleet, p.dt, p.substeps)
         self.path_length[w.ids] += np.hypot(*(w.state[:, 0:2] - xy).T)
         self.rotor_speeds[w.ids] = rotors
-        self.t += p.control_dt
-        self.steps += p.substeps
         self._tick += 1
+        self.t = self._tick * p.control_dt
+        self.steps += p.substeps
 
     def _check(
         self,
@@ -387,35 +385,30 @@ class Simulation:
         moved = np.hypot(*(xy - w.anchor).T) > p.stall_radius
         w.anchor[moved] = xy[moved]
         w.stall_timer = np.where(moved, 0.0, w.stall_timer + p.control_dt)
-        rate = min(1.0, 4.0 * p.control_dt / max(p.stall_time, p.control_dt))
-        w.force_mean += rate * (field - w.force_mean)
-        w.xy_mean += rate * (xy - w.xy_mean)
-        stalled = (
-            (code == 0)
-            & ~pushing
-            & (w.stall_timer >= p.stall_time)
-            & (np.hypot(*w.force_mean.T) < p.stall_force)
-        )
+        w.xy_sum = np.where(moved[:, None], 0.0, w.xy_sum) + xy
+        w.xy_count = np.where(moved, 0, w.xy_count) + 1
+        stalled = (code == 0) & ~pushing & (w.stall_timer >= p.stall_time)
         for row in np.flatnonzero(stalled):
-            if self._classify_stall(w, row, w.xy_mean[row].copy()):
+            if self._classify_stall(w, row, xy[row], w.xy_sum[row] / w.xy_count[row]):
                 code[row] = _CODES.index(Outcome.LOCAL_MINIMUM)
         self.outcome[w.ids] = code
         return code != 0
 
-    def _classify_stall(self, w: _Working, row: int, centre: np.ndarray) -> bool:
-        """Is the stall of working row ``row`` (around ``centre``, the vehicle's recent
-        mean position) a local minimum? If not, start a push off it.
+    def _classify_stall(self, w: _Working, row: int, xy: np.ndarray, centre: np.ndarray) -> bool:
+        """Is the stall of working row ``row`` (now at ``xy``, on average at ``centre``
+        while stalled) a local minimum? If not, start a push off it.
 
-        First the lowest point of the potential within ``stall_radius`` of the centre
-        is found on a polar grid (the vehicle may be circling the equilibrium). Then
-        the potential is probed on a ring of ``probe_radius`` around that point, 32
-        directions starting left of the goal direction and turning counter-clockwise.
-        If no probe lies lower, the point is a local minimum (this holds at a kink of
-        the potential too, where a finite-difference curvature would not). If some do,
-        the point is a saddle, and the vehicle is pushed towards the lowest probe; of
-        probes equally low (an exactly symmetric scene) the first wins, so the push
-        turns left of the goal direction whatever the scene's orientation. After
-        ``max_escapes`` pushes a further stall counts as a minimum.
+        The lowest point of the potential within ``stall_radius`` of the centre is
+        found on a polar grid (the vehicle may be circling an equilibrium), and the
+        potential is probed on a ring of ``probe_radius`` around it. If no probe lies
+        lower, the vehicle sits in a local minimum; this holds at a kink of the
+        potential too, where a finite-difference curvature would not. If some do, the
+        stall is a saddle (an unstable equilibrium) and the vehicle is pushed towards
+        that lowest point, as any disturbance would push it. The grid and the ring
+        start left of the goal direction and turn counter-clockwise, and of points
+        equally low the first wins: at an exactly symmetric saddle the push turns
+        left, whatever the scene's orientation. After ``max_escapes`` pushes near the
+        same place a further stall counts as a minimum.
         """
         p = self.params
         vid = int(w.ids[row])
@@ -427,26 +420,36 @@ class Simulation:
         angles = left + np.arange(32) * (2 * math.pi / 32)
         dirs = np.stack([np.cos(angles), np.sin(angles)], axis=1)
 
-        grid = p.stall_radius * np.linspace(0.0, 1.0, 9)[:, None, None] * dirs[None]
-        grid = centre + grid.reshape(-1, 2)[31:]  # the centre once, then 8 rings
-        lowest = grid[int(np.argmin(evaluate(model, grid, known).potential))]
+        grid = p.stall_radius * np.linspace(0.0, 1.0, 13)[:, None, None] * dirs[None]
+        grid = centre + grid.reshape(-1, 2)[31:]  # the centre once, then 12 rings
+        u_grid = evaluate(model, grid, known).potential
+        tol = 1e-9 * (1.0 + float(np.abs(u_grid).max()))
+        lowest = grid[int(np.flatnonzero(u_grid <= u_grid.min() + tol)[0])]
         if np.hypot(*(lowest - w.model.goal[row])) <= w.tolerance[row] + p.stall_radius:
             w.stall_timer[row] = 0.0  # a slow final approach, not a stall
             return False
         u0 = float(evaluate(model, lowest[None], known).potential[0])
         drop = u0 - evaluate(model, lowest + p.probe_radius * dirs, known).potential
-        tol = 1e-9 * (1.0 + abs(u0))
         point = (float(lowest[0]), float(lowest[1]))
+        if np.hypot(*(centre - w.escape_from[row])) > 2 * p.stall_radius + p.escape_distance:
+            w.escapes[row] = 0  # a new place: a fresh allowance of pushes
         if drop.max() <= tol or w.escapes[row] >= p.max_escapes:
             self.events[vid].append(Event(self.t, "local_minimum", point))
             return True
-        best = int(np.flatnonzero(drop >= drop.max() - tol)[0])
-        w.escape_dir[row] = dirs[best]
-        w.escape_from[row] = lowest
+        towards = lowest - centre
+        if np.hypot(*towards) > 1e-6 * p.stall_radius:
+            direction = towards / np.hypot(*towards)
+        else:
+            direction = dirs[int(np.flatnonzero(drop >= drop.max() - tol)[0])]
+        w.escape_dir[row] = direction
+        w.escape_from[row] = xy
         w.escape_start[row] = self.t
         w.escapes[row] += 1
         w.stall_timer[row] = 0.0
-        self.events[vid].append(Event(self.t, "saddle_escape", point, (float(dirs[best, 0]), float(dirs[best, 1]))))
+        w.anchor[row] = xy
+        self.events[vid].append(
+            Event(self.t, "saddle_escape", (float(xy[0]), float(xy[1])), (float(direction[0]), float(direction[1])))
+        )
         return False
 
     def _record(

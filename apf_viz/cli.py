@@ -1,0 +1,283 @@
+"""The command line: ``apf-viz run | compare | bench | clutter``.
+
+Every command exits 0 after a simulation whatever its outcome, and 2 for bad input (a
+bad scene file, an unknown planner or parameter) with one line on stderr that names
+the file or option, the key and the problem.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Any
+
+import tyro
+
+from apf_viz import scene as scenes
+from apf_viz.planners import PLANNERS, PlannerParams, get_planner
+from apf_viz.simulation import RunResult, SimParams, Vehicle, make_vehicle, sim_params, simulate
+
+
+class UsageError(ValueError):
+    """Bad input on the command line: reported in one line, exit status 2."""
+
+
+@dataclass(frozen=True)
+class Run:
+    """Fly one planner on a scene; print a summary; optionally write the trajectory."""
+
+    scene: tyro.conf.Positional[Path]
+    """Scene file (TOML)."""
+    planner: str | None = None
+    """khatib, modified, zhu or virtual (default: the scene's [planner] name, else virtual)."""
+    set: tuple[str, ...] = ()
+    """Parameter overrides KEY=VALUE: a planner gain (k_r=900) or TABLE.KEY with TABLE one
+    of planner, quadrotor, controller, sim (sim.dt=0.0005)."""
+    out: Path | None = None
+    """Write the trajectory here: .csv (header row with units) or .json (with scene and
+    parameters)."""
+    json: bool = False
+    """Print the summary as one JSON object."""
+
+
+@dataclass(frozen=True)
+class Compare:
+    """Fly every planner on a scene at once; print a table; optionally draw a figure."""
+
+    scene: tyro.conf.Positional[Path]
+    """Scene file (TOML)."""
+    set: tuple[str, ...] = ()
+    """Parameter overrides KEY=VALUE, applied to every planner that uses the key."""
+    out: Path | None = None
+    """Write every planner's trajectory here (.csv or .json)."""
+    figure: Path | None = None
+    """Draw a top-down figure of the paths (PNG), as in the paper's Figs. 7-9."""
+    json: bool = False
+    """Print a JSON list of summaries."""
+
+
+@dataclass(frozen=True)
+class Bench:
+    """Benchmarks: simulated-to-wall-clock ratio of the headless core."""
+
+    json: bool = False
+    """Print the figures as one JSON object."""
+    repeat: int = 3
+    """Timed repetitions of each figure (the best is reported)."""
+
+
+@dataclass(frozen=True)
+class Clutter:
+    """Write a scene of random obstacles, reproducible from its seed."""
+
+    out: Path
+    """Scene file to write (TOML)."""
+    seed: int = 7
+    """Seed of the random generator."""
+    count: int = 40
+    """Number of obstacles."""
+
+
+Command = (
+    Annotated[Run, tyro.conf.subcommand("run")]
+    | Annotated[Compare, tyro.conf.subcommand("compare")]
+    | Annotated[Bench, tyro.conf.subcommand("bench")]
+    | Annotated[Clutter, tyro.conf.subcommand("clutter")]
+)
+
+_TABLES = {
+    "planner": PlannerParams,
+    "quadrotor": scenes.PARAMETER_TABLES["quadrotor"],
+    "controller": scenes.PARAMETER_TABLES["controller"],
+    "sim": SimParams,
+}
+
+
+def parse_sets(items: tuple[str, ...]) -> dict[str, dict[str, float | int]]:
+    """``KEY=VALUE`` overrides by table; bare keys are planner parameters."""
+    out: dict[str, dict[str, float | int]] = {}
+    for item in items:
+        key, eq, text = item.partition("=")
+        if not eq or not key:
+            raise UsageError(f"--set {item}: expected KEY=VALUE")
+        table, dot, name = key.rpartition(".")
+        table = table if dot else "planner"
+        if table not in _TABLES:
+            raise UsageError(f"--set {item}: unknown table {table!r} (choose from {', '.join(_TABLES)})")
+        types = {f.name: f.type for f in dataclasses.fields(_TABLES[table])}
+        if name not in types:
+            raise UsageError(f"--set {item}: unknown {table} parameter {name!r} (known: {', '.join(types)})")
+        try:
+            value: float | int = int(text) if types[name] == "int" else float(text)
+        except ValueError:
+            kind = "an integer" if types[name] == "int" else "a number"
+            raise UsageError(f"--set {item}: {name} must be {kind}, got {text!r}") from None
+        if isinstance(value, float) and math.isnan(value):
+            raise UsageError(f"--set {item}: {name} must be a number, got nan")
+        out.setdefault(table, {})[name] = value
+    return out
+
+
+def _vehicle(scene: scenes.Scene, planner: str, sets: dict[str, dict], *, strict: bool) -> Vehicle:
+    spec = get_planner(planner)
+    planner_sets = dict(sets.get("planner", {}))
+    for key in list(planner_sets):
+        if key not in spec.uses:
+            if strict:
+                raise UsageError(f"--set {key}: planner {planner!r} does not use {key} (it uses: {', '.join(spec.uses)})")
+            del planner_sets[key]
+    try:
+        return make_vehicle(scene, planner, {**sets, "planner": planner_sets})
+    except ValueError as e:
+        raise UsageError(f"--set: {e}") from None
+
+
+def _sim(scene: scenes.Scene, sets: dict[str, dict]) -> SimParams:
+    try:
+        return sim_params(scene, sets.get("sim"))
+    except ValueError as e:
+        raise UsageError(f"--set sim: {e}") from None
+
+
+def _describe(r: RunResult) -> str:
+    where = f"({r.final_position[0]:.2f}, {r.final_position[1]:.2f})"
+    return {
+        "goal": f"goal: reached in {r.time_s:.2f} s",
+        "local_minimum": f"local_minimum: stuck at {where} after {r.time_s:.2f} s",
+        "collision": f"collision at {where} after {r.time_s:.2f} s",
+        "diverged": f"diverged at {where} after {r.time_s:.2f} s",
+        "timeout": f"timeout: still flying at {r.time_s:.2f} s, at {where}",
+        "running": "running",
+    }[r.outcome.value]
+
+
+def print_summary(r: RunResult) -> None:
+    x, y, z = r.final_position
+    lines = [
+        f"{r.vehicle.scene.name}: {r.vehicle.planner}",
+        f"  outcome         {_describe(r)}",
+        f"  path length     {r.path_length_m:.2f} m",
+        f"  min clearance   {r.min_clearance_m:.2f} m",
+        f"  max tilt        {r.max_tilt_deg:.2f} deg",
+        f"  final position  ({x:.2f}, {y:.2f}, {z:.2f}) m",
+        f"  physics steps   {r.steps}",
+    ]
+    for e in r.events:
+        lines.append(f"  {e.t:8.2f} s      {e.kind.replace('_', ' ')} at ({e.position[0]:.2f}, {e.position[1]:.2f})")
+    print("\n".join(lines))
+
+
+def print_table(results: list[RunResult]) -> None:
+    print(results[0].vehicle.scene.name)
+    head = f"{'planner':<9} {'outcome':<14} {'time [s]':>8} {'path [m]':>9} {'clearance [m]':>13} {'tilt [deg]':>10}  final (x, y) [m]"
+    print(head)
+    print("-" * len(head))
+    for r in results:
+        x, y, _ = r.final_position
+        print(
+            f"{r.vehicle.planner:<9} {r.outcome.value:<14} {r.time_s:>8.2f} {r.path_length_m:>9.2f}"
+            f" {r.min_clearance_m:>13.2f} {r.max_tilt_deg:>10.2f}  ({x:.2f}, {y:.2f})"
+        )
+
+
+def _json_summary(r: RunResult) -> dict[str, Any]:
+    s = r.summary()
+    if not math.isfinite(r.min_clearance_m):
+        s["min_clearance_m"] = None
+    return s
+
+
+def _write(path: Path, results: list[RunResult], sim: SimParams) -> None:
+    from apf_viz import export
+
+    if path.suffix.lower() not in (".csv", ".json"):
+        raise UsageError(f"--out {path}: unknown format {path.suffix!r} (use .csv or .json)")
+    try:
+        export.write_trajectory(path, results, sim)
+    except OSError as e:
+        raise UsageError(f"--out {path}: cannot write: {e.strerror or e}") from None
+
+
+def run(cmd: Run) -> None:
+    scene = scenes.load(cmd.scene)
+    planner = cmd.planner or scene.planner or "virtual"
+    if planner not in PLANNERS:
+        raise UsageError(f"--planner: unknown planner {planner!r} (choose from {', '.join(PLANNERS)})")
+    sets = parse_sets(cmd.set)
+    vehicle = _vehicle(scene, planner, sets, strict=True)
+    sim = _sim(scene, sets)
+    if cmd.out is not None and cmd.out.suffix.lower() not in (".csv", ".json"):
+        raise UsageError(f"--out {cmd.out}: unknown format {cmd.out.suffix!r} (use .csv or .json)")
+    (result,) = simulate([vehicle], sim)
+    if cmd.out is not None:
+        _write(cmd.out, [result], sim)
+    if cmd.json:
+        print(json.dumps(_json_summary(result)))
+    else:
+        print_summary(result)
+
+
+def compare(cmd: Compare) -> None:
+    scene = scenes.load(cmd.scene)
+    sets = parse_sets(cmd.set)
+    for key in sets.get("planner", {}):
+        if not any(key in p.uses for p in PLANNERS.values()):
+            raise UsageError(f"--set {key}: no planner uses {key}")
+    vehicles = [_vehicle(scene, name, sets, strict=False) for name in PLANNERS]
+    sim = _sim(scene, sets)
+    for path, kinds in ((cmd.out, (".csv", ".json")), (cmd.figure, (".png",))):
+        if path is not None and path.suffix.lower() not in kinds:
+            raise UsageError(f"{path}: unknown format {path.suffix!r} (use {' or '.join(kinds)})")
+    results = simulate(vehicles, sim)
+    if cmd.out is not None:
+        _write(cmd.out, results, sim)
+    if cmd.figure is not None:
+        from apf_viz import export
+
+        try:
+            export.figure(results, cmd.figure)
+        except OSError as e:
+            raise UsageError(f"--figure {cmd.figure}: cannot write: {e.strerror or e}") from None
+    if cmd.json:
+        print(json.dumps([_json_summary(r) for r in results]))
+    else:
+        print_table(results)
+
+
+def bench(cmd: Bench) -> None:
+    from apf_viz import bench as benchmarks
+
+    benchmarks.main(json_output=cmd.json, repeat=cmd.repeat)
+
+
+def clutter(cmd: Clutter) -> None:
+    if cmd.count < 0:
+        raise UsageError(f"--count: must be >= 0, got {cmd.count}")
+    scene = scenes.random_clutter(cmd.seed, cmd.count)
+    try:
+        scenes.save(scene, cmd.out)
+    except OSError as e:
+        raise UsageError(f"--out {cmd.out}: cannot write: {e.strerror or e}") from None
+    print(f"wrote {cmd.out}: {len(scene.obstacles)} obstacles, seed {cmd.seed}")
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Entry point of the ``apf-viz`` console script."""
+    argv = sys.argv[1:] if argv is None else argv
+    if not argv:
+        argv = ["--help"]
+    cmd = tyro.cli(Command, args=argv, prog="apf-viz")
+    handlers = {Run: run, Compare: compare, Bench: bench, Clutter: clutter}
+    try:
+        handlers[type(cmd)](cmd)
+    except (scenes.SceneError, UsageError) as e:
+        print(f"apf-viz: error: {e}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
+if __name__ == "__main__":
+    main()
