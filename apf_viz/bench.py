@@ -42,9 +42,15 @@ def single_rtf(repeat: int = 3) -> dict[str, Any]:
         "value": result.time_s / wall,
         "unit": "simulated s / wall s",
         "conditions": {
-            "scene": "paper_fig7", "planner": "virtual", "vehicles": 1, "obstacles": 2,
-            "physics_dt_s": sim.dt, "control_dt_s": sim.control_dt,
-            "simulated_s": result.time_s, "wall_s": wall, "outcome": result.outcome.value,
+            "scene": "paper_fig7",
+            "planner": "virtual",
+            "vehicles": 1,
+            "obstacles": 2,
+            "physics_dt_s": sim.dt,
+            "control_dt_s": sim.control_dt,
+            "simulated_s": result.time_s,
+            "wall_s": wall,
+            "outcome": result.outcome.value,
         },
     }
 
@@ -61,8 +67,13 @@ def compare_rtf(repeat: int = 3) -> dict[str, Any]:
         "value": simulated / wall,
         "unit": "simulated s / wall s",
         "conditions": {
-            "scene": "paper_fig7", "planners": list(PLANNERS), "vehicles": len(vehicles), "obstacles": 2,
-            "physics_dt_s": sim.dt, "simulated_s": simulated, "wall_s": wall,
+            "scene": "paper_fig7",
+            "planners": list(PLANNERS),
+            "vehicles": len(vehicles),
+            "obstacles": 2,
+            "physics_dt_s": sim.dt,
+            "simulated_s": simulated,
+            "wall_s": wall,
         },
     }
 

@@ -128,7 +128,8 @@ def _vehicle(scene: scenes.Scene, planner: str, sets: dict[str, dict], *, strict
     for key in list(planner_sets):
         if key not in spec.uses:
             if strict:
-                raise UsageError(f"--set {key}: planner {planner!r} does not use {key} (it uses: {', '.join(spec.uses)})")
+                uses = ", ".join(spec.uses)
+                raise UsageError(f"--set {key}: planner {planner!r} does not use {key} (it uses: {uses})")
             del planner_sets[key]
     try:
         return make_vehicle(scene, planner, {**sets, "planner": planner_sets})
@@ -173,7 +174,10 @@ def print_summary(r: RunResult) -> None:
 
 def print_table(results: list[RunResult]) -> None:
     print(results[0].vehicle.scene.name)
-    head = f"{'planner':<9} {'outcome':<14} {'time [s]':>8} {'path [m]':>9} {'clearance [m]':>13} {'tilt [deg]':>10}  final (x, y) [m]"
+    head = (
+        f"{'planner':<9} {'outcome':<14} {'time [s]':>8} {'path [m]':>9} {'clearance [m]':>13} {'tilt [deg]':>10}"
+        "  final (x, y) [m]"
+    )
     print(head)
     print("-" * len(head))
     for r in results:

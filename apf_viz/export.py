@@ -153,9 +153,17 @@ def figure(results: Sequence[RunResult], path: str | Path | None = None, *, dpi:
             continue
         drawn.add(spec.name)
         discs = spec.virtual(obstacles, r.vehicle.params)
-        for c, rad in zip(discs.centres, discs.radii):
-            ax.add_patch(Circle(c, rad, facecolor=(*_rgb(spec.color), 0.12), edgecolor=_rgb(spec.color),
-                                linestyle="--", linewidth=0.8))
+        for c, rad in zip(discs.centres, discs.radii, strict=True):
+            ax.add_patch(
+                Circle(
+                    c,
+                    rad,
+                    facecolor=(*_rgb(spec.color), 0.12),
+                    edgecolor=_rgb(spec.color),
+                    linestyle="--",
+                    linewidth=0.8,
+                )
+            )
     for x, y, rad in obstacles:
         ax.add_patch(Circle((x, y), max(rad, 0.3), color="0.2", zorder=3))
     for r in results:
@@ -166,8 +174,7 @@ def figure(results: Sequence[RunResult], path: str | Path | None = None, *, dpi:
         if r.outcome.value != "goal":
             ax.plot(*r.final_position[:2], marker="x", markersize=9, mew=2, color=_rgb(spec.color), zorder=5)
     ax.plot(*scene.start, marker="o", markersize=8, color="black", zorder=6, linestyle="none", label="start")
-    ax.plot(*scene.goal, marker="*", markersize=14, color="gold", mec="black", zorder=6, linestyle="none",
-            label="goal")
+    ax.plot(*scene.goal, marker="*", markersize=14, color="gold", mec="black", zorder=6, linestyle="none", label="goal")
     ax.set_xlim(xmin, xmax)
     ax.set_ylim(ymin, ymax)
     ax.set_aspect("equal")

@@ -278,9 +278,7 @@ class FieldModel:
         return self.virtual_valid & a & b
 
 
-def build_model(
-    planner: Planner, params: PlannerParams, obstacles: np.ndarray, goal: Sequence[float]
-) -> FieldModel:
+def build_model(planner: Planner, params: PlannerParams, obstacles: np.ndarray, goal: Sequence[float]) -> FieldModel:
     """The field model (N = 1) of ``planner`` with ``params`` for ``obstacles``
     ``(M, 3)`` (x, y, radius in m) and ``goal`` (x, y in m)."""
     obstacles = np.asarray(obstacles, dtype=float).reshape(-1, 3)

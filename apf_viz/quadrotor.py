@@ -65,8 +65,17 @@ class QuadrotorParams:
         for name, value in vars(self).items():
             if not math.isfinite(value):
                 raise ValueError(f"{name} must be finite, got {value!r}")
-        for name in ("mass", "jx", "jy", "jz", "arm_length", "rotor_radius", "air_density",
-                     "thrust_coefficient", "gravity"):
+        for name in (
+            "mass",
+            "jx",
+            "jy",
+            "jz",
+            "arm_length",
+            "rotor_radius",
+            "air_density",
+            "thrust_coefficient",
+            "gravity",
+        ):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
         if not 0 <= self.rotor_speed_min < self.hover_speed < self.rotor_speed_max:

@@ -192,7 +192,8 @@ def parse(data: dict, source: str = "<scene>") -> Scene:
         if table == "planner" and "name" in values:
             planner = values.pop("name")
             if planner not in PLANNERS:
-                raise SceneError(source, "planner.name", f"unknown planner {planner!r} (choose from {', '.join(PLANNERS)})")
+                choices = ", ".join(PLANNERS)
+                raise SceneError(source, "planner.name", f"unknown planner {planner!r} (choose from {choices})")
         if values:
             overrides[table] = _overrides(source, table, values)
 

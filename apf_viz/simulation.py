@@ -258,8 +258,7 @@ class Simulation:
         self.params = params
         n = len(self.vehicles)
         models = [
-            build_model(get_planner(v.planner), v.params, v.scene.obstacle_array(), v.scene.goal)
-            for v in self.vehicles
+            build_model(get_planner(v.planner), v.params, v.scene.obstacle_array(), v.scene.goal) for v in self.vehicles
         ]
         model = stack_models(models)
         fleet = Fleet.of([v.quadrotor for v in self.vehicles])
@@ -499,7 +498,7 @@ class Simulation:
         state = self.snapshot_state()
         per_vehicle: list[list[np.ndarray]] = [[] for _ in self.vehicles]
         for ids, rows in self._records:
-            for i, row in zip(ids, rows):
+            for i, row in zip(ids, rows, strict=True):
                 per_vehicle[i].append(row)
         out = []
         for i, v in enumerate(self.vehicles):
