@@ -1,7 +1,7 @@
 """Benchmarks of the headless core; ``apf-viz bench`` prints them.
 
 Each figure is printed with its unit and its conditions. Timings are the best of
-``repeat`` runs, in one process, after one untimed warm-up run.
+``repeat`` runs in one process, after an untimed run that gives the outcome.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ SCENES = Path(__file__).resolve().parent.parent / "scenes"
 
 
 def _best(fn: Any, repeat: int) -> float:
-    fn()
+    """Best wall time of ``repeat`` calls, s (callers make one untimed call first)."""
     best = float("inf")
     for _ in range(repeat):
         t0 = time.perf_counter()

@@ -156,13 +156,19 @@ def _describe(r: RunResult) -> str:
     }[r.outcome.value]
 
 
+def _clearance(r: RunResult, unit: bool = True) -> str:
+    if not math.isfinite(r.min_clearance_m):
+        return "none (no obstacles)" if unit else "none"
+    return f"{r.min_clearance_m:.2f}" + (" m" if unit else "")
+
+
 def print_summary(r: RunResult) -> None:
     x, y, z = r.final_position
     lines = [
         f"{r.vehicle.scene.name}: {r.vehicle.planner}",
         f"  outcome         {_describe(r)}",
         f"  path length     {r.path_length_m:.2f} m",
-        f"  min clearance   {r.min_clearance_m:.2f} m",
+        f"  min clearance   {_clearance(r)}",
         f"  max tilt        {r.max_tilt_deg:.2f} deg",
         f"  final position  ({x:.2f}, {y:.2f}, {z:.2f}) m",
         f"  physics steps   {r.steps}",
@@ -184,7 +190,7 @@ def print_table(results: list[RunResult]) -> None:
         x, y, _ = r.final_position
         print(
             f"{r.vehicle.planner:<9} {r.outcome.value:<14} {r.time_s:>8.2f} {r.path_length_m:>9.2f}"
-            f" {r.min_clearance_m:>13.2f} {r.max_tilt_deg:>10.2f}  ({x:.2f}, {y:.2f})"
+            f" {_clearance(r, unit=False):>13} {r.max_tilt_deg:>10.2f}  ({x:.2f}, {y:.2f})"
         )
 
 

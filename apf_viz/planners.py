@@ -128,8 +128,10 @@ def zhu_agents(obstacles: np.ndarray, params: PlannerParams) -> VirtualDiscs:
     remains. The agents' span is fixed where the paper's disc grows with the gap,
     which is the difference the paper's Figs. 7 and 8 show. The defaults (2 agents of
     up to 3.4 m) span 13.6 m: the gap of Fig. 7 (13 m between surfaces) but not that of
-    Fig. 8 (15 m). Spread evenly with holes instead, agents leave gaps too small to
-    trap the vehicle, and the baseline would pass Fig. 8, contrary to the paper.
+    Fig. 8 (15 m). Spread evenly with holes instead (tried: 3 agents of 3 m), agents
+    leave holes too small to trap the vehicle: it stops at Fig. 8 only in a limit cycle
+    at the jump of the repulsion at ``d_o``, and from a start 2 m off the axis it
+    reaches the goal, so the published outcome would not survive an off-axis start.
     """
     n, r = params.zhu_agents, params.zhu_agent_radius
     if n == 0 or len(obstacles) < 2:

@@ -262,7 +262,7 @@ def _toml_value(value: Any) -> str:
         if plain and "\n" in value.strip("\n"):  # a multi-line basic string, readable
             body = value.replace("\\", "\\\\").replace('"""', '""\\"')
             return '"""\n' + body + ("" if body.endswith("\n") else "\\\n") + '"""'
-        return json.dumps(value, ensure_ascii=False)
+        return json.dumps(value, ensure_ascii=False).replace("\x7f", "\\u007f")  # TOML bans a raw DEL
     if isinstance(value, (list, tuple)):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
     raise TypeError(f"cannot write {type(value).__name__} to a scene file")

@@ -1,0 +1,141 @@
+"""The command line as a user runs it: a subprocess, its stdout, its files, its exit status."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from apf_viz import export
+from apf_viz import scene as sc
+from apf_viz.simulation import COLUMNS, SimParams, make_vehicle, simulate
+
+ROOT = Path(__file__).resolve().parent.parent
+FIG = {i: str(ROOT / "scenes" / f"paper_fig{i}.toml") for i in (7, 8, 9)}
+SUMMARY_KEYS = {"scene", "planner", "outcome", "time_s", "path_length_m", "min_clearance_m", "max_tilt_deg",
+                "final_position", "steps"}
+
+
+def apf(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "apf_viz", *args], capture_output=True, text=True, cwd=cwd)
+
+
+def test_compare_reproduces_the_papers_table():
+    table = {
+        7: ["local_minimum", "local_minimum", "goal", "goal"],
+        8: ["local_minimum", "local_minimum", "local_minimum", "goal"],
+        9: ["goal", "goal", "goal", "goal"],
+    }
+    for i, outcomes in table.items():
+        proc = apf("compare", FIG[i], "--json")
+        assert proc.returncode == 0, proc.stderr
+        runs = json.loads(proc.stdout)
+        assert [r["planner"] for r in runs] == ["khatib", "modified", "zhu", "virtual"]
+        assert [r["outcome"] for r in runs] == outcomes, f"fig {i}"
+        for r in runs:
+            assert SUMMARY_KEYS <= r.keys()
+
+
+def test_run_json_and_csv_export(tmp_path):
+    out = tmp_path / "t.csv"
+    proc = apf("run", FIG[7], "--planner", "virtual", "--json", "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout)
+    assert SUMMARY_KEYS <= summary.keys()
+    assert summary["planner"] == "virtual" and summary["outcome"] == "goal"
+    assert summary["steps"] == round(summary["time_s"] / 0.001)
+    header = out.read_text().splitlines()[0].split(",")
+    assert header == ["planner"] + [f"{n} [{u}]" for n, u in COLUMNS]
+    assert header[:4] == ["planner", "t [s]", "x [m]", "y [m]"]
+    data = export.read_csv(out.read_text())["virtual"]
+    assert data[-1, 1:3] == pytest.approx(summary["final_position"][:2], abs=1e-3)
+    assert np.hypot(*(data[-1, 1:3] - (50.0, 95.0))) <= 0.5
+
+
+def test_run_text_summary_and_json_trajectory(tmp_path):
+    out = tmp_path / "t.json"
+    proc = apf("run", FIG[8], "--planner", "modified", "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert "local_minimum: stuck at (50.00," in proc.stdout and "min clearance" in proc.stdout
+    scene, trajectories, runs = export.read_json(out.read_text())
+    assert scene == sc.load(FIG[8])
+    assert runs[0]["params"]["planner"]["k_r"] == 900.0 and runs[0]["sim"]["dt"] == 0.001
+    assert trajectories["modified"].shape[1] == len(COLUMNS)
+
+
+def test_compare_figure_and_table(tmp_path):
+    fig = tmp_path / "fig.png"
+    proc = apf("compare", FIG[9], "--figure", str(fig))
+    assert proc.returncode == 0, proc.stderr
+    assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and fig.stat().st_size > 20_000
+    lines = proc.stdout.splitlines()
+    assert lines[0] == "Paper Fig. 9: two obstacles 18 m apart"
+    assert sum(line.split()[1] == "goal" for line in lines[3:]) == 4
+
+
+def test_set_overrides_change_the_run():
+    proc = apf("run", FIG[9], "--planner", "modified", "--set", "k_r=1400", "sim.t_max=80", "--json")
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["outcome"] == "local_minimum"
+    proc = apf("run", FIG[9], "--planner", "modified", "--set", "controller.max_tilt_deg=10", "--json")
+    assert json.loads(proc.stdout)["max_tilt_deg"] < 11
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["run", FIG[7], "--planner", "astar"], ["--planner", "unknown planner 'astar'"]),
+        (["run", FIG[7], "--set", "k_q=3"], ["k_q", "unknown planner parameter"]),
+        (["run", FIG[7], "--set", "k_r=big"], ["k_r", "must be a number"]),
+        (["run", FIG[7], "--set", "k_r=-5"], ["k_r", ">= 0"]),
+        (["run", FIG[7], "--set", "k_r"], ["k_r", "KEY=VALUE"]),
+        (["run", FIG[7], "--set", "wing.span=3"], ["wing", "unknown table"]),
+        (["run", FIG[7], "--set", "sim.dt=0"], ["dt", "> 0"]),
+        (["run", FIG[7], "--planner", "khatib", "--set", "d_l=5"], ["d_l", "does not use"]),
+        (["run", FIG[7], "--out", "x.txt"], ["x.txt", "unknown format"]),
+        (["compare", FIG[7], "--figure", "x.jpg"], ["x.jpg", "unknown format"]),
+    ],
+)
+def test_bad_command_line_exits_2_with_one_line(args, words, tmp_path):
+    proc = apf(*args, cwd=tmp_path)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
+    for w in words:
+        assert w in lines[0]
+    assert proc.stdout == ""
+
+
+def test_clutter_writes_a_reproducible_scene(tmp_path):
+    a, b = tmp_path / "a.toml", tmp_path / "b.toml"
+    assert apf("clutter", "--seed", "5", "--count", "12", "--out", str(a)).returncode == 0
+    assert apf("clutter", "--seed", "5", "--count", "12", "--out", str(b)).returncode == 0
+    assert a.read_text() == b.read_text()
+    assert len(sc.load(a).obstacles) == 12
+
+
+def test_bench_prints_its_figures():
+    proc = apf("bench", "--json", "--repeat", "1")
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(proc.stdout)
+    assert doc["single_rtf"] > 0 and doc["compare_rtf"] > 0
+    assert doc["details"]["single_rtf"]["conditions"]["physics_dt_s"] == 0.001
+    assert doc["machine"]["cores"] >= 1
+
+
+def test_exports_round_trip():
+    scene = sc.load(FIG[7])
+    results = simulate([make_vehicle(scene, p) for p in ("khatib", "virtual")], SimParams(t_max=10.0))
+    by_planner = export.read_csv(export.trajectory_csv(results))
+    for r in results:
+        np.testing.assert_array_equal(by_planner[r.vehicle.planner], r.trajectory)
+    back_scene, trajectories, runs = export.read_json(export.trajectory_json(results, SimParams(t_max=10.0)))
+    assert back_scene == scene
+    for r, run in zip(results, runs, strict=True):
+        np.testing.assert_array_equal(trajectories[r.vehicle.planner], r.trajectory)
+        assert run["summary"]["outcome"] == r.outcome.value
+    assert runs[0]["params"]["planner"]["d_l"] == "inf"  # JSON has no infinity

@@ -1,0 +1,172 @@
+"""Scene files: the schema, its errors, round trips."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from apf_viz import scene as sc
+
+SCENES = sorted((Path(__file__).resolve().parent.parent / "scenes").glob("*.toml"))
+
+GOOD = """
+name = "t"
+[world]
+bounds = [0.0, 100.0, 0.0, 100.0]
+[start]
+position = [50.0, 10.0]
+[goal]
+position = [50.0, 95.0]
+[[obstacles]]
+position = [43.0, 50.0]
+radius = 0.5
+"""
+
+
+def test_the_shipped_scenes_are_all_there():
+    names = {p.stem for p in SCENES}
+    for required in ("paper_fig7", "paper_fig8", "paper_fig9", "open_field", "corridor", "u_trap", "random_clutter"):
+        assert required in names
+
+
+@pytest.mark.parametrize("path", SCENES, ids=lambda p: p.stem)
+def test_shipped_scenes_load_and_round_trip(path):
+    scene = sc.load(path)
+    assert sc.loads(sc.dumps(scene)) == scene
+    assert "Expected outcomes:" in scene.description
+
+
+def test_defaults_and_paper_start():
+    s = sc.loads(GOOD)
+    assert s.altitude == 5.0 and s.goal_tolerance == 0.5 and s.obstacles[0].radius == 0.5
+    fig7 = sc.load(next(p for p in SCENES if p.stem == "paper_fig7"))
+    assert fig7.start == (50.0, 10.0) and fig7.goal == (50.0, 95.0)
+    assert [(o.x, o.y) for o in fig7.obstacles] == [(43.0, 50.0), (57.0, 50.0)]
+
+
+finite = st.floats(-1e4, 1e4, allow_nan=False, allow_infinity=False)
+
+
+@st.composite
+def scenes(draw):
+    xmin, ymin = draw(finite), draw(finite)
+    w, h = draw(st.floats(1, 500)), draw(st.floats(1, 500))
+    bounds = (xmin, xmin + w, ymin, ymin + h)
+    inside = st.tuples(st.floats(bounds[0], bounds[1]), st.floats(bounds[2], bounds[3]))
+    obstacles = draw(st.lists(st.builds(sc.Obstacle, finite, finite, st.floats(0, 0.01)), max_size=5))
+    return sc.Scene(
+        name=draw(st.text(min_size=1).filter(str.strip)),
+        description=draw(st.text()),
+        bounds=bounds,
+        start=draw(inside),
+        goal=draw(inside),
+        altitude=draw(st.floats(0.1, 100)),
+        goal_tolerance=draw(st.floats(0.01, 5)),
+        obstacles=tuple(o for o in obstacles),
+        planner=draw(st.sampled_from([None, "khatib", "modified", "zhu", "virtual"])),
+        overrides=draw(
+            st.fixed_dictionaries(
+                {},
+                optional={
+                    "planner": st.fixed_dictionaries({}, optional={"k_r": st.floats(0, 1e4), "d_l": st.just(math.inf)}),
+                    "sim": st.fixed_dictionaries({}, optional={"t_max": st.floats(1, 1000)}),
+                    "quadrotor": st.fixed_dictionaries({}, optional={"mass": st.floats(1, 6)}),
+                },
+            ).map(lambda d: {k: v for k, v in d.items() if v})
+        ),
+    )
+
+
+@given(scenes())
+@settings(max_examples=150, deadline=None)
+def test_any_valid_scene_round_trips(scene):
+    obstacles = tuple(
+        o for o in scene.obstacles
+        if all(math.hypot(p[0] - o.x, p[1] - o.y) >= o.radius for p in (scene.start, scene.goal))
+    )
+    scene = dataclasses.replace(scene, obstacles=obstacles)
+    assert sc.loads(sc.dumps(scene)) == scene
+
+
+def test_transform_moves_everything_rigidly():
+    fig7 = sc.load(next(p for p in SCENES if p.stem == "paper_fig7"))
+    moved = sc.transformed(fig7, 90.0, (5.0, -2.0))
+    assert moved.start == pytest.approx((95.0, 48.0))
+    assert moved.goal == pytest.approx((10.0, 48.0))
+    assert [c for o in moved.obstacles for c in (o.x, o.y)] == pytest.approx([55.0, 41.0, 55.0, 55.0])
+
+
+def test_random_clutter_is_reproducible_and_valid():
+    a, b = sc.random_clutter(3, 25), sc.random_clutter(3, 25)
+    assert a == b and len(a.obstacles) == 25
+    assert sc.random_clutter(4, 25) != a
+    assert sc.loads(sc.dumps(a)) == a
+
+
+# Each bad file: (a change to GOOD, the key the message must name, a word of the problem).
+BAD = {
+    "unknown top-level key": ("colour = 3\n" + GOOD, "colour", "unknown key"),
+    "unknown key in world": (GOOD.replace("[world]", "[world]\ngravity = 1.0"), "world.gravity", "unknown key"),
+    "unknown key in an obstacle": (GOOD + "height = 3.0\n", "obstacles[0].height", "unknown key"),
+    "missing name": (GOOD.replace('name = "t"', ""), "name", "missing"),
+    "missing bounds": (GOOD.replace("bounds = [0.0, 100.0, 0.0, 100.0]", "altitude = 3.0"), "world.bounds", "missing"),
+    "wrong type": (GOOD.replace("radius = 0.5", 'radius = "big"'), "obstacles[0].radius", "number"),
+    "bool for a number": (GOOD.replace("radius = 0.5", "radius = true"), "obstacles[0].radius", "number"),
+    "short vector": (GOOD.replace("[50.0, 10.0]", "[50.0]"), "start.position", "2 numbers"),
+    "not finite": (GOOD.replace("[43.0, 50.0]", "[nan, 50.0]"), "obstacles[0].position[0]", "finite"),
+    "infinite": (GOOD.replace("[50.0, 95.0]", "[inf, 95.0]"), "goal.position[0]", "finite"),
+    "negative radius": (GOOD.replace("radius = 0.5", "radius = -1.0"), "obstacles[0].radius", ">= 0"),
+    "inverted bounds": (GOOD.replace("[0.0, 100.0, 0.0, 100.0]", "[100.0, 0.0, 0.0, 100.0]"), "world.bounds", "xmin"),
+    "start outside": (GOOD.replace("[50.0, 10.0]", "[150.0, 10.0]"), "start.position", "outside"),
+    "goal inside an obstacle": (GOOD.replace("[50.0, 95.0]", "[43.2, 50.1]"), "goal.position", "inside obstacles[0]"),
+    "bad altitude": (GOOD.replace("[world]", "[world]\naltitude = -5.0"), "world.altitude", "> 0"),
+    "unknown planner": (GOOD + '[planner]\nname = "astar"\n', "planner.name", "unknown planner"),
+    "unknown planner parameter": (GOOD + "[planner]\nk_q = 3.0\n", "planner.k_q", "unknown parameter"),
+    "bad planner value": (GOOD + "[planner]\nk_r = -3.0\n", "planner.k_r", ">= 0"),
+    "non-integer count": (GOOD + "[planner]\nzhu_agents = 2.5\n", "planner.zhu_agents", "integer"),
+    "bad sim value": (GOOD + "[sim]\ncontrol_dt = 0.0015\n", "sim.control_dt", "multiple"),
+    "unknown table key": (GOOD + "[quadrotor]\nwings = 2\n", "quadrotor.wings", "unknown parameter"),
+    "invalid TOML": (GOOD + "[[obstacles\n", "", "not valid TOML"),
+}
+
+
+@pytest.mark.parametrize("kind", list(BAD))
+def test_bad_scene_raises_an_error_naming_file_and_key(kind, tmp_path):
+    text, key, problem = BAD[kind]
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(sc.SceneError) as info:
+        sc.load(path)
+    assert info.value.key == key
+    assert problem in info.value.problem
+    assert str(path) in str(info.value)
+
+
+@pytest.mark.parametrize("kind", ["negative radius", "unknown planner parameter", "invalid TOML", "start outside"])
+@pytest.mark.parametrize("command", ["run", "compare"])
+def test_bad_scene_file_exits_2_with_one_line(kind, command, tmp_path):
+    text, key, problem = BAD[kind]
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    proc = subprocess.run([sys.executable, "-m", "apf_viz", command, str(path)], capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert proc.stdout == ""
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert str(path) in lines[0] and key in lines[0] and problem in lines[0]
+    assert "Traceback" not in proc.stderr
+
+
+def test_missing_file_exits_2(tmp_path):
+    proc = subprocess.run(
+        [sys.executable, "-m", "apf_viz", "run", str(tmp_path / "nope.toml")], capture_output=True, text=True
+    )
+    assert proc.returncode == 2
+    assert proc.stderr.count("\n") == 1 and "nope.toml" in proc.stderr and "cannot read" in proc.stderr

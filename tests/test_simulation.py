@@ -1,0 +1,172 @@
+"""Planner -> controller -> dynamics: outcomes, invariance, determinism, batching."""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from apf_viz import scene as sc
+from apf_viz.planners import PLANNERS
+from apf_viz.simulation import COLUMNS, Outcome, SimParams, Simulation, make_vehicle, simulate
+
+ROOT = Path(__file__).resolve().parent.parent
+SCENES = sorted((ROOT / "scenes").glob("*.toml"))
+PAPER = {
+    "paper_fig7": {"khatib": "local_minimum", "modified": "local_minimum", "zhu": "goal", "virtual": "goal"},
+    "paper_fig8": {"khatib": "local_minimum", "modified": "local_minimum", "zhu": "local_minimum", "virtual": "goal"},
+    "paper_fig9": {"khatib": "goal", "modified": "goal", "zhu": "goal", "virtual": "goal"},
+}
+
+
+def expected_outcomes(scene: sc.Scene) -> dict[str, str]:
+    """The outcomes a scene's description states: 'Expected outcomes: khatib=goal, ...'."""
+    match = re.search(r"Expected outcomes:(.*)", scene.description)
+    assert match, f"{scene.name}: the description states no outcomes"
+    return dict(pair.strip().split("=") for pair in match.group(1).strip().rstrip(".").split(","))
+
+
+def fly_all(scenes_: list[sc.Scene], **sim) -> list[dict[str, object]]:
+    """Every planner on every scene, in one batch; results by scene."""
+    vehicles = [make_vehicle(s, p) for s in scenes_ for p in PLANNERS]
+    results = simulate(vehicles, SimParams(**sim))
+    n = len(PLANNERS)
+    return [{r.vehicle.planner: r for r in results[i * n : (i + 1) * n]} for i in range(len(scenes_))]
+
+
+@pytest.fixture(scope="module")
+def shipped():
+    scenes_ = [sc.load(p) for p in SCENES]
+    return dict(zip([p.stem for p in SCENES], zip(scenes_, fly_all(scenes_), strict=True), strict=True))
+
+
+def test_each_scene_ends_as_its_description_states(shipped):
+    for name, (scene, results) in shipped.items():
+        got = {p: r.outcome.value for p, r in results.items()}
+        assert got == expected_outcomes(scene), name
+
+
+def test_the_paper_experiments_come_out_as_published(shipped):
+    for name, table in PAPER.items():
+        scene, results = shipped[name]
+        assert {p: r.outcome.value for p, r in results.items()} == table, name
+        for r in results.values():
+            assert r.outcome not in (Outcome.COLLISION, Outcome.DIVERGED)
+            assert r.min_clearance_m > 0 and r.max_tilt_deg < 45
+            assert r.trajectory.shape[1] == len(COLUMNS)
+
+
+def test_a_true_minimum_ends_the_run_and_a_saddle_does_not(shipped):
+    _, fig7 = shipped["paper_fig7"]
+    modified, virtual = fig7["modified"], fig7["virtual"]
+    assert [e.kind for e in modified.events] == ["local_minimum"]
+    # The symmetric start puts the virtual planner on the saddle: one push, then the goal.
+    assert [e.kind for e in virtual.events] == ["saddle_escape"]
+    escape = virtual.events[0]
+    assert escape.position[0] == pytest.approx(50.0, abs=1e-6) and 30 < escape.position[1] < 40
+    # The push turns left of the goal direction (+y): towards -x.
+    assert escape.direction[0] < -0.9
+    assert min(virtual.trajectory[:, 1]) < 43.0 - 3.0  # went round the left obstacle
+
+
+def test_outcomes_hold_when_the_scene_is_moved_or_the_start_is_off_axis():
+    variants, names = [], []
+    for name in PAPER:
+        base = sc.load(ROOT / "scenes" / f"{name}.toml")
+        for label, s in {
+            "rotated 30": sc.transformed(base, 30.0),
+            "rotated 137": sc.transformed(base, 137.0),
+            "translated": sc.transformed(base, 0.0, (13.7, -4.2)),
+            "rotated and translated": sc.transformed(base, 250.0, (-7.3, 11.1)),
+            "start 0.3 m off axis": dataclasses.replace(base, start=(50.3, 10.0)),
+            "start 2 m off axis": dataclasses.replace(base, start=(48.0, 10.0)),
+        }.items():
+            variants.append(s)
+            names.append((name, label))
+    for (name, label), results in zip(names, fly_all(variants), strict=True):
+        assert {p: r.outcome.value for p, r in results.items()} == PAPER[name], f"{name}, {label}"
+
+
+def test_rotating_the_scene_rotates_the_escape():
+    base = sc.load(ROOT / "scenes" / "paper_fig7.toml")
+    turned = sc.transformed(base, 90.0)  # the goal direction becomes -x; left of it is -y
+    (r,) = simulate([make_vehicle(turned, "virtual")])
+    escape = next(e for e in r.events if e.kind == "saddle_escape")
+    assert escape.direction[1] < -0.9
+
+
+def test_runs_are_deterministic():
+    scene = sc.load(ROOT / "scenes" / "paper_fig7.toml")
+    a = simulate([make_vehicle(scene, "virtual")])[0]
+    b = simulate([make_vehicle(scene, "virtual")])[0]
+    np.testing.assert_array_equal(a.trajectory, b.trajectory)
+    assert a.summary() == b.summary()
+
+
+def test_vehicles_flown_together_fly_as_if_alone():
+    scenes_ = [sc.load(ROOT / "scenes" / f) for f in ("paper_fig7.toml", "random_clutter.toml", "open_field.toml")]
+    vehicles = [make_vehicle(s, p) for s in scenes_ for p in PLANNERS]  # different obstacle counts, padded
+    together = simulate(vehicles, SimParams(t_max=12.0))
+    for v, r in zip(vehicles, together, strict=True):
+        (alone,) = simulate([v], SimParams(t_max=12.0))
+        assert alone.outcome == r.outcome and alone.steps == r.steps
+        np.testing.assert_allclose(alone.trajectory, r.trajectory, rtol=1e-9, atol=1e-9)
+
+
+def _straight_at(obstacle_radius=1.0, **planner):
+    scene = sc.Scene(
+        name="wall", bounds=(0, 100, 0, 100), start=(50, 10), goal=(50, 90),
+        obstacles=(sc.Obstacle(50, 40, obstacle_radius),),
+    )
+    return make_vehicle(scene, "modified", {"planner": planner})
+
+
+def test_collision_is_detected():
+    (r,) = simulate([_straight_at(k_r=0.0)])
+    assert r.outcome is Outcome.COLLISION
+    assert r.min_clearance_m < 0
+    assert r.final_position[1] == pytest.approx(40 - 1.0 - 0.48, abs=0.2)
+
+
+def test_divergence_is_detected():
+    (r,) = simulate([_straight_at()], SimParams(flip_tilt_deg=5.0))
+    assert r.outcome is Outcome.DIVERGED
+
+
+def test_timeout():
+    (r,) = simulate([_straight_at()], SimParams(t_max=2.0))
+    assert r.outcome is Outcome.TIMEOUT and r.time_s == pytest.approx(2.0)
+
+
+def test_a_single_obstacle_is_passed_round():
+    (r,) = simulate([_straight_at()])  # straight at it: a saddle, pushed off, then round
+    assert r.outcome is Outcome.GOAL
+    assert any(e.kind == "saddle_escape" for e in r.events)
+
+
+def test_scene_overrides_reach_the_vehicle():
+    scene = dataclasses.replace(
+        sc.load(ROOT / "scenes" / "paper_fig9.toml"),
+        overrides={"planner": {"k_r": 1400.0}, "controller": {"max_tilt_deg": 20.0}, "sim": {"t_max": 100.0}},
+    )
+    v = make_vehicle(scene, "modified")
+    assert v.params.k_r == 1400.0 and v.controller.max_tilt_deg == 20.0
+    (r,) = simulate([v], SimParams(t_max=100.0))
+    assert r.outcome is Outcome.LOCAL_MINIMUM  # a repulsion this strong closes the 18 m gap
+    khatib = make_vehicle(scene, "khatib")
+    assert khatib.params.k_r == 1400.0  # overrides apply to whichever planner flies
+
+
+def test_simulation_steps_and_snapshots():
+    scene = sc.load(ROOT / "scenes" / "paper_fig9.toml")
+    sim = Simulation([make_vehicle(scene, p) for p in PLANNERS])
+    for _ in range(200):
+        sim.step()
+    assert sim.t == pytest.approx(1.0)
+    state = sim.snapshot_state()
+    assert state.shape == (4, 12) and np.all(state[:, 1] > 10.0)
+    results = sim.run()
+    assert all(r.outcome is Outcome.GOAL for r in results)
