@@ -27,7 +27,7 @@ import numpy as np
 
 from apf_viz import quadrotor
 from apf_viz.controller import ControllerParams, Gains, control
-from apf_viz.planners import FieldModel, PlannerParams, build_model, evaluate, get_planner, stack_models
+from apf_viz.planners import FieldEval, FieldModel, PlannerParams, build_model, evaluate, get_planner, stack_models
 from apf_viz.quadrotor import Fleet, QuadrotorParams
 
 if TYPE_CHECKING:
@@ -295,7 +295,6 @@ class Simulation:
         self.final_state = state.copy()
         self.events: list[list[Event]] = [[] for _ in range(n)]
         self._records: list[tuple[np.ndarray, np.ndarray]] = []
-        self._finals: dict[int, np.ndarray] = {}
 
     @property
     def running(self) -> bool:
@@ -331,8 +330,7 @@ class Simulation:
         # Sense, plan, control.
         w.known |= surface <= w.model.sensing_range[:, None]
         ev = evaluate(w.model, xy, w.known, vel_xy)
-        field = ev.field
-        force = field + ev.damping
+        force = ev.total
         pushing = self.t - w.escape_start < p.escape_timeout
         if pushing.any():
             away = np.hypot(*(xy - w.escape_from).T)
@@ -340,7 +338,7 @@ class Simulation:
             force = force + (p.escape_force * pushing)[:, None] * w.escape_dir
         rotors = control(state, force, w.altitude, w.fleet, w.gains)
 
-        ended = self._check(w, xy, field, clearance, tilt_cos, pushing)
+        ended = self._check(w, xy, clearance, tilt_cos, pushing)
         if self._tick % p.record_every == 0 or ended.any():
             self._record(w, ev, force, rotors, clearance, ended)
         if ended.any():
@@ -360,7 +358,6 @@ class Simulation:
         self,
         w: _Working,
         xy: np.ndarray,
-        field: np.ndarray,
         clearance: np.ndarray,
         tilt_cos: np.ndarray,
         pushing: np.ndarray,
@@ -380,7 +377,7 @@ class Simulation:
         )
         code[bad] = _CODES.index(Outcome.DIVERGED)
 
-        # Stall: stayed near one point for stall_time with a small mean field force.
+        # Stall: stayed within stall_radius of one point for stall_time.
         moved = np.hypot(*(xy - w.anchor).T) > p.stall_radius
         w.anchor[moved] = xy[moved]
         w.stall_timer = np.where(moved, 0.0, w.stall_timer + p.control_dt)
@@ -454,7 +451,7 @@ class Simulation:
     def _record(
         self,
         w: _Working,
-        ev: Any,
+        ev: FieldEval,
         force: np.ndarray,
         rotors: np.ndarray,
         clearance: np.ndarray,
@@ -500,9 +497,10 @@ class Simulation:
         for ids, rows in self._records:
             for i, row in zip(ids, rows, strict=True):
                 per_vehicle[i].append(row)
+        still_running = set(self._w.ids.tolist())
         out = []
         for i, v in enumerate(self.vehicles):
-            running = i in set(self._w.ids.tolist())
+            running = i in still_running
             out.append(
                 RunResult(
                     vehicle=v,

@@ -16,8 +16,17 @@ from apf_viz.simulation import COLUMNS, SimParams, make_vehicle, simulate
 
 ROOT = Path(__file__).resolve().parent.parent
 FIG = {i: str(ROOT / "scenes" / f"paper_fig{i}.toml") for i in (7, 8, 9)}
-SUMMARY_KEYS = {"scene", "planner", "outcome", "time_s", "path_length_m", "min_clearance_m", "max_tilt_deg",
-                "final_position", "steps"}
+SUMMARY_KEYS = {
+    "scene",
+    "planner",
+    "outcome",
+    "time_s",
+    "path_length_m",
+    "min_clearance_m",
+    "max_tilt_deg",
+    "final_position",
+    "steps",
+}
 
 
 def apf(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:

@@ -20,8 +20,10 @@ def _away_from_kinks(model, points, margin=1e-3):
     """Points not within ``margin`` of a place where the force jumps (the repulsion's
     range ``d_o`` and its flat core ``RHO_MIN``)."""
     keep = np.ones(len(points), dtype=bool)
-    for centres, radii in ((model.obstacle_centres[0], model.obstacle_radii[0]),
-                           (model.virtual_centres[0], model.virtual_radii[0])):
+    for centres, radii in (
+        (model.obstacle_centres[0], model.obstacle_radii[0]),
+        (model.virtual_centres[0], model.virtual_radii[0]),
+    ):
         if len(radii) == 0:
             continue
         rho = np.hypot(*(points[:, None, :] - centres).transpose(2, 0, 1)) - radii
@@ -49,9 +51,7 @@ def test_force_is_minus_gradient_of_potential(name):
     assert 0.1 < in_range < 0.9
 
 
-@given(
-    x=st.floats(-200, 200), y=st.floats(-200, 200), k_a=st.floats(0.01, 10), d_l=st.floats(0.1, 50)
-)
+@given(x=st.floats(-200, 200), y=st.floats(-200, 200), k_a=st.floats(0.01, 10), d_l=st.floats(0.1, 50))
 @settings(max_examples=200, deadline=None)
 def test_attraction_is_quadratic_then_conic(x, y, k_a, d_l):
     p = np.array([[x, y]])
@@ -78,7 +78,7 @@ def test_repulsion_vanishes_beyond_its_range(name):
     model = build_model(planner, planner.defaults, OBSTACLES, GOAL)
     d_o = planner.defaults.d_o
     angles = np.linspace(0, 2 * np.pi, 50, endpoint=False)
-    for (x, y, r) in OBSTACLES:
+    for x, y, r in OBSTACLES:
         for extra in (1e-6, 0.5, 10.0):
             ring = np.stack([x + (r + d_o + extra) * np.cos(angles), y + (r + d_o + extra) * np.sin(angles)], -1)
             ev = evaluate(model.take([0]), ring)

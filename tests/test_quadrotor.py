@@ -65,9 +65,9 @@ def test_thrust_tilts_the_vehicle_into_its_acceleration():
     assert state[0, 3] > 0 and abs(state[0, 4]) < 1e-9 and abs(state[0, 5]) < 1e-6
 
 
-def _fly(force, seconds=6.0, altitude=5.0, start_z=5.0, params=ControllerParams()):
+def _fly(force, seconds=6.0, altitude=5.0, start_z=5.0, params=None):
     f = fleet()
-    gains = Gains.of([params])
+    gains = Gains.of([params or ControllerParams()])
     state = quadrotor.hover_state(np.array([[0.0, 0.0, start_z]]))
     tilts = []
     for _ in range(int(seconds / 0.005)):

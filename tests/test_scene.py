@@ -88,7 +88,8 @@ def scenes(draw):
 @settings(max_examples=150, deadline=None)
 def test_any_valid_scene_round_trips(scene):
     obstacles = tuple(
-        o for o in scene.obstacles
+        o
+        for o in scene.obstacles
         if all(math.hypot(p[0] - o.x, p[1] - o.y) >= o.radius for p in (scene.start, scene.goal))
     )
     scene = dataclasses.replace(scene, obstacles=obstacles)

@@ -118,7 +118,10 @@ def test_vehicles_flown_together_fly_as_if_alone():
 
 def _straight_at(obstacle_radius=1.0, **planner):
     scene = sc.Scene(
-        name="wall", bounds=(0, 100, 0, 100), start=(50, 10), goal=(50, 90),
+        name="wall",
+        bounds=(0, 100, 0, 100),
+        start=(50, 10),
+        goal=(50, 90),
         obstacles=(sc.Obstacle(50, 40, obstacle_radius),),
     )
     return make_vehicle(scene, "modified", {"planner": planner})
