@@ -30,16 +30,15 @@ class UsageError(ValueError):
 class Run:
     """Fly one planner on a scene; print a summary; optionally write the trajectory."""
 
-    scene: tyro.conf.Positional[Path]
+    scene: Annotated[Path, tyro.conf.Positional, tyro.conf.arg(metavar="SCENE")]
     """Scene file (TOML)."""
-    planner: str | None = None
+    planner: Annotated[str | None, tyro.conf.arg(metavar="NAME")] = None
     """khatib, modified, zhu or virtual (default: the scene's [planner] name, else virtual)."""
-    set: tuple[str, ...] = ()
-    """Parameter overrides KEY=VALUE: a planner gain (k_r=900) or TABLE.KEY with TABLE one
-    of planner, quadrotor, controller, sim (sim.dt=0.0005)."""
-    out: Path | None = None
-    """Write the trajectory here: .csv (header row with units) or .json (with scene and
-    parameters)."""
+    set: Annotated[tuple[str, ...], tyro.conf.arg(metavar="KEY=VALUE")] = ()
+    """Parameter overrides, any number: a planner gain (k_r=900) or TABLE.KEY with TABLE one of planner, quadrotor,
+    controller, sim (sim.dt=0.0005)."""
+    out: Annotated[Path | None, tyro.conf.arg(metavar="FILE")] = None
+    """Write the trajectory here: .csv (header row with units) or .json (with scene and parameters)."""
     json: bool = False
     """Print the summary as one JSON object."""
 
@@ -48,13 +47,13 @@ class Run:
 class Compare:
     """Fly every planner on a scene at once; print a table; optionally draw a figure."""
 
-    scene: tyro.conf.Positional[Path]
+    scene: Annotated[Path, tyro.conf.Positional, tyro.conf.arg(metavar="SCENE")]
     """Scene file (TOML)."""
-    set: tuple[str, ...] = ()
-    """Parameter overrides KEY=VALUE, applied to every planner that uses the key."""
-    out: Path | None = None
+    set: Annotated[tuple[str, ...], tyro.conf.arg(metavar="KEY=VALUE")] = ()
+    """Parameter overrides, any number, applied to every planner that uses the key."""
+    out: Annotated[Path | None, tyro.conf.arg(metavar="FILE")] = None
     """Write every planner's trajectory here (.csv or .json)."""
-    figure: Path | None = None
+    figure: Annotated[Path | None, tyro.conf.arg(metavar="FILE.png")] = None
     """Draw a top-down figure of the paths (PNG), as in the paper's Figs. 7-9."""
     json: bool = False
     """Print a JSON list of summaries."""
@@ -74,7 +73,7 @@ class Bench:
 class Clutter:
     """Write a scene of random obstacles, reproducible from its seed."""
 
-    out: Path
+    out: Annotated[Path, tyro.conf.arg(metavar="FILE")]
     """Scene file to write (TOML)."""
     seed: int = 7
     """Seed of the random generator."""
@@ -201,11 +200,19 @@ def _json_summary(r: RunResult) -> dict[str, Any]:
     return s
 
 
+def _check_output(option: str, path: Path | None, suffixes: tuple[str, ...]) -> None:
+    """Refuse an output path before the simulation rather than after it."""
+    if path is None:
+        return
+    if path.suffix.lower() not in suffixes:
+        raise UsageError(f"{option} {path}: unknown format {path.suffix!r} (use {' or '.join(suffixes)})")
+    if not path.parent.is_dir():
+        raise UsageError(f"{option} {path}: no such directory {str(path.parent)!r}")
+
+
 def _write(path: Path, results: list[RunResult], sim: SimParams) -> None:
     from apf_viz import export
 
-    if path.suffix.lower() not in (".csv", ".json"):
-        raise UsageError(f"--out {path}: unknown format {path.suffix!r} (use .csv or .json)")
     try:
         export.write_trajectory(path, results, sim)
     except OSError as e:
@@ -220,8 +227,7 @@ def run(cmd: Run) -> None:
     sets = parse_sets(cmd.set)
     vehicle = _vehicle(scene, planner, sets, strict=True)
     sim = _sim(scene, sets)
-    if cmd.out is not None and cmd.out.suffix.lower() not in (".csv", ".json"):
-        raise UsageError(f"--out {cmd.out}: unknown format {cmd.out.suffix!r} (use .csv or .json)")
+    _check_output("--out", cmd.out, (".csv", ".json"))
     (result,) = simulate([vehicle], sim)
     if cmd.out is not None:
         _write(cmd.out, [result], sim)
@@ -239,9 +245,8 @@ def compare(cmd: Compare) -> None:
             raise UsageError(f"--set {key}: no planner uses {key}")
     vehicles = [_vehicle(scene, name, sets, strict=False) for name in PLANNERS]
     sim = _sim(scene, sets)
-    for path, kinds in ((cmd.out, (".csv", ".json")), (cmd.figure, (".png",))):
-        if path is not None and path.suffix.lower() not in kinds:
-            raise UsageError(f"{path}: unknown format {path.suffix!r} (use {' or '.join(kinds)})")
+    _check_output("--out", cmd.out, (".csv", ".json"))
+    _check_output("--figure", cmd.figure, (".png",))
     results = simulate(vehicles, sim)
     if cmd.out is not None:
         _write(cmd.out, results, sim)
@@ -280,7 +285,7 @@ def main(argv: list[str] | None = None) -> None:
     argv = sys.argv[1:] if argv is None else argv
     if not argv:
         argv = ["--help"]
-    cmd = tyro.cli(Command, args=argv, prog="apf-viz")
+    cmd = tyro.cli(Command, args=argv, prog="apf-viz", config=(tyro.conf.FlagCreatePairsOff,))
     handlers = {Run: run, Compare: compare, Bench: bench, Clutter: clutter}
     try:
         handlers[type(cmd)](cmd)

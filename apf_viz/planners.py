@@ -182,7 +182,7 @@ PLANNERS: dict[str, Planner] = {
             "Khatib's APF, eqs (5)-(9)",
             (214, 39, 40),
             _COMMON,
-            PlannerParams(k_a=0.2, d_l=math.inf, k_r=30000.0, d_o=15.0),
+            PlannerParams(k_a=0.15, d_l=math.inf, k_r=17500.0, d_o=15.0),
             khatib_repulsion=True,
         ),
         Planner(

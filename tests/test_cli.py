@@ -106,7 +106,8 @@ def test_set_overrides_change_the_run():
         (["run", FIG[7], "--set", "sim.dt=0"], ["dt", "> 0"]),
         (["run", FIG[7], "--planner", "khatib", "--set", "d_l=5"], ["d_l", "does not use"]),
         (["run", FIG[7], "--out", "x.txt"], ["x.txt", "unknown format"]),
-        (["compare", FIG[7], "--figure", "x.jpg"], ["x.jpg", "unknown format"]),
+        (["compare", FIG[7], "--figure", "x.jpg"], ["--figure", "x.jpg", "unknown format"]),
+        (["compare", FIG[7], "--out", "no/such/dir/t.csv"], ["--out", "no such directory"]),
     ],
 )
 def test_bad_command_line_exits_2_with_one_line(args, words, tmp_path):

@@ -1,0 +1,101 @@
+"""The planners' virtual obstacles, their fields' shape, and sensing."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from apf_viz import scene as sc
+from apf_viz.planners import PLANNERS, build_model, close_pairs, evaluate, get_planner, virtual_discs, zhu_agents
+from apf_viz.simulation import Outcome, make_vehicle, simulate
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_virtual_obstacles_close_every_narrow_pair_of_any_scene():
+    # Four in a row 14 m apart, and one far away: three adjacent pairs are narrow.
+    obstacles = np.array([[29, 50, 0.5], [43, 50, 0.5], [57, 50, 0.5], [71, 50, 0.5], [10, 90, 1.0]], dtype=float)
+    discs = virtual_discs(obstacles, get_planner("virtual").defaults)
+    assert sorted(map(tuple, discs.parents.tolist())) == [(0, 1), (1, 2), (2, 3)]
+    for (i, j), c, r in zip(discs.parents, discs.centres, discs.radii, strict=True):
+        np.testing.assert_allclose(c, (obstacles[i, :2] + obstacles[j, :2]) / 2)  # on the midpoint
+        assert 2 * r == pytest.approx(math.dist(obstacles[i, :2], obstacles[j, :2]))  # diameter = their distance
+
+
+def test_the_gap_is_measured_between_surfaces():
+    pair = np.array([[0, 0, 0.5], [16.9, 0, 0.5]])  # 15.9 m between surfaces
+    assert len(close_pairs(pair, 16.0)) == 1
+    pair[1, 2] = 0.3  # 16.1 m
+    assert len(close_pairs(pair, 16.0)) == 0
+
+
+def test_zhus_chain_spans_narrow_gaps_only_and_tiles_them():
+    params = get_planner("zhu").defaults  # 2 agents of up to 3.4 m: a 13.6 m chain
+    fig7 = np.array([[43, 50, 0.5], [57, 50, 0.5]], dtype=float)
+    agents = zhu_agents(fig7, params)
+    assert len(agents.radii) == 2
+    np.testing.assert_allclose(agents.radii, 13.0 / 4)
+    np.testing.assert_allclose(agents.centres, [[43.5 + 3.25, 50], [43.5 + 9.75, 50]])
+    fig8 = np.array([[42, 50, 0.5], [58, 50, 0.5]], dtype=float)
+    assert len(zhu_agents(fig8, params).radii) == 0  # 15 m: the chain cannot span it
+    wider = dataclasses.replace(params, zhu_agent_radius=4.0)
+    assert len(zhu_agents(fig8, wider).radii) == 2
+
+
+def _stationary_points(name: str, half_gap: float) -> list[tuple[float, str]]:
+    """Equilibria on the axis x = 50 in front of the paper's pair, each a 'minimum' or a
+    'saddle' by the sign of the sideways curvature of the potential."""
+    planner = get_planner(name)
+    obstacles = np.array([[50 - half_gap, 50, 0.5], [50 + half_gap, 50, 0.5]])
+    model = build_model(planner, planner.defaults, obstacles, (50, 95))
+    ys = np.linspace(10, 49.9, 20000)
+    fy = evaluate(model, np.stack([np.full_like(ys, 50.0), ys], -1)).field[:, 1]
+    out = []
+    for i in np.flatnonzero((fy[:-1] > 0) & (fy[1:] <= 0)):
+        y = ys[i]
+        if get_planner(name).virtual and y > 50 - half_gap:  # inside a disc: never reached
+            continue
+        u = evaluate(model, np.array([[50 - 0.5, y], [50.0, y], [50 + 0.5, y]])).potential
+        out.append((float(y), "minimum" if u[0] + u[2] - 2 * u[1] > 0 else "saddle"))
+    return out
+
+
+@pytest.mark.parametrize("name", ["khatib", "modified"])
+def test_two_close_obstacles_make_a_minimum_and_wider_ones_do_not(name):
+    assert [kind for _, kind in _stationary_points(name, 7.0)] == ["minimum"]
+    assert [kind for _, kind in _stationary_points(name, 8.0)] == ["minimum"]
+    assert _stationary_points(name, 9.0) == []
+
+
+def test_the_virtual_disc_turns_the_minimum_into_a_saddle():
+    for half_gap in (7.0, 8.0):
+        points = _stationary_points("virtual", half_gap)
+        assert [kind for _, kind in points] == ["saddle"]
+        assert points[0][0] < 50 - half_gap - 5  # in front of the disc
+
+
+def test_obstacles_count_only_once_sensed():
+    fig7 = sc.load(ROOT / "scenes" / "paper_fig7.toml")
+    # The axis passes 6.5 m from both surfaces: a 5 m sensor never sees the pair and
+    # the modified field flies straight through the gap; with the default 25 m it stops.
+    blind = make_vehicle(fig7, "modified", {"planner": {"sensing_range": 5.0}})
+    seeing = make_vehicle(fig7, "modified")
+    r_blind, r_seeing = simulate([blind, seeing])
+    assert r_blind.outcome is Outcome.GOAL and r_seeing.outcome is Outcome.LOCAL_MINIMUM
+    assert np.all(r_blind.trajectory[:, 19:23] == 0)  # no repulsion, real or virtual, ever
+    # With the default range the repulsion starts only once the pair is within 25 m.
+    rep = np.hypot(r_seeing.trajectory[:, 19], r_seeing.trajectory[:, 20])
+    first = r_seeing.trajectory[np.flatnonzero(rep > 0)[0], 1:3]
+    assert math.dist(first, (43.0, 50.0)) - 0.5 <= 25.0 + 0.1
+    assert math.dist(first, (43.0, 50.0)) - 0.5 > 15.0 - 0.1  # and within d_o of it: active at once
+
+
+def test_every_planner_has_a_colour_and_parameters_it_uses():
+    for p in PLANNERS.values():
+        assert len(p.color) == 3 and all(0 <= c <= 255 for c in p.color)
+        fields_ = {f.name for f in dataclasses.fields(p.defaults)}
+        assert set(p.uses) <= fields_
