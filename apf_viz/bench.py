@@ -10,14 +10,11 @@ import json
 import os
 import platform
 import time
-from pathlib import Path
 from typing import Any
 
 from apf_viz import scene as scenes
 from apf_viz.planners import PLANNERS
 from apf_viz.simulation import SimParams, make_vehicle, simulate
-
-SCENES = Path(__file__).resolve().parent.parent / "scenes"
 
 
 def _best(fn: Any, repeat: int) -> float:
@@ -33,7 +30,7 @@ def _best(fn: Any, repeat: int) -> float:
 def single_rtf(repeat: int = 3) -> dict[str, Any]:
     """Simulated seconds per wall-clock second of ``apf-viz run
     scenes/paper_fig7.toml --planner virtual`` (the simulation part)."""
-    scene = scenes.load(SCENES / "paper_fig7.toml")
+    scene = scenes.load(scenes.scenes_dir() / "paper_fig7.toml")
     sim = SimParams()
     vehicle = make_vehicle(scene, "virtual")
     result = simulate([vehicle], sim)[0]
@@ -57,7 +54,7 @@ def single_rtf(repeat: int = 3) -> dict[str, Any]:
 
 def compare_rtf(repeat: int = 3) -> dict[str, Any]:
     """The same with every planner flying paper_fig7 at once (compare mode)."""
-    scene = scenes.load(SCENES / "paper_fig7.toml")
+    scene = scenes.load(scenes.scenes_dir() / "paper_fig7.toml")
     sim = SimParams()
     vehicles = [make_vehicle(scene, p) for p in PLANNERS]
     results = simulate(vehicles, sim)

@@ -33,6 +33,16 @@ PARAMETER_TABLES: dict[str, type] = {
 fields."""
 
 
+def scenes_dir() -> Path:
+    """The folder of the shipped scenes: ``scenes/`` of the source tree (an editable
+    install), else the copy inside the installed package."""
+    here = Path(__file__).resolve().parent
+    for candidate in (here.parent / "scenes", here / "scenes"):
+        if (candidate / "paper_fig7.toml").is_file():
+            return candidate
+    raise FileNotFoundError(f"no shipped scenes next to {here}")
+
+
 class SceneError(ValueError):
     """A scene that cannot be used: which file, which key, what is wrong."""
 
