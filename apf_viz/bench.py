@@ -9,6 +9,8 @@ from __future__ import annotations
 import json
 import os
 import platform
+import subprocess
+import sys
 import time
 from typing import Any
 
@@ -52,6 +54,29 @@ def single_rtf(repeat: int = 3) -> dict[str, Any]:
     }
 
 
+def command_rtf(repeat: int = 3) -> dict[str, Any]:
+    """The ratio for the whole command as a user runs it, ``apf-viz run
+    scenes/paper_fig7.toml --planner virtual --json``: a new process, imports, scene
+    file and all."""
+    args = [sys.executable, "-m", "apf_viz", "run", str(scenes.scenes_dir() / "paper_fig7.toml"),
+            "--planner", "virtual", "--json"]  # fmt: skip
+    simulated = 0.0
+
+    def once() -> None:
+        nonlocal simulated
+        out = subprocess.run(args, capture_output=True, text=True, check=True).stdout
+        simulated = json.loads(out)["time_s"]
+
+    once()
+    wall = _best(once, repeat)
+    return {
+        "value": simulated / wall,
+        "unit": "simulated s / wall s",
+        "conditions": {"command": "apf-viz run scenes/paper_fig7.toml --planner virtual", "physics_dt_s": 0.001,
+                       "simulated_s": simulated, "wall_s": wall},
+    }  # fmt: skip
+
+
 def compare_rtf(repeat: int = 3) -> dict[str, Any]:
     """The same with every planner flying paper_fig7 at once (compare mode)."""
     scene = scenes.load(scenes.scenes_dir() / "paper_fig7.toml")
@@ -76,7 +101,11 @@ def compare_rtf(repeat: int = 3) -> dict[str, Any]:
 
 
 def main(json_output: bool = False, repeat: int = 3) -> dict[str, Any]:
-    figures = {"single_rtf": single_rtf(repeat), "compare_rtf": compare_rtf(repeat)}
+    figures = {
+        "single_rtf": single_rtf(repeat),
+        "command_rtf": command_rtf(repeat),
+        "compare_rtf": compare_rtf(repeat),
+    }
     machine = {"cores": os.cpu_count(), "python": platform.python_version(), "machine": platform.machine()}
     if json_output:
         doc = {k: v["value"] for k, v in figures.items()}

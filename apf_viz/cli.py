@@ -13,7 +13,7 @@ import math
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated
 
 import tyro
 
@@ -118,6 +118,12 @@ def parse_sets(items: tuple[str, ...]) -> dict[str, dict[str, float | int]]:
         if isinstance(value, float) and math.isnan(value):
             raise UsageError(f"--set {item}: {name} must be a number, got nan")
         out.setdefault(table, {})[name] = value
+    for table, values in out.items():  # ranges, and constraints between fields
+        try:
+            dataclasses.replace(_TABLES[table](), **values)
+        except ValueError as e:
+            given = " ".join(f"{'' if table == 'planner' else table + '.'}{k}={v}" for k, v in values.items())
+            raise UsageError(f"--set {given}: {e}") from None
     return out
 
 
@@ -181,23 +187,16 @@ def print_table(results: list[RunResult]) -> None:
     print(results[0].vehicle.scene.name)
     head = (
         f"{'planner':<9} {'outcome':<14} {'time [s]':>8} {'path [m]':>9} {'clearance [m]':>13} {'tilt [deg]':>10}"
-        "  final (x, y) [m]"
+        f" {'steps':>7}  final (x, y, z) [m]"
     )
     print(head)
     print("-" * len(head))
     for r in results:
-        x, y, _ = r.final_position
+        x, y, z = r.final_position
         print(
             f"{r.vehicle.planner:<9} {r.outcome.value:<14} {r.time_s:>8.2f} {r.path_length_m:>9.2f}"
-            f" {_clearance(r, unit=False):>13} {r.max_tilt_deg:>10.2f}  ({x:.2f}, {y:.2f})"
+            f" {_clearance(r, unit=False):>13} {r.max_tilt_deg:>10.2f} {r.steps:>7}  ({x:.2f}, {y:.2f}, {z:.2f})"
         )
-
-
-def _json_summary(r: RunResult) -> dict[str, Any]:
-    s = r.summary()
-    if not math.isfinite(r.min_clearance_m):
-        s["min_clearance_m"] = None
-    return s
 
 
 def _check_output(option: str, path: Path | None, suffixes: tuple[str, ...]) -> None:
@@ -208,6 +207,8 @@ def _check_output(option: str, path: Path | None, suffixes: tuple[str, ...]) -> 
         raise UsageError(f"{option} {path}: unknown format {path.suffix!r} (use {' or '.join(suffixes)})")
     if not path.parent.is_dir():
         raise UsageError(f"{option} {path}: no such directory {str(path.parent)!r}")
+    if path.is_dir():
+        raise UsageError(f"{option} {path}: is a directory")
 
 
 def _write(path: Path, results: list[RunResult], sim: SimParams) -> None:
@@ -232,7 +233,7 @@ def run(cmd: Run) -> None:
     if cmd.out is not None:
         _write(cmd.out, [result], sim)
     if cmd.json:
-        print(json.dumps(_json_summary(result)))
+        print(json.dumps(result.summary(), allow_nan=False))
     else:
         print_summary(result)
 
@@ -258,7 +259,7 @@ def compare(cmd: Compare) -> None:
         except OSError as e:
             raise UsageError(f"--figure {cmd.figure}: cannot write: {e.strerror or e}") from None
     if cmd.json:
-        print(json.dumps([_json_summary(r) for r in results]))
+        print(json.dumps([r.summary() for r in results], allow_nan=False))
     else:
         print_table(results)
 
@@ -266,6 +267,8 @@ def compare(cmd: Compare) -> None:
 def bench(cmd: Bench) -> None:
     from apf_viz import bench as benchmarks
 
+    if cmd.repeat < 1:
+        raise UsageError(f"--repeat: must be >= 1, got {cmd.repeat}")
     benchmarks.main(json_output=cmd.json, repeat=cmd.repeat)
 
 

@@ -69,9 +69,6 @@ def _finite(value: Any) -> Any:
 def run_record(result: RunResult, sim: SimParams) -> dict[str, Any]:
     """One run as the JSON object of the ``runs`` list."""
     v = result.vehicle
-    summary = result.summary()
-    if not math.isfinite(result.min_clearance_m):
-        summary["min_clearance_m"] = None
     return {
         "planner": v.planner,
         "params": {
@@ -80,7 +77,7 @@ def run_record(result: RunResult, sim: SimParams) -> dict[str, Any]:
             "controller": dataclasses.asdict(v.controller),
         },
         "sim": dataclasses.asdict(sim),
-        "summary": summary,
+        "summary": result.summary(),
         "events": [dataclasses.asdict(e) for e in result.events],
         "columns": list(HEADER[1:]),
         "trajectory": result.trajectory.tolist(),
@@ -100,19 +97,17 @@ def trajectory_json(results: Sequence[RunResult], sim: SimParams) -> str:
 def read_json(text: str) -> tuple[scenes.Scene, dict[str, np.ndarray], list[dict[str, Any]]]:
     """Scene, trajectories by planner and run records from :func:`trajectory_json` text."""
     doc = json.loads(text)
-    scene = scenes.parse(_unfinite(doc["scene"]), "<json scene>")
+    data = dict(doc["scene"])
+    for table in scenes.PARAMETER_TABLES:  # the only numbers that can be "inf"
+        if isinstance(data.get(table), dict):
+            data[table] = {k: (v if k == "name" else _unfinite(v)) for k, v in data[table].items()}
+    scene = scenes.parse(data, "<json scene>")
     runs = doc["runs"]
     return scene, {r["planner"]: np.array(r["trajectory"], dtype=float).reshape(-1, len(COLUMNS)) for r in runs}, runs
 
 
 def _unfinite(value: Any) -> Any:
-    if value in ("inf", "-inf", "nan"):
-        return float(value)
-    if isinstance(value, dict):
-        return {k: _unfinite(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [_unfinite(v) for v in value]
-    return value
+    return float(value) if value in ("inf", "-inf") else value
 
 
 def write_trajectory(path: str | Path, results: Sequence[RunResult], sim: SimParams) -> None:
@@ -136,15 +131,15 @@ def figure(results: Sequence[RunResult], path: str | Path | None = None, *, dpi:
     Figs. 7-9: obstacles, virtual obstacles, each planner's path in its colour, where
     each stopped, start and goal. Saved to ``path`` (PNG) if given; returns the
     matplotlib figure."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
     from matplotlib.patches import Circle
 
     scene = results[0].vehicle.scene
     xmin, xmax, ymin, ymax = scene.bounds
-    fig, ax = plt.subplots(figsize=(6.4, 6.4 * min(2.0, max(0.5, (ymax - ymin) / (xmax - xmin)))))
+    fig = Figure(figsize=(6.4, 6.4 * min(2.0, max(0.5, (ymax - ymin) / (xmax - xmin)))))
+    FigureCanvasAgg(fig)  # renders without pyplot, so the caller's backend is left alone
+    ax = fig.subplots()
     obstacles = scene.obstacle_array()
     drawn: set[str] = set()
     for r in results:
@@ -186,5 +181,4 @@ def figure(results: Sequence[RunResult], path: str | Path | None = None, *, dpi:
     fig.tight_layout()
     if path is not None:
         fig.savefig(path, dpi=dpi)
-        plt.close(fig)
     return fig

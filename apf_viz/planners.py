@@ -36,7 +36,9 @@ class PlannerParams:
     """Distance from the goal beyond which the attraction saturates at ``k_a d_l``, m
     (eqs (44)-(47)). ``inf`` never saturates (Khatib)."""
     k_r: float = 900.0
-    """Repulsion gain: K_r of eq (13), N m^2; for ``khatib`` the eta of eq (7), N m^3."""
+    """Repulsion gain K_r of eq (13), N m^2 (``modified``, ``zhu``, ``virtual``)."""
+    eta: float = 17500.0
+    """Repulsion gain eta of Khatib's eq (7), N m^3 (``khatib``)."""
     d_o: float = 15.0
     """Range of the repulsion, measured from an obstacle's surface, m: d_o of
     eqs (50)-(53), rho_0 of eq (7)."""
@@ -66,8 +68,9 @@ class PlannerParams:
                 raise ValueError(f"{f.name} must be a number, got {value!r}")
             elif math.isnan(value) or value < 0 or (math.isinf(value) and f.name != "d_l"):
                 raise ValueError(f"{f.name} must be finite and >= 0, got {value!r}")
-        if self.d_o <= 0:
-            raise ValueError(f"d_o must be > 0, got {self.d_o!r}")
+        for name in ("d_o", "d_l"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
 
 
 @dataclass(frozen=True)
@@ -120,8 +123,9 @@ def zhu_agents(obstacles: np.ndarray, params: PlannerParams) -> VirtualDiscs:
 
     Reconstruction: a chain of ``zhu_agents`` agents, discs of at most
     ``zhu_agent_radius``, links the two obstacles of a pair when it can span the gap
-    between their surfaces, ``gap <= 2 n r``. The agents then tile the gap (each of
-    radius ``gap / 2n``, centred along the segment) and repel like obstacles (the
+    between their surfaces, ``0 < gap < 2 n r`` (obstacles that touch need no chain).
+    The agents then tile the gap (each of radius ``gap / 2n``, centred along the
+    segment) and repel like obstacles (the
     modified law, measured from their rims), so the pair becomes one barrier the
     vehicle goes round, as with the paper's disc. A wider gap the chain cannot span
     stays open: that is the weak spot, and the local minimum of the two obstacles
@@ -142,8 +146,10 @@ def zhu_agents(obstacles: np.ndarray, params: PlannerParams) -> VirtualDiscs:
     a, b = obstacles[pairs[:, 0]], obstacles[pairs[:, 1]]
     axis = b[:, :2] - a[:, :2]
     distance = np.hypot(*axis.T)
-    axis = axis / distance[:, None]
     gap = distance - a[:, 2] - b[:, 2]
+    open_ = gap > 0
+    pairs, a, axis, distance, gap = pairs[open_], a[open_], axis[open_], distance[open_], gap[open_]
+    axis = axis / distance[:, None]
     t = (2 * np.arange(n) + 1) / (2 * n)  # agent centres along the gap, as fractions
     along = a[:, 2][:, None] + gap[:, None] * t[None, :]
     centres = a[:, None, :2] + along[..., None] * axis[:, None, :]
@@ -171,7 +177,7 @@ class Planner:
         return dataclasses.replace(self.defaults, **overrides)
 
 
-_COMMON = ("k_a", "k_r", "d_o", "damping", "sensing_range")
+_MODIFIED = ("k_a", "d_l", "k_r", "d_o", "damping", "sensing_range")
 _MODIFIED_DEFAULTS = PlannerParams()
 
 PLANNERS: dict[str, Planner] = {
@@ -181,15 +187,15 @@ PLANNERS: dict[str, Planner] = {
             "khatib",
             "Khatib's APF, eqs (5)-(9)",
             (214, 39, 40),
-            _COMMON,
-            PlannerParams(k_a=0.15, d_l=math.inf, k_r=17500.0, d_o=15.0),
+            ("k_a", "eta", "d_o", "damping", "sensing_range"),
+            PlannerParams(k_a=0.15, d_l=math.inf, d_o=15.0),
             khatib_repulsion=True,
         ),
         Planner(
             "modified",
             "Modified APF, eqs (10)-(17), (44)-(53)",
             (255, 127, 14),
-            _COMMON[:1] + ("d_l",) + _COMMON[1:],
+            _MODIFIED,
             _MODIFIED_DEFAULTS,
             khatib_repulsion=False,
         ),
@@ -197,7 +203,7 @@ PLANNERS: dict[str, Planner] = {
             "zhu",
             "Zhu et al. (2008), internal agents",
             (44, 160, 44),
-            _COMMON[:1] + ("d_l",) + _COMMON[1:] + ("zhu_agents", "zhu_agent_radius"),
+            _MODIFIED + ("zhu_agents", "zhu_agent_radius"),
             _MODIFIED_DEFAULTS,
             khatib_repulsion=False,
             virtual=zhu_agents,
@@ -206,7 +212,7 @@ PLANNERS: dict[str, Planner] = {
             "virtual",
             "Modified APF with virtual obstacles (proposed)",
             (31, 119, 180),
-            _COMMON[:1] + ("d_l",) + _COMMON[1:] + ("robot_width",),
+            _MODIFIED + ("robot_width",),
             _MODIFIED_DEFAULTS,
             khatib_repulsion=False,
             virtual=virtual_discs,
@@ -286,7 +292,7 @@ def build_model(planner: Planner, params: PlannerParams, obstacles: np.ndarray, 
     obstacles = np.asarray(obstacles, dtype=float).reshape(-1, 3)
     discs = planner.virtual(obstacles, params) if planner.virtual else VirtualDiscs.empty()
     if planner.khatib_repulsion:
-        quadratic, linear = params.k_r, 0.0
+        quadratic, linear = params.eta, 0.0
     else:
         quadratic, linear = 0.0, params.k_r
 

@@ -187,10 +187,6 @@ def parse(data: dict, source: str = "<scene>") -> Scene:
             if math.hypot(p[0] - o.x, p[1] - o.y) < o.radius:
                 raise SceneError(source, f"{part}.position", f"{list(p)} is inside obstacles[{i}]")
         points[part] = p
-    tolerance = _number(source, "goal.tolerance", data["goal"].get("tolerance", 0.5))
-    if tolerance <= 0:
-        raise SceneError(source, "goal.tolerance", f"must be > 0, got {tolerance}")
-
     overrides: dict[str, dict] = {}
     planner = None
     for table in PARAMETER_TABLES:
@@ -201,11 +197,25 @@ def parse(data: dict, source: str = "<scene>") -> Scene:
         values = dict(data[table])
         if table == "planner" and "name" in values:
             planner = values.pop("name")
-            if planner not in PLANNERS:
+            if not isinstance(planner, str) or planner not in PLANNERS:
                 choices = ", ".join(PLANNERS)
                 raise SceneError(source, "planner.name", f"unknown planner {planner!r} (choose from {choices})")
         if values:
             overrides[table] = _overrides(source, table, values)
+
+    body = dataclasses.replace(QuadrotorParams(), **overrides.get("quadrotor", {})).body_radius
+    for i, o in enumerate(parsed):
+        gap = math.hypot(points["start"][0] - o.x, points["start"][1] - o.y) - o.radius
+        if 0 <= gap < body:
+            raise SceneError(
+                source,
+                "start.position",
+                f"{list(points['start'])} is {gap:.2f} m from obstacles[{i}]: the vehicle"
+                f" (radius {body:.2f} m) would start touching it",
+            )
+    tolerance = _number(source, "goal.tolerance", data["goal"].get("tolerance", 0.5))
+    if tolerance <= 0:
+        raise SceneError(source, "goal.tolerance", f"must be > 0, got {tolerance}")
 
     return Scene(
         name=name,

@@ -68,11 +68,12 @@ class SimParams:
     stall_radius: float = 3.0
     """A vehicle that stays within this distance of a point, m, ..."""
     stall_time: float = 5.0
-    """... for this long, s, has stalled: its mean speed is below
-    ``stall_radius / stall_time``. The radius is wide enough to hold the limit cycle a
-    vehicle can fall into where the modified repulsion jumps at ``d_o``."""
-    probe_radius: float = 0.5
-    """Radius of the ring on which a stall point's potential is probed, m."""
+    """... for at least this long, s, ..."""
+    stall_force: float = 1.0
+    """... with the net force it flies, averaged over that time, below this, N, has
+    stalled: its mean velocity is below ``2 stall_radius / stall_time`` and nothing
+    pushes it on. The radius is wide enough to hold the limit cycle a vehicle can fall
+    into where the modified repulsion jumps at ``d_o``."""
     escape_force: float = 2.0
     """Push along the falling direction to leave a saddle, N."""
     escape_distance: float = 2.0
@@ -129,11 +130,18 @@ def make_vehicle(
 ) -> Vehicle:
     """The vehicle that flies ``scene`` with ``planner`` (default: the scene's, else
     ``virtual``): that planner's defaults, then the scene's overrides, then
-    ``overrides`` (by table: ``planner``, ``quadrotor``, ``controller``)."""
+    ``overrides`` (by table: ``planner``, ``quadrotor``, ``controller``). Planner
+    parameters apply only where the planner uses them (:attr:`Planner.uses`), so one
+    scene's ``[planner]`` table serves every planner in a comparison."""
     overrides = overrides or {}
     spec = get_planner(planner or scene.planner or DEFAULT_PLANNER)
-    params = scene.params("planner", spec.defaults)
-    params = dataclasses.replace(params, **dict(overrides.get("planner", {})))
+    mine = {
+        k: v
+        for source in (scene.overrides.get("planner", {}), overrides.get("planner", {}))
+        for k, v in source.items()
+        if k in spec.uses
+    }
+    params = dataclasses.replace(spec.defaults, **mine)
     quad = dataclasses.replace(scene.params("quadrotor"), **dict(overrides.get("quadrotor", {})))
     ctrl = dataclasses.replace(scene.params("controller"), **dict(overrides.get("controller", {})))
     return Vehicle(scene, spec.name, params, quad, ctrl)
@@ -202,16 +210,21 @@ class RunResult:
     events: tuple[Event, ...] = ()
 
     def summary(self) -> dict[str, Any]:
-        """The figures as a JSON-ready dict."""
+        """The figures as a JSON-ready dict; a non-finite figure (no obstacles, so no
+        clearance; a state that diverged to nan) is ``None``."""
+
+        def num(x: float, digits: int) -> float | None:
+            return round(x, digits) if math.isfinite(x) else None
+
         return {
             "scene": self.vehicle.scene.name,
             "planner": self.vehicle.planner,
             "outcome": self.outcome.value,
-            "time_s": round(self.time_s, 6),
-            "path_length_m": round(self.path_length_m, 4),
-            "min_clearance_m": round(self.min_clearance_m, 4),
-            "max_tilt_deg": round(self.max_tilt_deg, 4),
-            "final_position": [round(v, 4) for v in self.final_position],
+            "time_s": num(self.time_s, 6),
+            "path_length_m": num(self.path_length_m, 4),
+            "min_clearance_m": num(self.min_clearance_m, 4),
+            "max_tilt_deg": num(self.max_tilt_deg, 4),
+            "final_position": [num(v, 4) for v in self.final_position],
             "steps": self.steps,
             "escapes": sum(e.kind == "saddle_escape" for e in self.events),
         }
@@ -232,7 +245,8 @@ class _Working:
     anchor: np.ndarray
     stall_timer: np.ndarray
     xy_sum: np.ndarray
-    xy_count: np.ndarray
+    force_sum: np.ndarray
+    count: np.ndarray
     escape_dir: np.ndarray
     escape_from: np.ndarray
     escape_start: np.ndarray
@@ -279,7 +293,8 @@ class Simulation:
             anchor=start[:, :2].copy(),
             stall_timer=np.zeros(n),
             xy_sum=np.zeros((n, 2)),
-            xy_count=np.zeros(n, dtype=int),
+            force_sum=np.zeros((n, 2)),
+            count=np.zeros(n, dtype=int),
             escape_dir=np.zeros((n, 2)),
             escape_from=np.zeros((n, 2)),
             escape_start=np.full(n, -np.inf),
@@ -338,7 +353,7 @@ class Simulation:
             force = force + (p.escape_force * pushing)[:, None] * w.escape_dir
         rotors = control(state, force, w.altitude, w.fleet, w.gains)
 
-        ended = self._check(w, xy, clearance, tilt_cos, pushing)
+        ended = self._check(w, xy, force, clearance, tilt_cos, pushing)
         if self._tick % p.record_every == 0 or ended.any():
             self._record(w, ev, force, rotors, clearance, ended)
         if ended.any():
@@ -358,6 +373,7 @@ class Simulation:
         self,
         w: _Working,
         xy: np.ndarray,
+        force: np.ndarray,
         clearance: np.ndarray,
         tilt_cos: np.ndarray,
         pushing: np.ndarray,
@@ -377,15 +393,18 @@ class Simulation:
         )
         code[bad] = _CODES.index(Outcome.DIVERGED)
 
-        # Stall: stayed within stall_radius of one point for stall_time.
+        # Stall: stayed within stall_radius of one point for stall_time, with a small
+        # net force on average over that time.
         moved = np.hypot(*(xy - w.anchor).T) > p.stall_radius
         w.anchor[moved] = xy[moved]
         w.stall_timer = np.where(moved, 0.0, w.stall_timer + p.control_dt)
         w.xy_sum = np.where(moved[:, None], 0.0, w.xy_sum) + xy
-        w.xy_count = np.where(moved, 0, w.xy_count) + 1
-        stalled = (code == 0) & ~pushing & (w.stall_timer >= p.stall_time)
+        w.force_sum = np.where(moved[:, None], 0.0, w.force_sum) + force
+        w.count = np.where(moved, 0, w.count) + 1
+        mean_force = np.hypot(*w.force_sum.T) / w.count
+        stalled = (code == 0) & ~pushing & (w.stall_timer >= p.stall_time) & (mean_force < p.stall_force)
         for row in np.flatnonzero(stalled):
-            if self._classify_stall(w, row, xy[row], w.xy_sum[row] / w.xy_count[row]):
+            if self._classify_stall(w, row, xy[row], w.xy_sum[row] / w.count[row]):
                 code[row] = _CODES.index(Outcome.LOCAL_MINIMUM)
         self.outcome[w.ids] = code
         return code != 0
@@ -394,57 +413,61 @@ class Simulation:
         """Is the stall of working row ``row`` (now at ``xy``, on average at ``centre``
         while stalled) a local minimum? If not, start a push off it.
 
-        The lowest point of the potential within ``stall_radius`` of the centre is
-        found on a polar grid (the vehicle may be circling an equilibrium), and the
-        potential is probed on a ring of ``probe_radius`` around it. If no probe lies
-        lower, the vehicle sits in a local minimum; this holds at a kink of the
-        potential too, where a finite-difference curvature would not. If some do, the
-        stall is a saddle (an unstable equilibrium) and the vehicle is pushed towards
-        that lowest point, as any disturbance would push it. The grid and the ring
-        start left of the goal direction and turn counter-clockwise, and of points
-        equally low the first wins: at an exactly symmetric saddle the push turns
-        left, whatever the scene's orientation. After ``max_escapes`` pushes near the
-        same place a further stall counts as a minimum.
+        From the centre the potential is descended on polar grids of ``stall_radius``
+        (12 rings of 32 directions), each centred on the lowest point of the last,
+        until the centre of a grid is its lowest point: that is the equilibrium the
+        vehicle was circling, a local minimum (this holds at a kink of the potential
+        too, where a finite-difference curvature would not). If the descent goes on for
+        more than ``4 stall_radius`` there is no minimum near: the stall was on a saddle
+        (an unstable equilibrium) and the vehicle is pushed along the descent's first
+        step, as any disturbance would push it. Of points equally low, the one furthest
+        left of the goal direction wins: at an exactly symmetric saddle the push turns
+        left, whatever the scene's orientation. A descent that ends at the goal is a
+        slow final approach, not a stall. After ``max_escapes`` pushes near one place a
+        further stall counts as a minimum.
         """
         p = self.params
         vid = int(w.ids[row])
         model = w.model.take([row])
         known = w.known[row : row + 1]
-        heading = w.model.goal[row] - centre
+        goal = w.model.goal[row]
+        heading = goal - centre
         heading = heading / max(float(np.hypot(*heading)), 1e-12)
         left = math.atan2(heading[1], heading[0]) + math.pi / 2
         angles = left + np.arange(32) * (2 * math.pi / 32)
         dirs = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+        offsets = (p.stall_radius * np.linspace(0.0, 1.0, 13)[:, None, None] * dirs[None]).reshape(-1, 2)[31:]
 
-        grid = p.stall_radius * np.linspace(0.0, 1.0, 13)[:, None, None] * dirs[None]
-        grid = centre + grid.reshape(-1, 2)[31:]  # the centre once, then 12 rings
-        u_grid = evaluate(model, grid, known).potential
-        tol = 1e-9 * (1.0 + float(np.abs(u_grid).max()))
-        lowest = grid[int(np.flatnonzero(u_grid <= u_grid.min() + tol)[0])]
-        if np.hypot(*(lowest - w.model.goal[row])) <= w.tolerance[row] + p.stall_radius:
+        point, first, minimum = centre, None, False
+        while np.hypot(*(point - centre)) <= 4 * p.stall_radius:
+            grid = point + offsets  # the centre first, then 12 rings
+            u = evaluate(model, grid, known).potential
+            ties = np.flatnonzero(u <= u.min() + 1e-9 * (1.0 + float(np.abs(u).max())))
+            if ties[0] == 0:
+                minimum = True
+                break
+            lefts = heading[0] * offsets[ties, 1] - heading[1] * offsets[ties, 0]
+            point = grid[ties[int(np.argmax(lefts))]]
+            if first is None:
+                first = (point - centre) / np.hypot(*(point - centre))
+
+        if minimum and np.hypot(*(point - goal)) <= w.tolerance[row] + p.stall_radius / 12:
             w.stall_timer[row] = 0.0  # a slow final approach, not a stall
             return False
-        u0 = float(evaluate(model, lowest[None], known).potential[0])
-        drop = u0 - evaluate(model, lowest + p.probe_radius * dirs, known).potential
-        point = (float(lowest[0]), float(lowest[1]))
         if np.hypot(*(centre - w.escape_from[row])) > 2 * p.stall_radius + p.escape_distance:
             w.escapes[row] = 0  # a new place: a fresh allowance of pushes
-        if drop.max() <= tol or w.escapes[row] >= p.max_escapes:
-            self.events[vid].append(Event(self.t, "local_minimum", point))
+        if minimum or first is None or w.escapes[row] >= p.max_escapes:
+            where = point if minimum else centre
+            self.events[vid].append(Event(self.t, "local_minimum", (float(where[0]), float(where[1]))))
             return True
-        towards = lowest - centre
-        if np.hypot(*towards) > 1e-6 * p.stall_radius:
-            direction = towards / np.hypot(*towards)
-        else:
-            direction = dirs[int(np.flatnonzero(drop >= drop.max() - tol)[0])]
-        w.escape_dir[row] = direction
+        w.escape_dir[row] = first
         w.escape_from[row] = xy
         w.escape_start[row] = self.t
         w.escapes[row] += 1
         w.stall_timer[row] = 0.0
         w.anchor[row] = xy
         self.events[vid].append(
-            Event(self.t, "saddle_escape", (float(xy[0]), float(xy[1])), (float(direction[0]), float(direction[1])))
+            Event(self.t, "saddle_escape", (float(xy[0]), float(xy[1])), (float(first[0]), float(first[1])))
         )
         return False
 

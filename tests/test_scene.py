@@ -87,10 +87,12 @@ def scenes(draw):
 @given(scenes())
 @settings(max_examples=150, deadline=None)
 def test_any_valid_scene_round_trips(scene):
+    body = 0.48  # the vehicle's radius: a start it would touch is refused
     obstacles = tuple(
         o
         for o in scene.obstacles
-        if all(math.hypot(p[0] - o.x, p[1] - o.y) >= o.radius for p in (scene.start, scene.goal))
+        if math.hypot(scene.start[0] - o.x, scene.start[1] - o.y) >= o.radius + body
+        and math.hypot(scene.goal[0] - o.x, scene.goal[1] - o.y) >= o.radius
     )
     scene = dataclasses.replace(scene, obstacles=obstacles)
     assert sc.loads(sc.dumps(scene)) == scene
@@ -127,6 +129,8 @@ BAD = {
     "inverted bounds": (GOOD.replace("[0.0, 100.0, 0.0, 100.0]", "[100.0, 0.0, 0.0, 100.0]"), "world.bounds", "xmin"),
     "start outside": (GOOD.replace("[50.0, 10.0]", "[150.0, 10.0]"), "start.position", "outside"),
     "goal inside an obstacle": (GOOD.replace("[50.0, 95.0]", "[43.2, 50.1]"), "goal.position", "inside obstacles[0]"),
+    "start touching an obstacle": (GOOD.replace("[50.0, 10.0]", "[43.0, 50.8]"), "start.position", "touching"),
+    "planner name not a string": (GOOD + '[planner]\nname = ["virtual"]\n', "planner.name", "unknown planner"),
     "bad altitude": (GOOD.replace("[world]", "[world]\naltitude = -5.0"), "world.altitude", "> 0"),
     "unknown planner": (GOOD + '[planner]\nname = "astar"\n', "planner.name", "unknown planner"),
     "unknown planner parameter": (GOOD + "[planner]\nk_q = 3.0\n", "planner.k_q", "unknown parameter"),

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import re
 from pathlib import Path
 
@@ -159,8 +160,17 @@ def test_scene_overrides_reach_the_vehicle():
     assert v.params.k_r == 1400.0 and v.controller.max_tilt_deg == 20.0
     (r,) = simulate([v], SimParams(t_max=100.0))
     assert r.outcome is Outcome.LOCAL_MINIMUM  # a repulsion this strong closes the 18 m gap
-    khatib = make_vehicle(scene, "khatib")
-    assert khatib.params.k_r == 1400.0  # overrides apply to whichever planner flies
+    # Overrides apply where a planner uses them: Khatib's gain is eta, not k_r, and its
+    # attraction never saturates, whatever the scene says of d_l.
+    scene = dataclasses.replace(scene, overrides={"planner": {"k_r": 1400.0, "d_l": 3.0, "eta": 9000.0}})
+    khatib, virtual = make_vehicle(scene, "khatib"), make_vehicle(scene, "virtual")
+    assert (khatib.params.eta, khatib.params.d_l) == (9000.0, math.inf)
+    assert khatib.params.k_r == PLANNERS["khatib"].defaults.k_r  # unused, untouched
+    assert (virtual.params.k_r, virtual.params.d_l, virtual.params.eta) == (
+        1400.0,
+        3.0,
+        PLANNERS["virtual"].defaults.eta,
+    )
 
 
 def test_simulation_steps_and_snapshots():
