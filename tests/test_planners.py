@@ -94,8 +94,18 @@ def test_obstacles_count_only_once_sensed():
     assert math.dist(first, (43.0, 50.0)) - 0.5 > 15.0 - 0.1  # and within d_o of it: active at once
 
 
-def test_every_planner_has_a_colour_and_parameters_it_uses():
+def test_planners_read_only_the_parameters_they_list():
+    rng = np.random.default_rng(5)
+    obstacles = np.array([[43, 50, 0.5], [57, 50, 0.5], [30, 60, 1.0]])
+    points = rng.uniform(20, 80, size=(500, 2))
     for p in PLANNERS.values():
-        assert len(p.color) == 3 and all(0 <= c <= 255 for c in p.color)
-        fields_ = {f.name for f in dataclasses.fields(p.defaults)}
-        assert set(p.uses) <= fields_
+        assert len({q.color for q in PLANNERS.values()}) == len(PLANNERS)  # told apart in figures
+        base = evaluate(build_model(p, p.defaults, obstacles, (50, 95)), points)
+        for f in dataclasses.fields(p.defaults):
+            value = getattr(p.defaults, f.name)
+            changed = dataclasses.replace(p.defaults, **{f.name: value + 1 if f.type == "int" else value * 0.5 + 0.7})
+            ev = evaluate(build_model(p, changed, obstacles, (50, 95)), points)
+            differs = not np.array_equal(ev.potential, base.potential) or not np.array_equal(ev.field, base.field)
+            # damping and sensing act in the simulation, not on the map of the field
+            if f.name not in ("damping", "sensing_range"):
+                assert differs == (f.name in p.uses), (p.name, f.name)

@@ -12,6 +12,7 @@ import pytest
 
 from apf_viz import scene as sc
 from apf_viz.planners import PLANNERS
+from apf_viz.quadrotor import QuadrotorParams
 from apf_viz.simulation import COLUMNS, Outcome, SimParams, Simulation, make_vehicle, simulate
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -73,6 +74,40 @@ def test_a_true_minimum_ends_the_run_and_a_saddle_does_not(shipped):
     assert min(virtual.trajectory[:, 1]) < 43.0 - 3.0  # went round the left obstacle
 
 
+def test_every_symmetric_saddle_is_left_to_the_left(shipped):
+    for name, planner in [("paper_fig7", "zhu"), ("paper_fig7", "virtual"), ("paper_fig8", "virtual")]:
+        r = shipped[name][1][planner]
+        first = next(e for e in r.events if e.kind == "saddle_escape")
+        assert first.position[0] == pytest.approx(50.0, abs=1e-6), (name, planner)
+        assert first.direction[0] < -0.9, (name, planner)  # left of +y is -x
+        assert r.outcome is Outcome.GOAL
+
+
+def test_a_minimum_is_reported_where_it_is_without_a_spurious_push(shipped):
+    for name in ("paper_fig7", "paper_fig8"):
+        for planner in ("khatib", "modified"):
+            r = shipped[name][1][planner]
+            assert [e.kind for e in r.events] == ["local_minimum"], (name, planner)
+            x, y = r.events[0].position
+            assert x == pytest.approx(50.0, abs=0.3) and 35 < y < 47  # in front of the gap
+            assert r.summary()["escapes"] == 0
+
+
+def test_a_minimum_next_to_the_goal_is_a_local_minimum_not_a_timeout():
+    # An obstacle 14.5 m behind the goal: its repulsion reaches past the goal and holds
+    # a vehicle that starts near it 0.8-1 m short, outside the 0.3 m tolerance (the
+    # modified field at y = 94 m, where the repulsion's range begins).
+    scene = sc.Scene(
+        name="shadowed goal", bounds=(0, 100, 0, 120), start=(50, 92.5), goal=(50, 95), goal_tolerance=0.3,
+        obstacles=(sc.Obstacle(50, 109.5, 0.5),),
+    )  # fmt: skip
+    for planner in ("khatib", "modified"):
+        (r,) = simulate([make_vehicle(scene, planner)])
+        assert r.outcome is Outcome.LOCAL_MINIMUM and r.time_s < 30, planner
+        (event,) = r.events
+        assert 0.3 < 95.0 - event.position[1] < 1.5, planner
+
+
 def test_outcomes_hold_when_the_scene_is_moved_or_the_start_is_off_axis():
     variants, names = [], []
     for name in PAPER:
@@ -110,10 +145,13 @@ def test_runs_are_deterministic():
 def test_vehicles_flown_together_fly_as_if_alone():
     scenes_ = [sc.load(ROOT / "scenes" / f) for f in ("paper_fig7.toml", "random_clutter.toml", "open_field.toml")]
     vehicles = [make_vehicle(s, p) for s in scenes_ for p in PLANNERS]  # different obstacle counts, padded
-    together = simulate(vehicles, SimParams(t_max=12.0))
+    sim = SimParams(t_max=30.0)
+    together = simulate(vehicles, sim)
+    # Vehicles end at many different times, so the batch drops them one by one.
+    assert len({r.steps for r in together}) >= 5
     for v, r in zip(vehicles, together, strict=True):
-        (alone,) = simulate([v], SimParams(t_max=12.0))
-        assert alone.outcome == r.outcome and alone.steps == r.steps
+        (alone,) = simulate([v], sim)
+        assert alone.outcome == r.outcome and alone.steps == r.steps and alone.events == r.events
         np.testing.assert_allclose(alone.trajectory, r.trajectory, rtol=1e-9, atol=1e-9)
 
 
@@ -136,8 +174,17 @@ def test_collision_is_detected():
 
 
 def test_divergence_is_detected():
-    (r,) = simulate([_straight_at()], SimParams(flip_tilt_deg=5.0))
-    assert r.outcome is Outcome.DIVERGED
+    (r,) = simulate([_straight_at()], SimParams(flip_tilt_deg=5.0))  # a tilt of 5 deg counts as a flip
+    assert r.outcome is Outcome.DIVERGED and r.max_tilt_deg > 5.0
+    # Rotors capped just above hover speed cannot hold the altitude once tilted.
+    weak = dataclasses.replace(_straight_at(), quadrotor=QuadrotorParams(rotor_speed_max=870.0))
+    (r,) = simulate([weak])
+    assert r.outcome is Outcome.DIVERGED and r.final_position[2] < 5.0 - 2.0
+    sim = Simulation([_straight_at(), _straight_at()])
+    sim.step()
+    sim._w.state[1, 4] = np.nan  # a state gone non-finite (white box: nothing in the model does this)
+    sim.step()
+    assert sim.outcomes() == [Outcome.RUNNING, Outcome.DIVERGED]
 
 
 def test_timeout():
