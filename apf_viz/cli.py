@@ -17,8 +17,9 @@ from typing import Annotated
 
 import tyro
 
+from apf_viz import export
 from apf_viz import scene as scenes
-from apf_viz.planners import PLANNERS, PlannerParams, get_planner
+from apf_viz.planners import PLANNERS, get_planner
 from apf_viz.simulation import RunResult, SimParams, Vehicle, make_vehicle, sim_params, simulate
 
 
@@ -88,13 +89,6 @@ Command = (
     | Annotated[Clutter, tyro.conf.subcommand("clutter")]
 )
 
-_TABLES = {
-    "planner": PlannerParams,
-    "quadrotor": scenes.PARAMETER_TABLES["quadrotor"],
-    "controller": scenes.PARAMETER_TABLES["controller"],
-    "sim": SimParams,
-}
-
 
 def parse_sets(items: tuple[str, ...]) -> dict[str, dict[str, float | int]]:
     """``KEY=VALUE`` overrides by table; bare keys are planner parameters."""
@@ -105,9 +99,11 @@ def parse_sets(items: tuple[str, ...]) -> dict[str, dict[str, float | int]]:
             raise UsageError(f"--set {item}: expected KEY=VALUE")
         table, dot, name = key.rpartition(".")
         table = table if dot else "planner"
-        if table not in _TABLES:
-            raise UsageError(f"--set {item}: unknown table {table!r} (choose from {', '.join(_TABLES)})")
-        types = {f.name: f.type for f in dataclasses.fields(_TABLES[table])}
+        if table not in scenes.PARAMETER_TABLES:
+            raise UsageError(
+                f"--set {item}: unknown table {table!r} (choose from {', '.join(scenes.PARAMETER_TABLES)})"
+            )
+        types = {f.name: f.type for f in dataclasses.fields(scenes.PARAMETER_TABLES[table])}
         if name not in types:
             raise UsageError(f"--set {item}: unknown {table} parameter {name!r} (known: {', '.join(types)})")
         try:
@@ -120,7 +116,7 @@ def parse_sets(items: tuple[str, ...]) -> dict[str, dict[str, float | int]]:
         out.setdefault(table, {})[name] = value
     for table, values in out.items():  # ranges, and constraints between fields
         try:
-            dataclasses.replace(_TABLES[table](), **values)
+            dataclasses.replace(scenes.PARAMETER_TABLES[table](), **values)
         except ValueError as e:
             given = " ".join(f"{'' if table == 'planner' else table + '.'}{k}={v}" for k, v in values.items())
             raise UsageError(f"--set {given}: {e}") from None
@@ -170,7 +166,7 @@ def _clearance(r: RunResult, unit: bool = True) -> str:
 def print_summary(r: RunResult) -> None:
     x, y, z = r.final_position
     lines = [
-        f"{r.vehicle.scene.name}: {r.vehicle.planner}",
+        f"{r.vehicle.scene.name}: {r.vehicle.planner}, {PLANNERS[r.vehicle.planner].title}",
         f"  outcome         {_describe(r)}",
         f"  path length     {r.path_length_m:.2f} m",
         f"  min clearance   {_clearance(r)}",
@@ -212,8 +208,6 @@ def _check_output(option: str, path: Path | None, suffixes: tuple[str, ...]) -> 
 
 
 def _write(path: Path, results: list[RunResult], sim: SimParams) -> None:
-    from apf_viz import export
-
     try:
         export.write_trajectory(path, results, sim)
     except OSError as e:
@@ -228,7 +222,7 @@ def run(cmd: Run) -> None:
     sets = parse_sets(cmd.set)
     vehicle = _vehicle(scene, planner, sets, strict=True)
     sim = _sim(scene, sets)
-    _check_output("--out", cmd.out, (".csv", ".json"))
+    _check_output("--out", cmd.out, export.TRAJECTORY_FORMATS)
     (result,) = simulate([vehicle], sim)
     if cmd.out is not None:
         _write(cmd.out, [result], sim)
@@ -246,14 +240,12 @@ def compare(cmd: Compare) -> None:
             raise UsageError(f"--set {key}: no planner uses {key}")
     vehicles = [_vehicle(scene, name, sets, strict=False) for name in PLANNERS]
     sim = _sim(scene, sets)
-    _check_output("--out", cmd.out, (".csv", ".json"))
+    _check_output("--out", cmd.out, export.TRAJECTORY_FORMATS)
     _check_output("--figure", cmd.figure, (".png",))
     results = simulate(vehicles, sim)
     if cmd.out is not None:
         _write(cmd.out, results, sim)
     if cmd.figure is not None:
-        from apf_viz import export
-
         try:
             export.figure(results, cmd.figure)
         except OSError as e:

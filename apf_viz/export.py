@@ -31,6 +31,9 @@ from apf_viz.simulation import COLUMNS, RunResult, SimParams
 HEADER: tuple[str, ...] = ("planner", *(f"{name} [{unit}]" for name, unit in COLUMNS))
 """The CSV header row."""
 
+TRAJECTORY_FORMATS = (".csv", ".json")
+"""The file suffixes :func:`write_trajectory` writes."""
+
 
 def trajectory_csv(results: Sequence[RunResult]) -> str:
     """The trajectories of ``results`` as CSV text (one block of rows per run)."""
@@ -119,7 +122,7 @@ def write_trajectory(path: str | Path, results: Sequence[RunResult], sim: SimPar
     elif suffix == ".json":
         path.write_text(trajectory_json(results, sim), encoding="utf-8")
     else:
-        raise ValueError(f"{path}: unknown trajectory format {suffix!r} (use .csv or .json)")
+        raise ValueError(f"{path}: unknown trajectory format {suffix!r} (use {' or '.join(TRAJECTORY_FORMATS)})")
 
 
 def _rgb(color: tuple[int, int, int]) -> tuple[float, float, float]:

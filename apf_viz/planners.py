@@ -172,10 +172,6 @@ class Planner:
     """Eq (7) (``U = 1/2 eta (1/rho - 1/rho_0)^2``) if true, eq (13) (``K_r / rho``) if not."""
     virtual: Callable[[np.ndarray, PlannerParams], VirtualDiscs] | None = None
 
-    def params(self, **overrides: float) -> PlannerParams:
-        """This planner's defaults with ``overrides`` applied."""
-        return dataclasses.replace(self.defaults, **overrides)
-
 
 _MODIFIED = ("k_a", "d_l", "k_r", "d_o", "damping", "sensing_range")
 _MODIFIED_DEFAULTS = PlannerParams()
@@ -188,7 +184,7 @@ PLANNERS: dict[str, Planner] = {
             "Khatib's APF, eqs (5)-(9)",
             (214, 39, 40),
             ("k_a", "eta", "d_o", "damping", "sensing_range"),
-            PlannerParams(k_a=0.15, d_l=math.inf, d_o=15.0),
+            PlannerParams(k_a=0.15, d_l=math.inf),
             khatib_repulsion=True,
         ),
         Planner(
@@ -266,10 +262,6 @@ class FieldModel:
     """The two real obstacles that make each, ``(N, V, 2)`` indices into M."""
     virtual_valid: np.ndarray
     """``(N, V)`` bool."""
-
-    @property
-    def n(self) -> int:
-        return len(self.goal)
 
     def take(self, index: Sequence[int] | np.ndarray) -> FieldModel:
         """The model of the vehicles at ``index``."""

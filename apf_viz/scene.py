@@ -90,11 +90,10 @@ class Scene:
         """Obstacles as ``(M, 3)``: x, y, radius in m."""
         return np.array([[o.x, o.y, o.radius] for o in self.obstacles], dtype=float).reshape(-1, 3)
 
-    def params(self, table: str, base: Any = None) -> Any:
-        """The parameters of ``table`` (a key of :data:`PARAMETER_TABLES`) with this
-        scene's overrides applied to ``base`` (default: the dataclass's defaults)."""
-        base = base if base is not None else PARAMETER_TABLES[table]()
-        return dataclasses.replace(base, **dict(self.overrides.get(table, {})))
+    def params(self, table: str) -> Any:
+        """The parameters of ``table`` (a key of :data:`PARAMETER_TABLES`): the
+        defaults with this scene's overrides applied."""
+        return PARAMETER_TABLES[table](**dict(self.overrides.get(table, {})))
 
 
 def _number(source: str, key: str, value: Any, *, integer: bool = False) -> float | int:

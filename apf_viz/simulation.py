@@ -51,6 +51,7 @@ class Outcome(enum.Enum):
 
 
 _CODES = list(Outcome)
+_CODE = {o: i for i, o in enumerate(_CODES)}
 
 
 @dataclass(frozen=True)
@@ -81,8 +82,9 @@ class SimParams:
     escape_timeout: float = 10.0
     """... or for at most this long, s."""
     max_escapes: int = 3
-    """Saddle escapes allowed per run; a vehicle stalled again after them has stopped
-    in a ``local_minimum``."""
+    """Saddle escapes allowed near one place (within ``2 stall_radius +
+    escape_distance`` of the last); a vehicle stalled there again after them has
+    stopped in a ``local_minimum``."""
     altitude_band: float = 2.0
     """Largest departure from the flight altitude before ``diverged``, m."""
     flip_tilt_deg: float = 80.0
@@ -109,6 +111,11 @@ class SimParams:
     def record_every(self) -> int:
         """Control periods per recorded sample."""
         return round(self.record_dt / self.control_dt)
+
+    @property
+    def stall_samples(self) -> int:
+        """Control periods a stall must last."""
+        return round(self.stall_time / self.control_dt)
 
 
 @dataclass(frozen=True)
@@ -243,10 +250,11 @@ class _Working:
     altitude: np.ndarray
     tolerance: np.ndarray
     anchor: np.ndarray
-    stall_timer: np.ndarray
+    """Where the current stall window started, m."""
     xy_sum: np.ndarray
     force_sum: np.ndarray
     count: np.ndarray
+    """Samples in the window since ``anchor``: its positions and forces summed."""
     escape_dir: np.ndarray
     escape_from: np.ndarray
     escape_start: np.ndarray
@@ -278,8 +286,6 @@ class Simulation:
         fleet = Fleet.of([v.quadrotor for v in self.vehicles])
         start = np.array([[*v.scene.start, v.scene.altitude] for v in self.vehicles])
         state = quadrotor.hover_state(start)
-        self.t = 0.0
-        self.steps = 0
         self._tick = 0
         self._w = _Working(
             ids=np.arange(n),
@@ -291,7 +297,6 @@ class Simulation:
             altitude=np.array([v.scene.altitude for v in self.vehicles]),
             tolerance=np.array([v.scene.goal_tolerance for v in self.vehicles]),
             anchor=start[:, :2].copy(),
-            stall_timer=np.zeros(n),
             xy_sum=np.zeros((n, 2)),
             force_sum=np.zeros((n, 2)),
             count=np.zeros(n, dtype=int),
@@ -300,16 +305,26 @@ class Simulation:
             escape_start=np.full(n, -np.inf),
             escapes=np.zeros(n, dtype=int),
         )
-        self.rotor_speeds = np.repeat(fleet.hover_speed[:, None], 4, axis=1)
         self.outcome = np.zeros(n, dtype=int)
-        self.end_time = np.zeros(n)
-        self.end_steps = np.zeros(n, dtype=int)
+        self.end_tick = np.zeros(n, dtype=int)
+        """The control period in which each vehicle ended."""
         self.path_length = np.zeros(n)
         self.min_clearance = np.full(n, np.inf)
-        self.max_tilt = np.zeros(n)
+        self.min_tilt_cos = np.ones(n)
+        """Cosine of the largest tilt so far (cheaper to track than the angle)."""
         self.final_state = state.copy()
         self.events: list[list[Event]] = [[] for _ in range(n)]
         self._records: list[tuple[np.ndarray, np.ndarray]] = []
+
+    @property
+    def t(self) -> float:
+        """Simulated time, s."""
+        return self._tick * self.params.control_dt
+
+    @property
+    def steps(self) -> int:
+        """Physics steps taken."""
+        return self._tick * self.params.substeps
 
     @property
     def running(self) -> bool:
@@ -337,10 +352,9 @@ class Simulation:
         clearance = surface.min(axis=1, initial=np.inf) - w.fleet.body_radius
         euler = state[:, 6:8]
         tilt_cos = np.cos(euler[:, 0]) * np.cos(euler[:, 1])
-        tilt = np.degrees(np.arccos(np.clip(tilt_cos, -1.0, 1.0)))
         ids = w.ids
         self.min_clearance[ids] = np.minimum(self.min_clearance[ids], clearance)
-        self.max_tilt[ids] = np.maximum(self.max_tilt[ids], tilt)
+        self.min_tilt_cos[ids] = np.minimum(self.min_tilt_cos[ids], tilt_cos)
 
         # Sense, plan, control.
         w.known |= surface <= w.model.sensing_range[:, None]
@@ -364,10 +378,7 @@ class Simulation:
             rotors, xy = rotors[~ended], xy[~ended]
         quadrotor.step(w.state, rotors, w.fleet, p.dt, p.substeps)
         self.path_length[w.ids] += np.hypot(*(w.state[:, 0:2] - xy).T)
-        self.rotor_speeds[w.ids] = rotors
         self._tick += 1
-        self.t = self._tick * p.control_dt
-        self.steps += p.substeps
 
     def _check(
         self,
@@ -383,29 +394,28 @@ class Simulation:
         p = self.params
         code = np.zeros(len(w.ids), dtype=int)
         to_goal = np.hypot(*(xy - w.model.goal).T)
-        code[self.t >= p.t_max] = _CODES.index(Outcome.TIMEOUT)
-        code[to_goal <= w.tolerance] = _CODES.index(Outcome.GOAL)
-        code[clearance < 0] = _CODES.index(Outcome.COLLISION)
+        code[self.t >= p.t_max] = _CODE[Outcome.TIMEOUT]
+        code[to_goal <= w.tolerance] = _CODE[Outcome.GOAL]
+        code[clearance < 0] = _CODE[Outcome.COLLISION]
         bad = (
             ~np.isfinite(w.state).all(axis=1)
             | (tilt_cos < math.cos(math.radians(p.flip_tilt_deg)))
             | (np.abs(w.state[:, 2] - w.altitude) > p.altitude_band)
         )
-        code[bad] = _CODES.index(Outcome.DIVERGED)
+        code[bad] = _CODE[Outcome.DIVERGED]
 
         # Stall: stayed within stall_radius of one point for stall_time, with a small
         # net force on average over that time.
         moved = np.hypot(*(xy - w.anchor).T) > p.stall_radius
         w.anchor[moved] = xy[moved]
-        w.stall_timer = np.where(moved, 0.0, w.stall_timer + p.control_dt)
         w.xy_sum = np.where(moved[:, None], 0.0, w.xy_sum) + xy
         w.force_sum = np.where(moved[:, None], 0.0, w.force_sum) + force
         w.count = np.where(moved, 0, w.count) + 1
         mean_force = np.hypot(*w.force_sum.T) / w.count
-        stalled = (code == 0) & ~pushing & (w.stall_timer >= p.stall_time) & (mean_force < p.stall_force)
+        stalled = (code == 0) & ~pushing & (w.count > p.stall_samples) & (mean_force < p.stall_force)
         for row in np.flatnonzero(stalled):
             if self._classify_stall(w, row, xy[row], w.xy_sum[row] / w.count[row]):
-                code[row] = _CODES.index(Outcome.LOCAL_MINIMUM)
+                code[row] = _CODE[Outcome.LOCAL_MINIMUM]
         self.outcome[w.ids] = code
         return code != 0
 
@@ -452,7 +462,7 @@ class Simulation:
                 first = (point - centre) / np.hypot(*(point - centre))
 
         if minimum and np.hypot(*(point - goal)) <= w.tolerance[row] + p.stall_radius / 12:
-            w.stall_timer[row] = 0.0  # a slow final approach, not a stall
+            _restart_window(w, row, xy)  # a slow final approach, not a stall
             return False
         if np.hypot(*(centre - w.escape_from[row])) > 2 * p.stall_radius + p.escape_distance:
             w.escapes[row] = 0  # a new place: a fresh allowance of pushes
@@ -464,8 +474,7 @@ class Simulation:
         w.escape_from[row] = xy
         w.escape_start[row] = self.t
         w.escapes[row] += 1
-        w.stall_timer[row] = 0.0
-        w.anchor[row] = xy
+        _restart_window(w, row, xy)
         self.events[vid].append(
             Event(self.t, "saddle_escape", (float(xy[0]), float(xy[1])), (float(first[0]), float(first[1])))
         )
@@ -502,8 +511,7 @@ class Simulation:
     def _end(self, ended: np.ndarray) -> None:
         w = self._w
         ids = w.ids[ended]
-        self.end_time[ids] = self.t
-        self.end_steps[ids] = self.steps
+        self.end_tick[ids] = self._tick
         self.final_state[ids] = w.state[ended]
         self._w = w.take(~ended)
 
@@ -520,25 +528,34 @@ class Simulation:
         for ids, rows in self._records:
             for i, row in zip(ids, rows, strict=True):
                 per_vehicle[i].append(row)
-        still_running = set(self._w.ids.tolist())
+        ticks = self.end_tick.copy()
+        ticks[self._w.ids] = self._tick
+        tilt = np.degrees(np.arccos(np.clip(self.min_tilt_cos, -1.0, 1.0)))
         out = []
         for i, v in enumerate(self.vehicles):
-            running = i in still_running
             out.append(
                 RunResult(
                     vehicle=v,
                     outcome=_CODES[self.outcome[i]],
-                    time_s=self.t if running else float(self.end_time[i]),
-                    steps=self.steps if running else int(self.end_steps[i]),
+                    time_s=int(ticks[i]) * self.params.control_dt,
+                    steps=int(ticks[i]) * self.params.substeps,
                     path_length_m=float(self.path_length[i]),
                     min_clearance_m=float(self.min_clearance[i]),
-                    max_tilt_deg=float(self.max_tilt[i]),
+                    max_tilt_deg=float(tilt[i]),
                     final_position=tuple(float(x) for x in state[i, 0:3]),
                     trajectory=np.array(per_vehicle[i]).reshape(-1, len(COLUMNS)),
                     events=tuple(self.events[i]),
                 )
             )
         return out
+
+
+def _restart_window(w: _Working, row: int, xy: np.ndarray) -> None:
+    """Start row ``row``'s stall window afresh at ``xy``."""
+    w.anchor[row] = xy
+    w.xy_sum[row] = 0.0
+    w.force_sum[row] = 0.0
+    w.count[row] = 0
 
 
 def simulate(vehicles: Sequence[Vehicle], params: SimParams = SimParams()) -> list[RunResult]:
