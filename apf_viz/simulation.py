@@ -273,7 +273,18 @@ class _Working:
 class Simulation:
     """N vehicles flown together at fixed steps. Deterministic; no wall clock."""
 
-    def __init__(self, vehicles: Sequence[Vehicle], params: SimParams = SimParams()):
+    def __init__(
+        self,
+        vehicles: Sequence[Vehicle],
+        params: SimParams = SimParams(),
+        *,
+        state: np.ndarray | None = None,
+        known: np.ndarray | None = None,
+    ):
+        """``state`` ``(N, 12)`` starts the vehicles elsewhere than hovering at their
+        scenes' starts, and ``known`` ``(N, M)`` marks obstacles as already sensed
+        (column ``j`` is obstacle ``j`` of the vehicle's scene): together they resume a
+        flight in a world that was edited mid-flight. Time restarts at 0 s."""
         if not vehicles:
             raise ValueError("a simulation needs at least one vehicle")
         self.vehicles = list(vehicles)
@@ -283,14 +294,29 @@ class Simulation:
             build_model(get_planner(v.planner), v.params, v.scene.obstacle_array(), v.scene.goal) for v in self.vehicles
         ]
         model = stack_models(models)
+        self.model = model
+        """The vehicles' fields stacked (obstacles padded to a common count)."""
         fleet = Fleet.of([v.quadrotor for v in self.vehicles])
-        start = np.array([[*v.scene.start, v.scene.altitude] for v in self.vehicles])
-        state = quadrotor.hover_state(start)
+        if state is None:
+            start = np.array([[*v.scene.start, v.scene.altitude] for v in self.vehicles])
+            state = quadrotor.hover_state(start)
+        else:
+            state = np.array(state, dtype=float)
+            if state.shape != (n, 12):
+                raise ValueError(f"state must have shape ({n}, 12), got {state.shape}")
+            start = state[:, 0:3]
+        sensed = np.zeros(model.obstacle_valid.shape, dtype=bool)
+        if known is not None:
+            known = np.asarray(known, dtype=bool)
+            if known.ndim != 2 or known.shape[0] != n or known.shape[1] > sensed.shape[1]:
+                raise ValueError(f"known must have shape ({n}, <= {sensed.shape[1]}), got {known.shape}")
+            sensed[:, : known.shape[1]] = known
+            sensed &= model.obstacle_valid
         self._tick = 0
         self._w = _Working(
             ids=np.arange(n),
             state=state,
-            known=np.zeros(model.obstacle_valid.shape, dtype=bool),
+            known=sensed,
             model=model,
             fleet=fleet,
             gains=Gains.of([v.controller for v in self.vehicles]),
@@ -313,6 +339,7 @@ class Simulation:
         self.min_tilt_cos = np.ones(n)
         """Cosine of the largest tilt so far (cheaper to track than the angle)."""
         self.final_state = state.copy()
+        self._final_known = sensed.copy()
         self.events: list[list[Event]] = [[] for _ in range(n)]
         self._records: list[tuple[np.ndarray, np.ndarray]] = []
 
@@ -513,12 +540,20 @@ class Simulation:
         ids = w.ids[ended]
         self.end_tick[ids] = self._tick
         self.final_state[ids] = w.state[ended]
+        self._final_known[ids] = w.known[ended]
         self._w = w.take(~ended)
 
     def snapshot_state(self) -> np.ndarray:
         """States of all vehicles ``(N, 12)``: running ones now, ended ones at their end."""
         out = self.final_state.copy()
         out[self._w.ids] = self._w.state
+        return out
+
+    def known(self) -> np.ndarray:
+        """Which obstacles each vehicle has sensed ``(N, M)``: running vehicles now,
+        ended ones at their end."""
+        out = self._final_known.copy()
+        out[self._w.ids] = self._w.known
         return out
 
     def results(self) -> list[RunResult]:

@@ -230,3 +230,27 @@ def test_simulation_steps_and_snapshots():
     assert state.shape == (4, 12) and np.all(state[:, 1] > 10.0)
     results = sim.run()
     assert all(r.outcome is Outcome.GOAL for r in results)
+
+
+def test_a_flight_resumed_from_its_state_and_what_it_knew_flies_on_unchanged():
+    scene = sc.load(ROOT / "scenes" / "paper_fig9.toml")
+    vehicles = [make_vehicle(scene, p) for p in PLANNERS]
+    whole = Simulation(vehicles)
+    while not whole.known().any():
+        whole.step()
+    t0 = whole.t
+    resumed = Simulation(vehicles, state=whole.snapshot_state(), known=whole.known())
+    np.testing.assert_array_equal(resumed.known(), whole.known())
+    for _ in range(1000):
+        whole.step()
+        resumed.step()
+    np.testing.assert_allclose(resumed.snapshot_state(), whole.snapshot_state(), rtol=0, atol=1e-12)
+    assert resumed.t == pytest.approx(5.0) and whole.t == pytest.approx(t0 + 5.0)
+
+
+def test_resuming_rejects_states_of_the_wrong_shape():
+    scene = sc.load(ROOT / "scenes" / "paper_fig9.toml")
+    with pytest.raises(ValueError, match="state must have shape"):
+        Simulation([make_vehicle(scene, "virtual")], state=np.zeros((2, 12)))
+    with pytest.raises(ValueError, match="known must have shape"):
+        Simulation([make_vehicle(scene, "virtual")], known=np.zeros((1, 5), dtype=bool))
