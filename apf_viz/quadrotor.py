@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 POS = slice(0, 3)
@@ -193,31 +194,54 @@ def step(state: np.ndarray, rotor_speeds: np.ndarray, fleet: Fleet, dt: float, n
     semi-implicit (symplectic) Euler method: velocities first, then positions and
     angles from the new velocities. It is first order but conserves energy well and
     is stable at the 1 kHz default for this vehicle's dynamics.
+
+    The ``n`` steps run in a compiled loop (numba) over vehicles and steps: written
+    with numpy operations on ``(N,)`` columns, each step cost about 35 us of call
+    overhead whatever N, which bounded a single vehicle to about 30 simulated seconds
+    per wall-clock second of physics alone. Each vehicle's arithmetic is the same
+    whether it is stepped alone or in a batch.
     """
     u = np.einsum("nij,nj->ni", fleet.mixer, rotor_speeds * rotor_speeds)
-    thrust_acc = u[:, 0] / fleet.mass
-    torque = u[:, 1:]
-    jx, jy, jz = fleet.inertia[:, 0], fleet.inertia[:, 1], fleet.inertia[:, 2]
-    gravity = fleet.gravity
-    pos, vel, euler, rates = state[:, POS], state[:, VEL], state[:, EULER], state[:, RATES]
-    omega_dot = np.empty_like(rates)
-    euler_dot = np.empty_like(euler)
-    for _ in range(n):
-        acc = thrust_acc[:, None] * thrust_direction(euler)
-        acc[:, 2] -= gravity
-        vel += acc * dt
-        pos += vel * dt
-        p, q, r = rates[:, 0], rates[:, 1], rates[:, 2]
-        omega_dot[:, 0] = (torque[:, 0] - (jz - jy) * q * r) / jx
-        omega_dot[:, 1] = (torque[:, 1] - (jx - jz) * p * r) / jy
-        omega_dot[:, 2] = (torque[:, 2] - (jy - jx) * p * q) / jz
-        rates += omega_dot * dt
-        s, c = np.sin(euler[:, :2]), np.cos(euler[:, :2])
-        sr, cr, cp = s[:, 0], c[:, 0], c[:, 1]
-        tp = s[:, 1] / cp
-        p, q, r = rates[:, 0], rates[:, 1], rates[:, 2]
-        qs_rc = q * sr + r * cr
-        euler_dot[:, 0] = p + qs_rc * tp
-        euler_dot[:, 1] = q * cr - r * sr
-        euler_dot[:, 2] = qs_rc / cp
-        euler += euler_dot * dt
+    _integrate(state, u, fleet.mass, fleet.inertia, fleet.gravity, float(dt), int(n))
+
+
+@numba.njit(cache=True, nogil=True)
+def _integrate(state, u, mass, inertia, gravity, dt, n):
+    """The loop of :func:`step`: ``u`` ``(N, 4)`` is thrust, N, and torques, N m."""
+    for i in range(state.shape[0]):
+        thrust_acc = u[i, 0] / mass[i]
+        tx, ty, tz = u[i, 1], u[i, 2], u[i, 3]
+        jx, jy, jz = inertia[i, 0], inertia[i, 1], inertia[i, 2]
+        g = gravity[i]
+        x, y, z = state[i, 0], state[i, 1], state[i, 2]
+        vx, vy, vz = state[i, 3], state[i, 4], state[i, 5]
+        roll, pitch, yaw = state[i, 6], state[i, 7], state[i, 8]
+        p, q, r = state[i, 9], state[i, 10], state[i, 11]
+        for _ in range(n):
+            sr, cr = math.sin(roll), math.cos(roll)
+            sp, cp = math.sin(pitch), math.cos(pitch)
+            sy, cy = math.sin(yaw), math.cos(yaw)
+            # v += (T/m R e_z - g e_z) dt, then x += v dt
+            vx += thrust_acc * (cy * sp * cr + sy * sr) * dt
+            vy += thrust_acc * (sy * sp * cr - cy * sr) * dt
+            vz += (thrust_acc * (cp * cr) - g) * dt
+            x += vx * dt
+            y += vy * dt
+            z += vz * dt
+            # w += J^-1 (tau - w x J w) dt
+            p_dot = (tx - (jz - jy) * q * r) / jx
+            q_dot = (ty - (jx - jz) * p * r) / jy
+            r_dot = (tz - (jy - jx) * p * q) / jz
+            p += p_dot * dt
+            q += q_dot * dt
+            r += r_dot * dt
+            # Euler angles from the new body rates
+            tp = sp / cp
+            qs_rc = q * sr + r * cr
+            roll += (p + qs_rc * tp) * dt
+            pitch += (q * cr - r * sr) * dt
+            yaw += (qs_rc / cp) * dt
+        state[i, 0], state[i, 1], state[i, 2] = x, y, z
+        state[i, 3], state[i, 4], state[i, 5] = vx, vy, vz
+        state[i, 6], state[i, 7], state[i, 8] = roll, pitch, yaw
+        state[i, 9], state[i, 10], state[i, 11] = p, q, r
