@@ -61,6 +61,13 @@ def attraction(
     return potential, -scale[..., None] * e
 
 
+def offsets(points: np.ndarray, centres: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """From disc centres to points: ``(p - c, |p - c|)``, m, shapes ``(..., M, 2)`` and
+    ``(..., M)`` for points ``(..., 2)`` and centres ``(..., M, 2)``."""
+    diff = points[..., None, :] - centres
+    return diff, _norm(diff)
+
+
 def repulsion(
     points: np.ndarray,
     centres: np.ndarray,
@@ -69,6 +76,8 @@ def repulsion(
     quadratic: np.ndarray | float,
     linear: np.ndarray | float,
     d_o: np.ndarray | float,
+    *,
+    offset: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Repulsion of discs, one term per disc.
 
@@ -98,6 +107,7 @@ def repulsion(
         quadratic: ``a``, J m^2 (N m^3), broadcastable to ``points.shape[:-1]``.
         linear: ``b``, J m (N m^2), likewise.
         d_o: range, m, likewise.
+        offset: :func:`offsets` of ``points`` and ``centres``, if the caller has them.
 
     Returns:
         ``(U, F)``: potential of each disc, J, shape ``(..., M)``; force of each disc,
@@ -106,13 +116,27 @@ def repulsion(
     a = np.asarray(quadratic, dtype=float)[..., None]
     b = np.asarray(linear, dtype=float)[..., None]
     d_o = np.asarray(d_o, dtype=float)[..., None]
-    diff = points[..., None, :] - centres
-    dist = _norm(diff)
+    diff, dist = offsets(points, centres) if offset is None else offset
+    rho, rho_c, u, in_range, potential = _repulsion_law(dist, radii, active, a, b, d_o)
+    magnitude = np.where(in_range & (rho > RHO_MIN), (a * u + b) / (rho_c * rho_c), 0.0)
+    force = (magnitude / np.maximum(dist, 1e-12))[..., None] * diff
+    return potential, force
+
+
+def repulsion_potential(
+    dist: np.ndarray, radius: np.ndarray | float, quadratic: float, linear: float, d_o: float
+) -> np.ndarray:
+    """The potential of :func:`repulsion` alone, J, from the distances ``dist``, m, of
+    points to a disc's centre (any shape), for a disc of ``radius``, m, that counts."""
+    return _repulsion_law(dist, radius, True, quadratic, linear, d_o)[4]
+
+
+def _repulsion_law(dist, radii, active, a, b, d_o):
+    """``rho``, ``rho`` clamped at ``RHO_MIN``, ``u``, in range, potential: the law of
+    :func:`repulsion` from distances to centres."""
     rho = dist - radii
     in_range = active & (rho <= d_o)
     rho_c = np.maximum(rho, RHO_MIN)
     u = 1.0 / rho_c - 1.0 / d_o
     potential = np.where(in_range, (0.5 * a * u + b) * u, 0.0)
-    magnitude = np.where(in_range & (rho > RHO_MIN), (a * u + b) / (rho_c * rho_c), 0.0)
-    force = (magnitude / np.maximum(dist, 1e-12))[..., None] * diff
-    return potential, force
+    return rho, rho_c, u, in_range, potential

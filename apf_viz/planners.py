@@ -16,6 +16,7 @@ them is evaluated in one call.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -273,9 +274,24 @@ class FieldModel:
         are ``known`` ``(N, M)``: those whose two parents are both known."""
         if self.virtual_parents.shape[1] == 0:
             return self.virtual_valid
-        a = np.take_along_axis(known, self.virtual_parents[..., 0], axis=1)
-        b = np.take_along_axis(known, self.virtual_parents[..., 1], axis=1)
-        return self.virtual_valid & a & b
+        rows, parents = np.arange(len(known))[:, None], self.virtual_parents
+        return self.virtual_valid & known[rows, parents[..., 0]] & known[rows, parents[..., 1]]
+
+    def active(self, known: np.ndarray | None = None) -> np.ndarray:
+        """Which discs of :attr:`disc_centres` count, ``(N, M + V)`` bool, given which
+        real obstacles are ``known`` ``(N, M)`` (``None``: all of them)."""
+        known = self.obstacle_valid if known is None else known & self.obstacle_valid
+        return np.concatenate([known, self.virtual_active(known)], axis=1)
+
+    @functools.cached_property
+    def disc_centres(self) -> np.ndarray:
+        """Every disc that repels, real obstacles then virtual ones, m, ``(N, M + V, 2)``."""
+        return np.concatenate([self.obstacle_centres, self.virtual_centres], axis=1)
+
+    @functools.cached_property
+    def disc_radii(self) -> np.ndarray:
+        """Their radii, m, ``(N, M + V)``."""
+        return np.concatenate([self.obstacle_radii, self.virtual_radii], axis=1)
 
 
 def build_model(planner: Planner, params: PlannerParams, obstacles: np.ndarray, goal: Sequence[float]) -> FieldModel:
@@ -369,6 +385,9 @@ def evaluate(
     points: np.ndarray,
     known: np.ndarray | None = None,
     velocity: np.ndarray | None = None,
+    *,
+    active: np.ndarray | None = None,
+    offset: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> FieldEval:
     """Potential and force of ``model`` at ``points``.
 
@@ -379,30 +398,29 @@ def evaluate(
         known: which real obstacles each vehicle has sensed, ``(N, M)`` bool; ``None``
             counts every obstacle (the whole map, as for a surface of the full field).
         velocity: vehicles' velocities, m/s, shaped like ``points``, for the damping.
+        active: :meth:`FieldModel.active` of ``known``, in its place, for a caller that
+            keeps it (it changes only when a vehicle senses something new).
+        offset: :func:`apf_viz.fields.offsets` of ``points`` and
+            :attr:`FieldModel.disc_centres`, for a caller that has them already.
     """
     points = np.asarray(points, dtype=float)
-    known = model.obstacle_valid if known is None else known & model.obstacle_valid
+    if active is None:
+        active = model.active(known)
     att_u, att_f = fields.attraction(points, model.goal, model.k_a, model.d_l)
     rep_u, rep_f = fields.repulsion(
         points,
-        model.obstacle_centres,
-        model.obstacle_radii,
-        known,
+        model.disc_centres,
+        model.disc_radii,
+        active,
         model.rep_quadratic,
         model.rep_linear,
         model.d_o,
+        offset=offset,
     )
-    virt_u, virt_f = fields.repulsion(
-        points,
-        model.virtual_centres,
-        model.virtual_radii,
-        model.virtual_active(known),
-        model.rep_quadratic,
-        model.rep_linear,
-        model.d_o,
-    )
+    m = model.obstacle_radii.shape[1]
     if velocity is None:
         damping = np.zeros_like(att_f)
     else:
         damping = -model.damping[..., None] * np.asarray(velocity, dtype=float)
-    return FieldEval(att_u + rep_u.sum(axis=-1) + virt_u.sum(axis=-1), att_f, rep_f, virt_f, damping)
+    potential = att_u + rep_u[..., :m].sum(axis=-1) + rep_u[..., m:].sum(axis=-1)
+    return FieldEval(potential, att_f, rep_f[..., :m, :], rep_f[..., m:, :], damping)

@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from apf_viz import quadrotor
+from apf_viz import fields, quadrotor
 from apf_viz.controller import ControllerParams, Gains, control
 from apf_viz.planners import FieldEval, FieldModel, PlannerParams, build_model, evaluate, get_planner, stack_models
 from apf_viz.quadrotor import Fleet, QuadrotorParams
@@ -244,6 +244,8 @@ class _Working:
     ids: np.ndarray
     state: np.ndarray
     known: np.ndarray
+    active: np.ndarray
+    """``model.active(known)``: recomputed only when a vehicle senses something new."""
     model: FieldModel
     fleet: Fleet
     gains: Gains
@@ -259,6 +261,10 @@ class _Working:
     escape_from: np.ndarray
     escape_start: np.ndarray
     escapes: np.ndarray
+    path_length: np.ndarray
+    min_clearance: np.ndarray
+    min_tilt_cos: np.ndarray
+    """Cosine of the largest tilt so far (cheaper to track than the angle)."""
 
     def take(self, keep: np.ndarray) -> _Working:
         """The rows where ``keep`` is true."""
@@ -317,6 +323,7 @@ class Simulation:
             ids=np.arange(n),
             state=state,
             known=sensed,
+            active=model.active(sensed),
             model=model,
             fleet=fleet,
             gains=Gains.of([v.controller for v in self.vehicles]),
@@ -330,14 +337,15 @@ class Simulation:
             escape_from=np.zeros((n, 2)),
             escape_start=np.full(n, -np.inf),
             escapes=np.zeros(n, dtype=int),
+            path_length=np.zeros(n),
+            min_clearance=np.full(n, np.inf),
+            min_tilt_cos=np.ones(n),
         )
         self.outcome = np.zeros(n, dtype=int)
         self.end_tick = np.zeros(n, dtype=int)
         """The control period in which each vehicle ended."""
-        self.path_length = np.zeros(n)
-        self.min_clearance = np.full(n, np.inf)
-        self.min_tilt_cos = np.ones(n)
-        """Cosine of the largest tilt so far (cheaper to track than the angle)."""
+        self._ended = {name: getattr(self._w, name).copy() for name in _FIGURES}
+        """Per-vehicle figures of the vehicles that ended, at their end."""
         self.final_state = state.copy()
         self._final_known = sensed.copy()
         self.events: list[list[Event]] = [[] for _ in range(n)]
@@ -352,6 +360,26 @@ class Simulation:
     def steps(self) -> int:
         """Physics steps taken."""
         return self._tick * self.params.substeps
+
+    @property
+    def path_length(self) -> np.ndarray:
+        """Horizontal distance flown by each vehicle, m, ``(N,)``."""
+        return self._figure("path_length")
+
+    @property
+    def min_clearance(self) -> np.ndarray:
+        """Smallest distance from each vehicle's body to an obstacle's surface, m, ``(N,)``."""
+        return self._figure("min_clearance")
+
+    @property
+    def min_tilt_cos(self) -> np.ndarray:
+        """Cosine of each vehicle's largest tilt so far, ``(N,)``."""
+        return self._figure("min_tilt_cos")
+
+    def _figure(self, name: str) -> np.ndarray:
+        out = self._ended[name].copy()
+        out[self._w.ids] = getattr(self._w, name)
+        return out
 
     @property
     def running(self) -> bool:
@@ -372,39 +400,44 @@ class Simulation:
         state = w.state
         xy, vel_xy = state[:, 0:2].copy(), state[:, 3:5]
 
-        # Where each vehicle stands: distances to every obstacle's surface.
-        diff = xy[:, None, :] - w.model.obstacle_centres
-        surface = np.sqrt(diff[..., 0] ** 2 + diff[..., 1] ** 2) - w.model.obstacle_radii
-        surface = np.where(w.model.obstacle_valid, surface, np.inf)
+        # Where each vehicle stands: offsets to every disc (the field reuses them) and
+        # the distances to the real obstacles' surfaces.
+        offset = fields.offsets(xy, w.model.disc_centres)
+        m = w.known.shape[1]
+        surface = np.where(w.model.obstacle_valid, offset[1][:, :m] - w.model.obstacle_radii, np.inf)
         clearance = surface.min(axis=1, initial=np.inf) - w.fleet.body_radius
-        euler = state[:, 6:8]
-        tilt_cos = np.cos(euler[:, 0]) * np.cos(euler[:, 1])
-        ids = w.ids
-        self.min_clearance[ids] = np.minimum(self.min_clearance[ids], clearance)
-        self.min_tilt_cos[ids] = np.minimum(self.min_tilt_cos[ids], tilt_cos)
+        tilt_cos = np.cos(state[:, 6]) * np.cos(state[:, 7])
+        np.minimum(w.min_clearance, clearance, out=w.min_clearance)
+        np.minimum(w.min_tilt_cos, tilt_cos, out=w.min_tilt_cos)
 
         # Sense, plan, control.
-        w.known |= surface <= w.model.sensing_range[:, None]
-        ev = evaluate(w.model, xy, w.known, vel_xy)
+        seen = surface <= w.model.sensing_range[:, None]
+        if (seen > w.known).any():  # something new: the active discs change
+            w.known |= seen
+            w.active = w.model.active(w.known)
+        ev = evaluate(w.model, xy, velocity=vel_xy, active=w.active, offset=offset)
         force = ev.total
-        pushing = self.t - w.escape_start < p.escape_timeout
+        t = self.t
+        pushing = t - w.escape_start < p.escape_timeout
         if pushing.any():
-            away = np.hypot(*(xy - w.escape_from).T)
-            pushing &= away < p.escape_distance
+            away = xy - w.escape_from
+            pushing &= np.hypot(away[:, 0], away[:, 1]) < p.escape_distance
             force = force + (p.escape_force * pushing)[:, None] * w.escape_dir
         rotors = control(state, force, w.altitude, w.fleet, w.gains)
 
         ended = self._check(w, xy, force, clearance, tilt_cos, pushing)
-        if self._tick % p.record_every == 0 or ended.any():
+        any_ended = ended.any()
+        if any_ended or self._tick % p.record_every == 0:
             self._record(w, ev, force, rotors, clearance, ended)
-        if ended.any():
+        if any_ended:
             self._end(ended)
             w = self._w
             if not len(w.ids):
                 return
             rotors, xy = rotors[~ended], xy[~ended]
         quadrotor.step(w.state, rotors, w.fleet, p.dt, p.substeps)
-        self.path_length[w.ids] += np.hypot(*(w.state[:, 0:2] - xy).T)
+        moved = w.state[:, 0:2] - xy
+        w.path_length += np.hypot(moved[:, 0], moved[:, 1])
         self._tick += 1
 
     def _check(
@@ -419,10 +452,10 @@ class Simulation:
         """Outcomes reached at this instant; updates the stall logic. Returns which
         rows of the working set have ended."""
         p = self.params
-        code = np.zeros(len(w.ids), dtype=int)
-        to_goal = np.hypot(*(xy - w.model.goal).T)
-        code[self.t >= p.t_max] = _CODE[Outcome.TIMEOUT]
-        code[to_goal <= w.tolerance] = _CODE[Outcome.GOAL]
+        to_goal = xy - w.model.goal
+        code = np.where(np.hypot(to_goal[:, 0], to_goal[:, 1]) <= w.tolerance, _CODE[Outcome.GOAL], 0)
+        if self.t >= p.t_max:
+            code[code == 0] = _CODE[Outcome.TIMEOUT]
         code[clearance < 0] = _CODE[Outcome.COLLISION]
         bad = (
             ~np.isfinite(w.state).all(axis=1)
@@ -433,16 +466,23 @@ class Simulation:
 
         # Stall: stayed within stall_radius of one point for stall_time, with a small
         # net force on average over that time.
-        moved = np.hypot(*(xy - w.anchor).T) > p.stall_radius
-        w.anchor[moved] = xy[moved]
-        w.xy_sum = np.where(moved[:, None], 0.0, w.xy_sum) + xy
-        w.force_sum = np.where(moved[:, None], 0.0, w.force_sum) + force
-        w.count = np.where(moved, 0, w.count) + 1
-        mean_force = np.hypot(*w.force_sum.T) / w.count
-        stalled = (code == 0) & ~pushing & (w.count > p.stall_samples) & (mean_force < p.stall_force)
-        for row in np.flatnonzero(stalled):
-            if self._classify_stall(w, row, xy[row], w.xy_sum[row] / w.count[row]):
-                code[row] = _CODE[Outcome.LOCAL_MINIMUM]
+        from_anchor = xy - w.anchor
+        moved = np.hypot(from_anchor[:, 0], from_anchor[:, 1]) > p.stall_radius
+        if moved.any():
+            w.anchor[moved] = xy[moved]
+            w.xy_sum[moved] = 0.0
+            w.force_sum[moved] = 0.0
+            w.count[moved] = 0
+        w.xy_sum += xy
+        w.force_sum += force
+        w.count += 1
+        candidates = w.count > p.stall_samples
+        if candidates.any():
+            mean_force = np.hypot(w.force_sum[:, 0], w.force_sum[:, 1]) / w.count
+            stalled = candidates & (code == 0) & ~pushing & (mean_force < p.stall_force)
+            for row in np.flatnonzero(stalled):
+                if self._classify_stall(w, row, xy[row], w.xy_sum[row] / w.count[row]):
+                    code[row] = _CODE[Outcome.LOCAL_MINIMUM]
         self.outcome[w.ids] = code
         return code != 0
 
@@ -541,6 +581,8 @@ class Simulation:
         self.end_tick[ids] = self._tick
         self.final_state[ids] = w.state[ended]
         self._final_known[ids] = w.known[ended]
+        for name in _FIGURES:
+            self._ended[name][ids] = getattr(w, name)[ended]
         self._w = w.take(~ended)
 
     def snapshot_state(self) -> np.ndarray:
@@ -566,6 +608,7 @@ class Simulation:
         ticks = self.end_tick.copy()
         ticks[self._w.ids] = self._tick
         tilt = np.degrees(np.arccos(np.clip(self.min_tilt_cos, -1.0, 1.0)))
+        path_length, min_clearance = self.path_length, self.min_clearance
         out = []
         for i, v in enumerate(self.vehicles):
             out.append(
@@ -574,8 +617,8 @@ class Simulation:
                     outcome=_CODES[self.outcome[i]],
                     time_s=int(ticks[i]) * self.params.control_dt,
                     steps=int(ticks[i]) * self.params.substeps,
-                    path_length_m=float(self.path_length[i]),
-                    min_clearance_m=float(self.min_clearance[i]),
+                    path_length_m=float(path_length[i]),
+                    min_clearance_m=float(min_clearance[i]),
                     max_tilt_deg=float(tilt[i]),
                     final_position=tuple(float(x) for x in state[i, 0:3]),
                     trajectory=np.array(per_vehicle[i]).reshape(-1, len(COLUMNS)),
@@ -583,6 +626,10 @@ class Simulation:
                 )
             )
         return out
+
+
+_FIGURES = ("path_length", "min_clearance", "min_tilt_cos")
+"""Per-vehicle figures of :class:`_Working` that :class:`Simulation` reports."""
 
 
 def _restart_window(w: _Working, row: int, xy: np.ndarray) -> None:
