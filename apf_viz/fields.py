@@ -54,11 +54,24 @@ def attraction(
     """
     e = points - goal
     d = _norm(e)
+    inside, d_sat, potential = _attraction_law(d, k_a, d_l)
+    scale = np.where(inside, k_a, k_a * d_sat / np.maximum(d, 1e-12))
+    return potential, -scale[..., None] * e
+
+
+def attraction_potential(d: np.ndarray, k_a: np.ndarray | float, d_l: np.ndarray | float) -> np.ndarray:
+    """The potential of :func:`attraction` alone, J, from the distances ``d``, m, of
+    points to the goal (any shape)."""
+    return _attraction_law(d, k_a, d_l)[2]
+
+
+def _attraction_law(d, k_a, d_l):
+    """Inside ``d_l``, the distance saturated at ``d_l``, and the potential of
+    :func:`attraction` from the distances to the goal."""
     inside = d <= d_l
     d_sat = np.where(inside, d, d_l)
     potential = np.where(inside, 0.5 * k_a * d * d, k_a * d_sat * (d - 0.5 * d_sat))
-    scale = np.where(inside, k_a, k_a * d_sat / np.maximum(d, 1e-12))
-    return potential, -scale[..., None] * e
+    return inside, d_sat, potential
 
 
 def offsets(points: np.ndarray, centres: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -424,3 +424,60 @@ def evaluate(
         damping = -model.damping[..., None] * np.asarray(velocity, dtype=float)
     potential = att_u + rep_u[..., :m].sum(axis=-1) + rep_u[..., m:].sum(axis=-1)
     return FieldEval(potential, att_f, rep_f[..., :m, :], rep_f[..., m:, :], damping)
+
+
+def potential_grid(model: FieldModel, xs: np.ndarray, ys: np.ndarray, known: np.ndarray | None = None) -> np.ndarray:
+    """Potential of one vehicle's field on a grid, J, shape ``(ny, nx)``: entry
+    ``[i, j]`` is the potential at ``(xs[j], ys[i])``, the
+    ``evaluate(model, points, known).potential`` of the grid's points, but computed so
+    that each disc's repulsion touches only the grid cells within its range.
+
+    A disc of radius ``r`` repels only where ``rho = |p - c| - r <= d_o``, so only
+    inside the square of half-side ``r + d_o`` round its centre: its repulsion is
+    evaluated on the rows and columns of that window (a cell of margin either side) and
+    added there. A 256 x 256 grid over 100 m x 100 m with 50 obstacles of ``d_o`` 15 m
+    evaluates some 0.3 million disc-point distances instead of 3.3 million. The
+    attraction, which has no range, is evaluated on every cell. Discs that do not
+    count (unknown obstacles, virtual ones whose parents are unknown, padding) are
+    skipped. The laws are those of :mod:`apf_viz.fields`; only the order in which the
+    discs' potentials are summed differs from :func:`evaluate` (rounding, about 1e-16
+    of the potential; none with fewer than 8 real and 8 virtual discs).
+
+    Args:
+        model: one vehicle's field (N = 1): :func:`build_model`, or
+            ``simulation.model.take([i])``.
+        xs: x of the grid's columns, m, ``(nx,)``, increasing.
+        ys: y of the grid's rows, m, ``(ny,)``, increasing.
+        known: which real obstacles count, ``(1, M)`` or ``(M,)`` bool; ``None`` counts
+            them all (the whole map).
+    """
+    if model.goal.shape[0] != 1:
+        raise ValueError(f"potential_grid takes a model of one vehicle, got {model.goal.shape[0]}")
+    xs = np.asarray(xs, dtype=float).reshape(-1)
+    ys = np.asarray(ys, dtype=float).reshape(-1)
+    if np.any(np.diff(xs) <= 0) or np.any(np.diff(ys) <= 0):
+        raise ValueError("xs and ys must be increasing")
+    if known is not None:
+        known = np.asarray(known, dtype=bool).reshape(1, -1)
+    ex, ey = xs - model.goal[0, 0], ys - model.goal[0, 1]
+    d = np.sqrt((ex * ex)[None, :] + (ey * ey)[:, None])
+    attraction = fields.attraction_potential(d, model.k_a[0], model.d_l[0])
+    active = model.active(known)[0]
+    a, b, d_o = float(model.rep_quadratic[0]), float(model.rep_linear[0]), float(model.d_o[0])
+    m = model.obstacle_radii.shape[1]
+    real, virtual = np.zeros_like(attraction), np.zeros_like(attraction)
+    centres, radii = model.disc_centres[0], model.disc_radii[0]
+    nx, ny = len(xs), len(ys)
+    for k in np.flatnonzero(active):
+        (cx, cy), r = centres[k], radii[k]
+        reach = r + d_o
+        j0 = max(int(np.searchsorted(xs, cx - reach)) - 1, 0)
+        j1 = min(int(np.searchsorted(xs, cx + reach, side="right")) + 1, nx)
+        i0 = max(int(np.searchsorted(ys, cy - reach)) - 1, 0)
+        i1 = min(int(np.searchsorted(ys, cy + reach, side="right")) + 1, ny)
+        if j0 >= j1 or i0 >= i1:
+            continue  # the disc's range misses the grid
+        dx, dy = xs[j0:j1] - cx, ys[i0:i1] - cy
+        dist = np.sqrt((dx * dx)[None, :] + (dy * dy)[:, None])
+        (real if k < m else virtual)[i0:i1, j0:j1] += fields.repulsion_potential(dist, r, a, b, d_o)
+    return attraction + real + virtual

@@ -2,15 +2,16 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from apf_viz import fields
-from apf_viz.planners import PLANNERS, build_model, evaluate, get_planner, stack_models
+from apf_viz.planners import PLANNERS, build_model, evaluate, get_planner, potential_grid, stack_models
 
 OBSTACLES = np.array([[43.0, 50.0, 0.5], [57.0, 50.0, 0.5], [30.0, 70.0, 2.0]])
 GOAL = (50.0, 95.0)
@@ -161,3 +162,57 @@ def test_one_function_serves_a_grid():
     assert ev.potential.shape == (48, 64) and ev.field.shape == (48, 64, 2)
     flat = evaluate(model, grid.reshape(-1, 2))
     np.testing.assert_array_equal(ev.potential.ravel(), flat.potential)
+
+
+_disc = st.tuples(st.floats(-30, 130), st.floats(-30, 130), st.floats(0, 4))  # x, y, radius in m: some off the grid
+
+
+@pytest.mark.parametrize("name", list(PLANNERS))
+@given(
+    discs=st.lists(_disc, min_size=0, max_size=12),
+    known_bits=st.integers(0, 2**12 - 1),
+    shape=st.tuples(st.integers(1, 40), st.integers(1, 40)),
+    d_o=st.floats(0.05, 40),
+)
+@example(  # a cluster: overlapping windows, virtual obstacles and agents; two discs off the grid
+    discs=[(40, 50, 0.5), (54, 50, 0.5), (47, 60, 1), (-5, 20, 2), (105, 95, 3)],
+    known_bits=0b11011,
+    shape=(33, 29),
+    d_o=15,
+)
+@settings(max_examples=60, deadline=None)
+def test_the_windowed_grid_equals_the_direct_formula(name, discs, known_bits, shape, d_o):
+    # Random obstacles, many overlapping (close pairs make virtual obstacles and agents),
+    # some partly or wholly outside the grid; some unknown; ranges from below RHO_MIN to
+    # wider than the grid.
+    planner = get_planner(name)
+    obstacles = np.array(discs, dtype=float).reshape(-1, 3)
+    model = build_model(planner, dataclasses.replace(planner.defaults, d_o=d_o), obstacles, GOAL)
+    known = np.array([bool(known_bits >> i & 1) for i in range(len(obstacles))], dtype=bool).reshape(1, -1)
+    xs, ys = np.linspace(0, 100, shape[1]), np.sort(np.random.default_rng(len(discs)).uniform(-10, 90, shape[0]))
+    ys = np.unique(ys)
+    grid = np.stack(np.meshgrid(xs, ys), -1)
+    for k in (None, known):
+        fast = potential_grid(model, xs, ys, k)
+        direct = evaluate(model, grid, k).potential
+        assert fast.shape == (len(ys), len(xs))
+        np.testing.assert_allclose(fast, direct, rtol=1e-12, atol=1e-9)
+
+
+def test_the_windowed_grid_touches_only_cells_in_range():
+    planner = get_planner("modified")
+    one = build_model(planner, planner.defaults, np.array([[50.0, 50.0, 1.0]]), GOAL)
+    none = build_model(planner, planner.defaults, np.zeros((0, 3)), GOAL)
+    xs = ys = np.linspace(0, 100, 201)
+    rep = potential_grid(one, xs, ys) - potential_grid(none, xs, ys)
+    x, y = np.meshgrid(xs, ys)
+    rho = np.hypot(x - 50.0, y - 50.0) - 1.0
+    assert np.all(rep[rho > planner.defaults.d_o] == 0) and np.all(rep[rho < planner.defaults.d_o] > 0)
+    # Paper Fig. 7, virtual planner, the disc unknown until both obstacles are: exact.
+    fig7 = np.array([[43.0, 50.0, 0.5], [57.0, 50.0, 0.5]])
+    model = build_model(get_planner("virtual"), get_planner("virtual").defaults, fig7, (50, 95))
+    grid = np.stack(np.meshgrid(xs, ys), -1)
+    for known in ([[True, False]], [[True, True]]):
+        np.testing.assert_array_equal(potential_grid(model, xs, ys, known), evaluate(model, grid, known).potential)
+    with pytest.raises(ValueError, match="one vehicle"):
+        potential_grid(stack_models([model, model]), xs, ys)
