@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from apf_viz.quadrotor import EULER, POS, RATES, VEL, Fleet
+from apf_viz.quadrotor import Fleet
 
 
 @dataclass(frozen=True)
@@ -93,30 +93,30 @@ def control(
     torques are ``tau = J (kp (att_d - att) - kd w)``; the body rates stand in for the
     Euler rates, which they equal to first order at the small tilts flown here.
     """
-    pos, vel, euler, rates = state[:, POS], state[:, VEL], state[:, EULER], state[:, RATES]
     g = fleet.gravity
     a_xy = force / fleet.mass[:, None]
-    a_v = g + gains.kp_z * (altitude - pos[:, 2]) - gains.kd_z * vel[:, 2]
-    a_v = np.clip(a_v, 0.3 * g, 1.8 * g)
-    a_norm = np.sqrt(a_xy[:, 0] ** 2 + a_xy[:, 1] ** 2)
+    a_v = g + gains.kp_z * (altitude - state[:, 2]) - gains.kd_z * state[:, 5]
+    a_v = np.minimum(np.maximum(a_v, 0.3 * g), 1.8 * g)  # np.clip, without its wrapper's cost
+    ax, ay = a_xy[:, 0], a_xy[:, 1]
+    a_norm = np.sqrt(ax**2 + ay**2)
     a_max = a_v * gains.tan_tilt
     a_xy = a_xy * (np.minimum(1.0, a_max / np.maximum(a_norm, 1e-12)))[:, None]
 
-    roll, pitch, yaw = euler[:, 0], euler[:, 1], euler[:, 2]
+    roll, pitch, yaw = state[:, 6], state[:, 7], state[:, 8]
     cy, sy = np.cos(yaw), np.sin(yaw)
     ax = cy * a_xy[:, 0] + sy * a_xy[:, 1]
     ay = -sy * a_xy[:, 0] + cy * a_xy[:, 1]
     pitch_d = np.arctan2(ax, a_v)
     roll_d = np.arctan2(-ay, np.sqrt(ax * ax + a_v * a_v))
     tilt_cos = np.maximum(np.cos(roll) * np.cos(pitch), 0.5)
-    thrust = fleet.mass * a_v / tilt_cos
 
     yaw_err = -np.arctan2(sy, cy)  # wrapped to (-pi, pi]
+    inertia = fleet.inertia
     u = np.empty((len(state), 4))
-    u[:, 0] = thrust
-    u[:, 1] = fleet.inertia[:, 0] * (gains.kp_att * (roll_d - roll) - gains.kd_att * rates[:, 0])
-    u[:, 2] = fleet.inertia[:, 1] * (gains.kp_att * (pitch_d - pitch) - gains.kd_att * rates[:, 1])
-    u[:, 3] = fleet.inertia[:, 2] * (gains.kp_yaw * yaw_err - gains.kd_yaw * rates[:, 2])
+    u[:, 0] = fleet.mass * a_v / tilt_cos
+    u[:, 1] = inertia[:, 0] * (gains.kp_att * (roll_d - roll) - gains.kd_att * state[:, 9])
+    u[:, 2] = inertia[:, 1] * (gains.kp_att * (pitch_d - pitch) - gains.kd_att * state[:, 10])
+    u[:, 3] = inertia[:, 2] * (gains.kp_yaw * yaw_err - gains.kd_yaw * state[:, 11])
     w2 = np.einsum("nij,nj->ni", fleet.mixer_inv, u)
-    w2 = np.clip(w2, (fleet.speed_min**2)[:, None], (fleet.speed_max**2)[:, None])
+    w2 = np.minimum(np.maximum(w2, (fleet.speed_min**2)[:, None]), (fleet.speed_max**2)[:, None])
     return np.sqrt(w2)
