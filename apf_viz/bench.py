@@ -1,44 +1,60 @@
 """Benchmarks of the headless core; ``apf-viz bench`` prints them.
 
-Each figure is printed with its unit and its conditions. Timings are the best of
-``repeat`` runs in one process, after an untimed run that gives the outcome.
+Each figure is a dict ``{"value", "unit", "conditions"}``: its conditions say what was
+run (vehicles, obstacles, grid, physics step) and how it was timed. Timings are the best
+of ``repeat`` runs in one process after an untimed run (which also gives the outcome,
+and compiles the physics on a first use); ``conditions["spread"]`` gives the worst of
+them too, since the machine may be shared. :data:`FIGURES` lists the figures by name; a
+caller adds its own (the app's view figures, say) by passing a longer table to
+:func:`main`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import platform
 import subprocess
 import sys
+import tempfile
 import time
+from collections.abc import Callable, Mapping
 from typing import Any
 
+import numpy as np
+
 from apf_viz import scene as scenes
-from apf_viz.planners import PLANNERS
-from apf_viz.simulation import SimParams, make_vehicle, simulate
+from apf_viz.planners import PLANNERS, build_model, get_planner, potential_grid
+from apf_viz.simulation import SimParams, Simulation, make_vehicle, simulate
+
+Figure = dict[str, Any]
+"""``{"value": float, "unit": str, "conditions": dict}``."""
 
 
-def _best(fn: Any, repeat: int) -> float:
-    """Best wall time of ``repeat`` calls, s (callers make one untimed call first)."""
-    best = float("inf")
+def _timings(fn: Callable[[], Any], repeat: int) -> list[float]:
+    """Wall times of ``repeat`` calls, s (callers make one untimed call first)."""
+    out = []
     for _ in range(repeat):
         t0 = time.perf_counter()
         fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
+        out.append(time.perf_counter() - t0)
+    return out
 
 
-def single_rtf(repeat: int = 3) -> dict[str, Any]:
+def _fig7() -> scenes.Scene:
+    return scenes.load(scenes.scenes_dir() / "paper_fig7.toml")
+
+
+def single_rtf(repeat: int = 3) -> Figure:
     """Simulated seconds per wall-clock second of ``apf-viz run
     scenes/paper_fig7.toml --planner virtual`` (the simulation part)."""
-    scene = scenes.load(scenes.scenes_dir() / "paper_fig7.toml")
     sim = SimParams()
-    vehicle = make_vehicle(scene, "virtual")
+    vehicle = make_vehicle(_fig7(), "virtual")
     result = simulate([vehicle], sim)[0]
-    wall = _best(lambda: simulate([vehicle], sim), repeat)
+    walls = _timings(lambda: simulate([vehicle], sim), repeat)
     return {
-        "value": result.time_s / wall,
+        "value": result.time_s / min(walls),
         "unit": "simulated s / wall s",
         "conditions": {
             "scene": "paper_fig7",
@@ -48,45 +64,64 @@ def single_rtf(repeat: int = 3) -> dict[str, Any]:
             "physics_dt_s": sim.dt,
             "control_dt_s": sim.control_dt,
             "simulated_s": result.time_s,
-            "wall_s": wall,
+            "wall_s": min(walls),
+            "spread": [result.time_s / max(walls), result.time_s / min(walls)],
             "outcome": result.outcome.value,
         },
     }
 
 
-def command_rtf(repeat: int = 3) -> dict[str, Any]:
-    """The ratio for the whole command as a user runs it, ``apf-viz run
-    scenes/paper_fig7.toml --planner virtual --json``: a new process, imports, scene
-    file and all."""
+def _run_command(env: Mapping[str, str] | None = None) -> tuple[float, float]:
+    """``apf-viz run scenes/paper_fig7.toml --planner virtual --json`` in a new process:
+    simulated time, s, and wall time, s."""
     args = [sys.executable, "-m", "apf_viz", "run", str(scenes.scenes_dir() / "paper_fig7.toml"),
             "--planner", "virtual", "--json"]  # fmt: skip
-    simulated = 0.0
+    t0 = time.perf_counter()
+    out = subprocess.run(args, capture_output=True, text=True, check=True, env=env).stdout
+    return json.loads(out)["time_s"], time.perf_counter() - t0
 
-    def once() -> None:
-        nonlocal simulated
-        out = subprocess.run(args, capture_output=True, text=True, check=True).stdout
-        simulated = json.loads(out)["time_s"]
 
-    once()
-    wall = _best(once, repeat)
+def command_rtf(repeat: int = 3) -> Figure:
+    """The ratio for the whole command as a user runs it, ``apf-viz run
+    scenes/paper_fig7.toml --planner virtual --json``: a new process, imports, scene
+    file and all (the compiled physics loaded from numba's cache)."""
+    simulated, _ = _run_command()
+    walls = [_run_command()[1] for _ in range(repeat)]
     return {
-        "value": simulated / wall,
+        "value": simulated / min(walls),
         "unit": "simulated s / wall s",
-        "conditions": {"command": "apf-viz run scenes/paper_fig7.toml --planner virtual", "physics_dt_s": 0.001,
-                       "simulated_s": simulated, "wall_s": wall},
+        "conditions": {"command": "apf-viz run scenes/paper_fig7.toml --planner virtual", "vehicles": 1,
+                       "obstacles": 2, "physics_dt_s": 0.001, "simulated_s": simulated, "wall_s": min(walls),
+                       "spread": [simulated / max(walls), simulated / min(walls)]},
     }  # fmt: skip
 
 
-def compare_rtf(repeat: int = 3) -> dict[str, Any]:
+def cold_run_s(repeat: int = 3) -> Figure:
+    """Wall time of ``apf-viz run scenes/paper_fig7.toml`` from a cold start: a new
+    process whose numba cache is an empty folder, so the physics is compiled afresh."""
+    walls, simulated = [], 0.0
+    for _ in range(repeat):
+        with tempfile.TemporaryDirectory(prefix="apf-viz-numba-") as cache:
+            simulated, wall = _run_command({**os.environ, "NUMBA_CACHE_DIR": cache})
+        walls.append(wall)
+    return {
+        "value": min(walls),
+        "unit": "s",
+        "conditions": {"command": "apf-viz run scenes/paper_fig7.toml --planner virtual", "vehicles": 1,
+                       "obstacles": 2, "physics_dt_s": 0.001, "simulated_s": simulated, "numba_cache": "empty",
+                       "spread": [min(walls), max(walls)]},
+    }  # fmt: skip
+
+
+def compare_rtf(repeat: int = 3) -> Figure:
     """The same with every planner flying paper_fig7 at once (compare mode)."""
-    scene = scenes.load(scenes.scenes_dir() / "paper_fig7.toml")
     sim = SimParams()
-    vehicles = [make_vehicle(scene, p) for p in PLANNERS]
+    vehicles = [make_vehicle(_fig7(), p) for p in PLANNERS]
     results = simulate(vehicles, sim)
     simulated = max(r.time_s for r in results)
-    wall = _best(lambda: simulate(vehicles, sim), repeat)
+    walls = _timings(lambda: simulate(vehicles, sim), repeat)
     return {
-        "value": simulated / wall,
+        "value": simulated / min(walls),
         "unit": "simulated s / wall s",
         "conditions": {
             "scene": "paper_fig7",
@@ -95,26 +130,174 @@ def compare_rtf(repeat: int = 3) -> dict[str, Any]:
             "obstacles": 2,
             "physics_dt_s": sim.dt,
             "simulated_s": simulated,
-            "wall_s": wall,
+            "wall_s": min(walls),
+            "spread": [simulated / max(walls), simulated / min(walls)],
         },
     }
 
 
-def main(json_output: bool = False, repeat: int = 3) -> dict[str, Any]:
-    figures = {
-        "single_rtf": single_rtf(repeat),
-        "command_rtf": command_rtf(repeat),
-        "compare_rtf": compare_rtf(repeat),
+BATCH = 1024
+"""Vehicles in the batch figures."""
+BATCH_PERIODS = 100
+"""Control periods timed in the batch figures (0.5 s simulated, 500 physics steps)."""
+
+
+def _batch(vehicles: list, repeat: int, conditions: dict[str, Any]) -> Figure:
+    """Vehicle-steps per wall-clock second of :meth:`Simulation.step` on ``vehicles``:
+    a vehicle-step is one vehicle advanced one physics step, sensing, planner, control
+    and stall test included (each control period counts its running vehicles times its
+    physics steps)."""
+    sim_params = SimParams()
+    rates = []
+    for _ in range(repeat):
+        sim = Simulation(vehicles, sim_params)
+        sim.step()  # untimed: compiles the physics on a first use
+        steps = 0
+        t0 = time.perf_counter()
+        for _ in range(BATCH_PERIODS):
+            steps += len(sim._w.ids) * sim_params.substeps
+            sim.step()
+        rates.append(steps / (time.perf_counter() - t0))
+    return {
+        "value": max(rates),
+        "unit": "vehicle-steps / wall s",
+        "conditions": {
+            "vehicles": len(vehicles),
+            **conditions,
+            "physics_dt_s": sim_params.dt,
+            "control_dt_s": sim_params.control_dt,
+            "timed_physics_steps": BATCH_PERIODS * sim_params.substeps,
+            "vehicle_step": "one vehicle advanced one physics step, sensing, planner, control and stall test included",
+            "spread": [min(rates), max(rates)],
+        },
     }
-    machine = {"cores": os.cpu_count(), "python": platform.python_version(), "machine": platform.machine()}
+
+
+def batch_vehicle_steps_per_s(repeat: int = 3) -> Figure:
+    """1024 vehicles on paper_fig7, 256 with each planner, starts spread 10 m either
+    side of the scene's."""
+    scene = _fig7()
+    starts = np.linspace(-10.0, 10.0, BATCH // len(PLANNERS))
+    vehicles = [
+        make_vehicle(dataclasses.replace(scene, start=(scene.start[0] + dx, scene.start[1])), p)
+        for dx in starts
+        for p in PLANNERS
+    ]
+    return _batch(vehicles, repeat, {"scene": "paper_fig7", "planners": list(PLANNERS), "obstacles": 2})
+
+
+def batch_clutter_vehicle_steps_per_s(repeat: int = 3) -> Figure:
+    """1024 vehicles: 256 random clutter scenes of 15 obstacles (seeds 0-255), each
+    flown by every planner; obstacle and virtual-obstacle lists padded to the longest."""
+    clutter = [scenes.random_clutter(seed, 15) for seed in range(BATCH // len(PLANNERS))]
+    vehicles = [make_vehicle(s, p) for s in clutter for p in PLANNERS]
+    discs = Simulation(vehicles).model.disc_radii.shape[1]
+    return _batch(vehicles, repeat, {"scenes": "random_clutter seeds 0-255", "planners": list(PLANNERS),
+                                     "obstacles": 15, "discs_padded": discs})  # fmt: skip
+
+
+def _surface(scene: scenes.Scene, planner: str, n: int, repeat: int) -> Figure:
+    """Median wall time of :func:`potential_grid` on an ``n`` x ``n`` grid over the
+    scene's bounds, every obstacle known."""
+    spec = get_planner(planner)
+    model = build_model(spec, spec.defaults, scene.obstacle_array(), scene.goal)
+    xmin, xmax, ymin, ymax = scene.bounds
+    xs, ys = np.linspace(xmin, xmax, n), np.linspace(ymin, ymax, n)
+    potential_grid(model, xs, ys)
+    times = _timings(lambda: potential_grid(model, xs, ys), max(20, 10 * repeat))
+    return {
+        "value": 1e3 * float(np.median(times)),
+        "unit": "ms (median)",
+        "conditions": {
+            "grid": f"{n}x{n}",
+            "bounds_m": list(scene.bounds),
+            "scene": scene.name,
+            "planner": planner,
+            "obstacles": len(scene.obstacles),
+            "virtual_discs": int(model.virtual_radii.shape[1]),
+            "d_o_m": spec.defaults.d_o,
+            "calls": len(times),
+            "spread": [1e3 * min(times), 1e3 * max(times)],
+        },
+    }
+
+
+def surface_ms(repeat: int = 3) -> Figure:
+    """The potential on a 256 x 256 grid, 50 obstacles (modified planner: 50 discs)."""
+    return _surface(scenes.random_clutter(7, 50), "modified", 256, repeat)
+
+
+def surface_ms_virtual(repeat: int = 3) -> Figure:
+    """The same with the virtual planner: the 50 obstacles and their virtual discs."""
+    return _surface(scenes.random_clutter(7, 50), "virtual", 256, repeat)
+
+
+def surface_ms_small(repeat: int = 3) -> Figure:
+    """The potential on a 128 x 128 grid over paper_fig7 (two obstacles, virtual planner)."""
+    return _surface(_fig7(), "virtual", 128, repeat)
+
+
+FIGURES: dict[str, Callable[[int], Figure]] = {
+    "single_rtf": single_rtf,
+    "command_rtf": command_rtf,
+    "cold_run_s": cold_run_s,
+    "compare_rtf": compare_rtf,
+    "batch_vehicle_steps_per_s": batch_vehicle_steps_per_s,
+    "batch_clutter_vehicle_steps_per_s": batch_clutter_vehicle_steps_per_s,
+    "surface_ms": surface_ms,
+    "surface_ms_small": surface_ms_small,
+    "surface_ms_virtual": surface_ms_virtual,
+}
+"""Every figure of ``apf-viz bench`` by name: a function of ``repeat`` giving a :data:`Figure`."""
+
+
+def machine() -> dict[str, Any]:
+    """The machine the figures come from."""
+    return {
+        "cores": os.cpu_count(),
+        "usable_cores": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
+        "load_average_1min": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "machine": platform.machine(),
+    }
+
+
+def _value(v: float) -> str:
+    return f"{v:,.0f}" if abs(v) >= 1000 else f"{v:.3g}"
+
+
+def _condition(v: Any) -> str:
+    if isinstance(v, float):
+        return _value(v) if abs(v) >= 1000 else f"{v:.4g}"
+    if isinstance(v, list):
+        return "[" + ", ".join(_condition(x) for x in v) + "]"
+    return str(v)
+
+
+def report(figures: Mapping[str, Figure], json_output: bool = False) -> None:
+    """Print ``figures``: one line each (value, unit, conditions), or one JSON object
+    with each value by name, the figures in full under ``details`` and the machine."""
+    where = machine()
     if json_output:
-        doc = {k: v["value"] for k, v in figures.items()}
-        doc["details"] = figures
-        doc["machine"] = machine
+        doc: dict[str, Any] = {k: v["value"] for k, v in figures.items()}
+        doc["details"] = dict(figures)
+        doc["machine"] = where
         print(json.dumps(doc))
-    else:
-        print(f"apf-viz benchmarks on {machine['cores']} cores ({machine['machine']}, Python {machine['python']})")
-        for name, f in figures.items():
-            cond = ", ".join(f"{k}={v}" for k, v in f["conditions"].items())
-            print(f"  {name:<12} {f['value']:10.1f} {f['unit']}   [{cond}]")
-    return figures
+        return
+    print(
+        f"apf-viz benchmarks on {where['cores']} cores ({where['machine']}, Python {where['python']},"
+        f" numpy {where['numpy']}; load average {where['load_average_1min']})"
+    )
+    for name, f in figures.items():
+        cond = ", ".join(f"{k}={_condition(v)}" for k, v in f["conditions"].items())
+        print(f"  {name:<34} {_value(f['value']):>12} {f['unit']}   [{cond}]")
+
+
+def main(
+    json_output: bool = False, repeat: int = 3, figures: Mapping[str, Callable[[int], Figure]] | None = None
+) -> dict[str, Figure]:
+    """Measure ``figures`` (default :data:`FIGURES`), print them, return them."""
+    measured = {name: fn(repeat) for name, fn in (FIGURES if figures is None else figures).items()}
+    report(measured, json_output)
+    return measured
