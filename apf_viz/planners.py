@@ -369,10 +369,20 @@ class FieldEval:
     damping: np.ndarray
     """Damping ``-xi v``, N, ``S + (2,)`` (zero where no velocity was given)."""
 
+    @functools.cached_property
+    def repulsion_sum(self) -> np.ndarray:
+        """The real obstacles' repulsion summed, N, ``S + (2,)``."""
+        return self.repulsion.sum(axis=-2)
+
+    @functools.cached_property
+    def virtual_sum(self) -> np.ndarray:
+        """The virtual obstacles' repulsion summed, N, ``S + (2,)``."""
+        return self.virtual.sum(axis=-2)
+
     @property
     def field(self) -> np.ndarray:
         """Force of the potential alone (attraction and every repulsion), N, eq (9)."""
-        return self.attraction + self.repulsion.sum(axis=-2) + self.virtual.sum(axis=-2)
+        return self.attraction + self.repulsion_sum + self.virtual_sum
 
     @property
     def total(self) -> np.ndarray:

@@ -564,8 +564,8 @@ class Simulation:
         rows[:, 10:13] = s[:, 9:12]
         rows[:, 13:17] = rotors
         rows[:, 17:19] = ev.attraction
-        rows[:, 19:21] = ev.repulsion.sum(axis=-2)
-        rows[:, 21:23] = ev.virtual.sum(axis=-2)
+        rows[:, 19:21] = ev.repulsion_sum
+        rows[:, 21:23] = ev.virtual_sum
         rows[:, 23:25] = ev.damping
         rows[:, 25:27] = force
         rows[:, 27] = ev.potential

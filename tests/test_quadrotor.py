@@ -106,3 +106,25 @@ def test_bad_parameters_are_refused():
         QuadrotorParams(rotor_speed_max=500.0)
     with pytest.raises(ValueError, match="max_tilt_deg"):
         ControllerParams(max_tilt_deg=85.0)
+
+
+def test_a_batch_steps_each_vehicle_exactly_as_alone():
+    # Different vehicles, states and rotor speeds in one call of the compiled step, and
+    # each alone: the same numbers to the last bit, whatever the batch size.
+    rng = np.random.default_rng(5)
+    masses, jzs = rng.uniform(2, 6, 7), rng.uniform(0.1, 0.2, 7)
+    params = [QuadrotorParams(mass=m, jz=jz) for m, jz in zip(masses, jzs, strict=True)]
+    state = quadrotor.hover_state(rng.uniform(-50, 50, (7, 3)))
+    state[:, 3:] = rng.normal(scale=0.2, size=(7, 9))
+    rotors = rng.uniform(700, 1000, (7, 4))
+    together = state.copy()
+    quadrotor.step(together, rotors, Fleet.of(params), 0.001, 50)
+    for i, p in enumerate(params):
+        alone = state[i : i + 1].copy()
+        quadrotor.step(alone, rotors[i : i + 1], Fleet.of([p]), 0.001, 50)
+        np.testing.assert_array_equal(alone[0], together[i])
+    # and a non-contiguous state, stepped in place
+    wide = np.zeros((7, 24))
+    wide[:, ::2] = state
+    quadrotor.step(wide[:, ::2], rotors, Fleet.of(params), 0.001, 50)
+    np.testing.assert_array_equal(wide[:, ::2], together)

@@ -254,3 +254,21 @@ def test_resuming_rejects_states_of_the_wrong_shape():
         Simulation([make_vehicle(scene, "virtual")], state=np.zeros((2, 12)))
     with pytest.raises(ValueError, match="known must have shape"):
         Simulation([make_vehicle(scene, "virtual")], known=np.zeros((1, 5), dtype=bool))
+
+
+def test_a_large_mixed_batch_flies_as_each_vehicle_alone():
+    # 32 vehicles: every planner, scenes of 2 to 15 obstacles, starts spread across the
+    # paper's scenes, in one batch and each alone (a compare run and a sweep are batches).
+    names = ("paper_fig7.toml", "paper_fig8.toml", "random_clutter.toml", "u_trap.toml")
+    base = [sc.load(ROOT / "scenes" / f) for f in names]
+    scenes_ = [dataclasses.replace(s, start=(s.start[0] + dx, s.start[1])) for s in base for dx in (-3.0, 1.5)]
+    vehicles = [make_vehicle(s, p) for s in scenes_ for p in PLANNERS]
+    sim = SimParams(t_max=6.0)
+    together = Simulation(vehicles, sim)
+    assert together.model.disc_radii.shape[0] == 32
+    results = together.run()
+    for v, r in zip(vehicles, results, strict=True):
+        (alone,) = simulate([v], sim)
+        assert alone.outcome == r.outcome and alone.steps == r.steps and alone.events == r.events
+        assert alone.path_length_m == r.path_length_m and alone.min_clearance_m == r.min_clearance_m
+        np.testing.assert_allclose(alone.trajectory, r.trajectory, rtol=1e-9, atol=1e-9)
