@@ -1,4 +1,4 @@
-"""The command line: ``apf-viz run | compare | bench | clutter``.
+"""The command line: ``apf-viz [serve] | run | compare | bench | clutter``.
 
 Every command exits 0 after a simulation whatever its outcome, and 2 for bad input (a
 bad scene file, an unknown planner or parameter) with one line on stderr that names
@@ -82,11 +82,30 @@ class Clutter:
     """Number of obstacles."""
 
 
+@dataclass(frozen=True)
+class Serve:
+    """Serve the browser app (what `apf-viz` with no arguments does)."""
+
+    scene: Annotated[Path | None, tyro.conf.Positional, tyro.conf.arg(metavar="SCENE")] = None
+    """Scene file (TOML) to open (default: scenes/paper_fig7.toml)."""
+    host: str = "127.0.0.1"
+    """Address to listen on: 127.0.0.1 is this machine only; 0.0.0.0 is every interface."""
+    port: int = 8080
+    """Port (if busy, the next free one is taken and printed)."""
+    exports: Path = Path("exports")
+    """Folder that trajectory and screenshot exports are written to."""
+    planner: Annotated[str | None, tyro.conf.arg(metavar="NAME")] = None
+    """Planner to fly first (default: the scene's [planner] name, else virtual)."""
+    compare: bool = False
+    """Start in compare mode: every planner flies at once."""
+
+
 Command = (
     Annotated[Run, tyro.conf.subcommand("run")]
     | Annotated[Compare, tyro.conf.subcommand("compare")]
     | Annotated[Bench, tyro.conf.subcommand("bench")]
     | Annotated[Clutter, tyro.conf.subcommand("clutter")]
+    | Annotated[Serve, tyro.conf.subcommand("serve")]
 )
 
 
@@ -275,13 +294,31 @@ def clutter(cmd: Clutter) -> None:
     print(f"wrote {cmd.out}: {len(scene.obstacles)} obstacles, seed {cmd.seed}")
 
 
+def serve(cmd: Serve) -> None:
+    if cmd.planner is not None and cmd.planner not in PLANNERS:
+        raise UsageError(f"--planner: unknown planner {cmd.planner!r} (choose from {', '.join(PLANNERS)})")
+    if not 0 <= cmd.port <= 65535:
+        raise UsageError(f"--port: must be in 0..65535, got {cmd.port}")
+    if cmd.exports.exists() and not cmd.exports.is_dir():
+        raise UsageError(f"--exports {cmd.exports}: not a directory")
+    if cmd.scene is not None:
+        scenes.load(cmd.scene)  # a bad file: one line and exit 2, before the server starts
+    from apf_viz.app.server import serve as serve_app
+
+    try:
+        serve_app(cmd.scene, host=cmd.host, port=cmd.port, exports=cmd.exports, planner=cmd.planner,
+                  compare=cmd.compare)  # fmt: skip
+    except OSError as e:
+        raise UsageError(f"--host {cmd.host} --port {cmd.port}: cannot serve: {e.strerror or e}") from None
+
+
 def main(argv: list[str] | None = None) -> None:
-    """Entry point of the ``apf-viz`` console script."""
+    """Entry point of the ``apf-viz`` console script; no arguments serves the app."""
     argv = sys.argv[1:] if argv is None else argv
     if not argv:
-        argv = ["--help"]
+        argv = ["serve"]
     cmd = tyro.cli(Command, args=argv, prog="apf-viz", config=(tyro.conf.FlagCreatePairsOff,))
-    handlers = {Run: run, Compare: compare, Bench: bench, Clutter: clutter}
+    handlers = {Run: run, Compare: compare, Bench: bench, Clutter: clutter, Serve: serve}
     try:
         handlers[type(cmd)](cmd)
     except (scenes.SceneError, UsageError) as e:

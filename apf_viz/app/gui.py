@@ -1,0 +1,303 @@
+"""The GUI panels: inputs become runner commands; the status panel reads snapshots.
+
+Every callback only builds a command and submits it (viser runs ``def`` callbacks in a
+thread pool, concurrently); reading the world for a download goes through
+:meth:`Runner.call`, which runs on the runner's thread. Values set here from a snapshot
+(after a scene load or a planner change) fire callbacks without a client, which are
+ignored, so the GUI never echoes a stale value back to the runner.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+import viser
+
+from apf_viz import scene as scenes
+from apf_viz.app import runner as rn
+from apf_viz.app.view import ARROW_COLORS, ViewOptions, ground_point, reply_to
+from apf_viz.planners import PLANNERS
+from apf_viz.scene import SceneError
+
+if TYPE_CHECKING:
+    from apf_viz.app.server import App
+
+
+@dataclass(frozen=True)
+class SliderSpec:
+    key: str
+    label: str
+    low: float
+    high: float
+    step: float
+    unit: str
+
+
+SLIDERS: tuple[SliderSpec, ...] = (
+    SliderSpec("k_a", "k_a attraction", 0.01, 3.0, 0.01, "N/m"),
+    SliderSpec("d_l", "d_l saturation", 1.0, 60.0, 0.5, "m"),
+    SliderSpec("k_r", "K_r repulsion", 0.0, 3000.0, 10.0, "N m^2"),
+    SliderSpec("eta", "eta repulsion", 0.0, 60000.0, 250.0, "N m^3"),
+    SliderSpec("d_o", "d_o range", 1.0, 40.0, 0.5, "m"),
+    SliderSpec("robot_width", "robot width", 0.0, 40.0, 0.5, "m"),
+    SliderSpec("zhu_agents", "Zhu agents", 0, 6, 1, ""),
+    SliderSpec("zhu_agent_radius", "Zhu agent radius", 0.5, 10.0, 0.1, "m"),
+    SliderSpec("damping", "damping xi", 0.0, 10.0, 0.1, "N s/m"),
+    SliderSpec("sensing_range", "sensing range", 1.0, 100.0, 1.0, "m"),
+)
+"""The planner sliders; each is shown while the chosen planner uses its key."""
+
+MODES = ("Drag", "Add obstacle", "Delete")
+"""Edit modes: drag obstacles, start and goal (a click selects); a click on the
+ground adds an obstacle; a click on an obstacle deletes it."""
+
+
+def _swatch(rgb: tuple[int, int, int]) -> str:
+    return f'<span style="color: rgb{rgb}; font-size: 1.2em">&#9632;</span>'
+
+
+class Panels:
+    """The GUI of one app (shared by every client: ``server.gui``)."""
+
+    def __init__(self, app: App):
+        self.app = app
+        gui = app.server.gui
+        submit = app.runner.submit
+        snap = app.runner.snapshot
+        self._planner_synced: tuple | None = None
+        self._status_seq = -1
+
+        with gui.add_folder("Simulation"):
+            self.transport = gui.add_button_group("Run", ("Play", "Pause", "Step", "Reset"))
+            self.speed = gui.add_slider("Speed (x real time)", 0.1, 20.0, 0.1, snap.speed)
+            self.planner = gui.add_dropdown("Planner", tuple(PLANNERS), initial_value=snap.planner)
+            self.compare = gui.add_checkbox("Compare all planners", snap.compare)
+
+        with gui.add_folder("Status"):
+            self.status = gui.add_markdown("")
+            self.plot_attitude = gui.add_uplot(
+                data=(np.zeros(1), np.zeros(1), np.zeros(1)),
+                series=({"label": "t [s]"}, {"label": "roll [deg]", "stroke": "#e74c3c"},
+                        {"label": "pitch [deg]", "stroke": "#3498db"}),
+                title="Attitude", aspect=2.0, scales={"x": {"time": False}},
+            )  # fmt: skip
+            self.plot_speed = gui.add_uplot(
+                data=(np.zeros(1), np.zeros(1), np.zeros(1)),
+                series=({"label": "t [s]"}, {"label": "speed [m/s]", "stroke": "#2ecc71"},
+                        {"label": "|F| [N]", "stroke": "#f1c40f"}),
+                title="Speed and force", aspect=2.0, scales={"x": {"time": False}},
+            )  # fmt: skip
+
+        with gui.add_folder("Gains"):
+            self.sliders: dict[str, viser.GuiSliderHandle] = {}
+            for spec in SLIDERS:
+                value = getattr(snap.params, spec.key)
+                label = f"{spec.label} [{spec.unit}]" if spec.unit else spec.label
+                value = min(max(value if math.isfinite(value) else spec.high, spec.low), spec.high)
+                self.sliders[spec.key] = gui.add_slider(label, spec.low, spec.high, spec.step, value)
+            self.tilt = gui.add_slider("max tilt [deg]", 5.0, 60.0, 1.0, snap.controller.max_tilt_deg)
+
+        with gui.add_folder("Edit"):
+            self.mode = gui.add_dropdown("Click mode", MODES, initial_value=MODES[0])
+            self.radius = gui.add_slider("New obstacle radius [m]", 0.2, 10.0, 0.1, 0.5)
+            self.delete = gui.add_button("Delete selected obstacle", disabled=True)
+            self.scene_names = {p.stem: p for p in sorted(scenes.scenes_dir().glob("*.toml"))}
+            if app.scene_path is not None and app.scene_path.stem not in self.scene_names:
+                self.scene_names[app.scene_path.stem] = app.scene_path
+            initial = app.scene_path.stem if app.scene_path is not None else next(iter(self.scene_names))
+            self.scene_pick = gui.add_dropdown("Scene", tuple(self.scene_names), initial_value=initial)
+            self.upload = gui.add_upload_button("Upload scene (TOML)", icon=viser.Icon.UPLOAD, mime_type=".toml")
+            self.download = gui.add_button("Download scene (TOML)", icon=viser.Icon.DOWNLOAD)
+
+        with gui.add_folder("View"):
+            legend = " ".join(f"{_swatch(c)} {k}" for k, c in ARROW_COLORS.items())
+            gui.add_markdown(f"Force arrows: {legend}")
+            self.arrow_boxes = {k: gui.add_checkbox(f"{k} arrows", True) for k in ARROW_COLORS}
+            opt = app.view.options
+            self.arrow_scale = gui.add_slider("Arrow length [m/N]", 0.05, 5.0, 0.05, opt.arrow_scale)
+            self.vehicle_scale = gui.add_slider("Vehicle drawn x", 1.0, 20.0, 0.5, opt.vehicle_scale)
+            self.surface = gui.add_checkbox("Potential surface", opt.surface)
+            self.depth = gui.add_slider("Surface depth [m]", 2.0, 60.0, 1.0, opt.surface_depth)
+            self.resolution = gui.add_slider("Surface grid", 33, 257, 8, opt.surface_resolution)
+            self.sensing = gui.add_checkbox("Sensing range", opt.sensing)
+            self.trails = gui.add_checkbox("Trails", opt.trails)
+            gui.add_markdown(f"Surface marks: {_swatch((220, 20, 60))} local minimum {_swatch((255, 165, 0))} saddle")
+
+        with gui.add_folder("Export"):
+            self.export_csv = gui.add_button("Trajectory CSV", icon=viser.Icon.FILE_SPREADSHEET)
+            self.export_json = gui.add_button("Trajectory JSON", icon=viser.Icon.FILE_CODE)
+            self.export_png = gui.add_button("Screenshot PNG", icon=viser.Icon.CAMERA)
+            self.export_note = gui.add_markdown(f"Files are also written to `{app.exports}`.")
+
+        self._bind(submit)
+
+    # Events -> commands -----------------------------------------------------------------
+
+    def _bind(self, submit: Callable[[rn.Command], None]) -> None:
+        app = self.app
+
+        def from_user(fn: Callable[[viser.GuiEvent], None]) -> Callable[[viser.GuiEvent], None]:
+            def cb(event: viser.GuiEvent) -> None:
+                if event.client is not None:  # not a value set here from a snapshot
+                    fn(event)
+
+            return cb
+
+        @self.transport.on_click
+        def _(event) -> None:
+            value = self.transport.value
+            submit({"Play": rn.Play(), "Pause": rn.Pause(), "Step": rn.Step(0.1), "Reset": rn.Reset()}[value])
+
+        self.speed.on_update(from_user(lambda e: submit(rn.SetSpeed(self.speed.value, reply=self.reply(e)))))
+        self.planner.on_update(from_user(lambda e: submit(rn.SetPlanner(self.planner.value, reply=self.reply(e)))))
+        self.compare.on_update(from_user(lambda e: submit(rn.SetCompare(self.compare.value))))
+        for key, slider in self.sliders.items():
+            slider.on_update(from_user(lambda e, k=key, s=slider: submit(rn.SetParam(k, s.value, reply=self.reply(e)))))
+        self.tilt.on_update(from_user(lambda e: submit(rn.SetParam("max_tilt_deg", self.tilt.value,
+                                                                    reply=self.reply(e)))))  # fmt: skip
+
+        @self.mode.on_update
+        def _(event) -> None:
+            if self.mode.value != "Drag":
+                self.select(None)
+
+        @self.delete.on_click
+        def _(event) -> None:
+            if app.view.selected is not None:
+                submit(rn.DeleteObstacle(app.view.selected, reply=self.reply(event)))
+                self.select(None)
+
+        @self.scene_pick.on_update
+        def _(event) -> None:
+            if event.client is None:
+                return
+            path = self.scene_names[self.scene_pick.value]
+            try:
+                scene = scenes.load(path)
+            except SceneError as e:
+                self.reply(event)("Scene not loaded", str(e))
+                return
+            self.select(None)
+            submit(rn.LoadScene(scene, source=self.scene_pick.value))
+
+        @self.upload.on_upload
+        def _(event) -> None:
+            file = self.upload.value
+            reply = self.reply(event)
+            try:
+                text = file.content.decode("utf-8")
+                scene = scenes.loads(text, source=file.name)
+            except UnicodeDecodeError:
+                reply("Scene not loaded", f"{file.name}: not UTF-8 text")
+                return
+            except SceneError as e:
+                reply("Scene not loaded", str(e))
+                return
+            self.select(None)
+            submit(rn.LoadScene(scene))
+            if event.client is not None:
+                event.client.add_notification("Scene loaded", f"{file.name}: {scene.name}", auto_close_seconds=4.0)
+
+        @self.download.on_click
+        def _(event) -> None:
+            name, text = app.runner.call(lambda r: (app.slug(r.scene()), scenes.dumps(r.scene())))
+            if event.client is not None:
+                event.client.send_file_download(f"{name}.toml", text.encode("utf-8"))
+
+        @self.export_csv.on_click
+        def _(event) -> None:
+            app.export_trajectory("csv", event.client)
+
+        @self.export_json.on_click
+        def _(event) -> None:
+            app.export_trajectory("json", event.client)
+
+        @self.export_png.on_click
+        def _(event) -> None:
+            app.export_screenshot(event.client)
+
+        opt: ViewOptions = app.view.options
+        for kind, box in self.arrow_boxes.items():
+            box.on_update(lambda e, k=kind, b=box: opt.arrows.__setitem__(k, b.value))
+
+        def setter(attr: str, handle, cast=float) -> None:
+            handle.on_update(lambda e: setattr(opt, attr, cast(handle.value)))
+
+        setter("arrow_scale", self.arrow_scale)
+        setter("vehicle_scale", self.vehicle_scale)
+        setter("surface", self.surface, bool)
+        setter("surface_depth", self.depth)
+        setter("surface_resolution", self.resolution, int)
+        setter("sensing", self.sensing, bool)
+        setter("trails", self.trails, bool)
+
+        @app.server.scene.on_click()
+        def _(event) -> None:
+            if self.mode.value != "Add obstacle":
+                return
+            hit = ground_point(np.asarray(event.ray_origin), np.asarray(event.ray_direction))
+            if hit is None:
+                return
+            submit(rn.AddObstacle(float(hit[0]), float(hit[1]), float(self.radius.value), reply=self.reply(event)))
+
+    def obstacle_clicked(self, oid: int, client: viser.ClientHandle | None) -> None:
+        """A click on obstacle ``oid``: delete it in delete mode, else select it."""
+        if self.mode.value == "Delete":
+            self.app.runner.submit(rn.DeleteObstacle(oid, reply=reply_to(client)))
+        elif self.mode.value == "Drag":
+            self.select(None if self.app.view.selected == oid else oid)
+
+    def select(self, oid: int | None) -> None:
+        self.app.view.selected = oid
+        self.delete.disabled = oid is None
+
+    @staticmethod
+    def reply(event) -> rn.Reply | None:
+        return reply_to(getattr(event, "client", None))
+
+    # Snapshot -> status -------------------------------------------------------------------
+
+    def update(self, snap: rn.Snapshot) -> None:
+        """Status text, plots, and (after a load or a planner change) the inputs."""
+        sync = (snap.planner, snap.compare, snap.loads)
+        if sync != self._planner_synced:
+            self._planner_synced = sync
+            uses = set(PLANNERS[snap.planner].uses)
+            for key, slider in self.sliders.items():
+                slider.visible = key in uses
+                value = getattr(snap.params, key)
+                if math.isfinite(value):
+                    slider.value = min(max(value, slider.min), slider.max)
+            self.tilt.value = snap.controller.max_tilt_deg
+            self.planner.value = snap.planner
+            self.compare.value = snap.compare
+            name = snap.source
+            if name in self.scene_names:
+                self.scene_pick.value = name
+        if snap.seq == self._status_seq:
+            return
+        self._status_seq = snap.seq
+        p = snap.primary
+        goal = np.asarray(snap.scene.goal)
+        lines = [
+            f"**{PLANNERS[snap.planner].title}**  ",
+            f"t = {snap.t:.1f} s ({'playing' if snap.playing else 'paused'}, x{snap.rate:.1f} achieved)  ",
+            f"distance to goal {math.hypot(*(p.state[0:2] - goal)):.1f} m, |F| = {p.force:.2f} N, "
+            f"speed {p.speed:.2f} m/s  ",
+        ]
+        for v in snap.vehicles:
+            lines.append(f"{_swatch(v.color)} {v.planner}: {v.message}  ")
+        if self.app.view.surface is not None:
+            s = self.app.view.surface
+            where = ", ".join(f"({x:.1f}, {y:.1f})" for x, y in s.minima[:4])
+            lines.append(f"Surface: {len(s.minima)} local minima{' at ' + where if where else ''}, "
+                         f"{len(s.saddles)} saddles  ")  # fmt: skip
+        self.status.content = "\n".join(lines)
+        h = snap.history
+        if len(h) >= 2 and snap.seq % 6 == 0:  # plots at a fifth of the frame rate
+            self.plot_attitude.data = (h[:, 0], h[:, 1], h[:, 2])
+            self.plot_speed.data = (h[:, 0], h[:, 3], h[:, 4])

@@ -1,0 +1,144 @@
+"""The potential surface: a planner's potential on a grid over the world, its local
+minima and saddles, and the height field the view draws. Pure numpy (no viser).
+
+The surface shows the field over the whole map (every obstacle known, every virtual
+obstacle active), which is where the vehicle's field is heading as it senses the world.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from apf_viz.planners import FieldModel, build_model, evaluate, get_planner
+from apf_viz.scene import Scene
+from apf_viz.simulation import make_vehicle
+
+_RING = ((-1, -1), (-1, 0), (-1, 1), (0, 1), (1, 1), (1, 0), (1, -1), (0, -1))
+"""The 8 neighbours of a cell in cyclic order (row, column offsets)."""
+
+
+@dataclass(frozen=True)
+class Surface:
+    """A planner's potential sampled on a grid, with its critical points."""
+
+    xs: np.ndarray
+    """Grid x coordinates, m, ``(nx,)``."""
+    ys: np.ndarray
+    """Grid y coordinates, m, ``(ny,)``."""
+    potential: np.ndarray
+    """Potential, J, ``(ny, nx)`` (row ``i`` at ``ys[i]``)."""
+    minima: np.ndarray
+    """Local minima away from the goal, m, ``(K, 2)``: where a vehicle can be trapped."""
+    saddles: np.ndarray
+    """Saddles, m, ``(S, 2)``."""
+
+    def clipped(self, quantile: float = 0.9) -> tuple[float, float]:
+        """Potential range ``(lo, hi)``, J, the height field spans: from the lowest
+        value to the ``quantile`` of the values, so that the repulsion's peaks near
+        obstacles (up to ``K_r / RHO_MIN``) do not flatten the rest."""
+        lo = float(self.potential.min())
+        hi = float(np.quantile(self.potential, quantile))
+        return lo, max(hi, lo + 1e-9)
+
+
+def model_of(scene: Scene, planner: str, overrides: dict | None = None) -> FieldModel:
+    """The field model (N = 1) of ``planner`` over ``scene`` with the parameter
+    ``overrides`` (by table, as :func:`apf_viz.simulation.make_vehicle` takes them)."""
+    v = make_vehicle(scene, planner, overrides)
+    return build_model(get_planner(planner), v.params, scene.obstacle_array(), scene.goal)
+
+
+def grid_potential(model: FieldModel, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+    """Potential of the one-vehicle ``model`` at every grid point, J, ``(ny, nx)``,
+    with every obstacle known: eqs (10)-(17) and (44)-(53) (``khatib``: (5)-(8))."""
+    gx, gy = np.meshgrid(xs, ys)
+    points = np.stack([gx, gy], axis=-1)
+    return evaluate(model, points).potential
+
+
+def critical_points(u: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Strict local minima and saddles of the grid ``u`` ``(ny, nx)``, as ``(K, 2)`` and
+    ``(S, 2)`` arrays of positions, m (interior cells only).
+
+    A cell is a minimum if no neighbour is lower and at most two are as low (a
+    minimum that falls between grid points, as on a symmetry axis, ties two cells), a
+    saddle if the signs of ``neighbour - cell`` change at least 4 times round the ring
+    (two valleys and two ridges meet there) and none is equal. Flat plateaus mark
+    nothing. Points within two cells of one another are merged."""
+    c = u[1:-1, 1:-1]
+    ny, nx = u.shape
+    diffs = np.stack([u[1 + di : ny - 1 + di, 1 + dj : nx - 1 + dj] - c for di, dj in _RING])
+    minimum = (diffs >= 0).all(axis=0) & ((diffs > 0).sum(axis=0) >= 6)
+    sign = np.sign(diffs)
+    changes = (sign != np.roll(sign, 1, axis=0)).sum(axis=0)
+    saddle = (changes >= 4) & (sign != 0).all(axis=0)
+    out = []
+    for mask in (minimum, saddle):
+        i, j = np.nonzero(mask)
+        out.append(_merged(np.column_stack([xs[j + 1], ys[i + 1]]), 2.0 * max(xs[1] - xs[0], ys[1] - ys[0])))
+    return out[0], out[1]
+
+
+def _merged(points: np.ndarray, radius: float) -> np.ndarray:
+    """``points`` ``(K, 2)`` with those within ``radius`` of an earlier kept one dropped
+    into it (their mean position)."""
+    groups: list[list[np.ndarray]] = []
+    for p in points:
+        for g in groups:
+            if np.hypot(*(g[0] - p)) <= radius:
+                g.append(p)
+                break
+        else:
+            groups.append([p])
+    return np.array([np.mean(g, axis=0) for g in groups]).reshape(-1, 2)
+
+
+def compute(
+    scene: Scene, planner: str, overrides: dict | None = None, resolution: int = 129, goal_cells: float = 2.0
+) -> Surface:
+    """The :class:`Surface` of ``planner`` on ``scene``: ``resolution`` points along
+    each side of the bounds. A minimum within ``goal_cells`` grid cells of the goal is
+    the goal itself and is not listed."""
+    xmin, xmax, ymin, ymax = scene.bounds
+    xs = np.linspace(xmin, xmax, resolution)
+    ys = np.linspace(ymin, ymax, resolution)
+    model = model_of(scene, planner, overrides)
+    u = grid_potential(model, xs, ys)
+    minima, saddles = critical_points(u, xs, ys)
+    cell = max(xs[1] - xs[0], ys[1] - ys[0])
+    if len(minima):
+        away = np.hypot(*(minima - np.asarray(scene.goal)).T) > goal_cells * cell + scene.goal_tolerance
+        minima = minima[away]
+    return Surface(xs, ys, u, minima, saddles)
+
+
+def height_field(
+    surface: Surface, depth: float, colormap: str = "viridis"
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Vertices ``(V, 3)`` m, faces ``(F, 3)`` and vertex colours ``(V, 4)`` uint8 of the
+    surface drawn below the ground: height ``-depth`` at the lowest potential up to 0 at
+    the top of :meth:`Surface.clipped`, coloured by the same clipped value."""
+    from matplotlib import colormaps
+
+    lo, hi = surface.clipped()
+    level = (np.clip(surface.potential, lo, hi) - lo) / (hi - lo)
+    gx, gy = np.meshgrid(surface.xs, surface.ys)
+    vertices = np.column_stack([gx.ravel(), gy.ravel(), (level.ravel() - 1.0) * depth])
+    ny, nx = level.shape
+    idx = np.arange(ny * nx).reshape(ny, nx)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, 1:].ravel(), idx[1:, :-1].ravel()
+    faces = np.concatenate([np.column_stack([a, b, c]), np.column_stack([a, c, d])])
+    colors = (colormaps[colormap](level.ravel()) * 255).astype(np.uint8)
+    return vertices, faces, colors
+
+
+def height_at(surface: Surface, depth: float, points: np.ndarray) -> np.ndarray:
+    """Heights of the drawn surface, m, at ``points`` ``(K, 2)`` (nearest grid point)."""
+    lo, hi = surface.clipped()
+    points = np.asarray(points, dtype=float).reshape(-1, 2)
+    j = np.clip(np.searchsorted(surface.xs, points[:, 0]), 0, len(surface.xs) - 1)
+    i = np.clip(np.searchsorted(surface.ys, points[:, 1]), 0, len(surface.ys) - 1)
+    level = (np.clip(surface.potential[i, j], lo, hi) - lo) / (hi - lo)
+    return (level - 1.0) * depth

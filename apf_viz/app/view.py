@@ -1,0 +1,494 @@
+"""The scene view: turns runner snapshots into viser scene handles.
+
+:class:`SceneView` creates and owns every handle of the 3D world and exposes one call,
+:meth:`SceneView.update`, that brings them to a :class:`~apf_viz.app.runner.Snapshot`.
+It only sends what changed since the last call: vehicle poses, arrows and trails every
+frame; obstacles, markers and the surface when the world changes. The surface is
+rebuilt on its own thread, at most every ``surface_period`` s, so dragging stays live.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import trimesh
+import viser
+
+from apf_viz.app import surface as surfaces
+from apf_viz.app.runner import Command, MoveGoal, MoveObstacle, MoveStart, Snapshot
+from apf_viz.quadrotor import QuadrotorParams
+from apf_viz.scene import Scene
+
+ARROW_COLORS: dict[str, tuple[int, int, int]] = {
+    "attraction": (46, 204, 64),
+    "repulsion": (231, 76, 60),
+    "virtual": (155, 89, 182),
+    "total": (241, 196, 15),
+}
+"""Colours of the force arrows, by force (the legend shows them)."""
+OBSTACLE_COLOR = (120, 120, 130)
+UNKNOWN_COLOR = (185, 185, 195)
+"""Obstacles the chosen planner's vehicle has not sensed yet."""
+SELECTED_COLOR = (255, 140, 0)
+OBSTACLE_HEIGHT = 10.0
+"""Drawn height of the obstacle cylinders, m."""
+TRAIL_CHUNK = 128
+"""Trail points per line-segments node; only the newest node changes as it grows."""
+
+
+def quadrotor_mesh(params: QuadrotorParams, color: tuple[int, int, int]) -> trimesh.Trimesh:
+    """A quadrotor of ``params``' size, m, built with trimesh: a body, four arms along
+    +-x and +-y (Corke's '+' layout) and four rotor discs, in the body frame (z up)."""
+    d, r = params.arm_length, params.rotor_radius
+    parts = [trimesh.creation.box((0.16, 0.16, 0.06))]
+    for angle in (0.0, math.pi / 2):
+        arm = trimesh.creation.box((2 * d, 0.03, 0.02))
+        arm.apply_transform(trimesh.transformations.rotation_matrix(angle, (0, 0, 1)))
+        parts.append(arm)
+    for x, y in ((d, 0.0), (0.0, d), (-d, 0.0), (0.0, -d)):
+        disc = trimesh.creation.cylinder(radius=r, height=0.01, sections=24)
+        disc.apply_translation((x, y, 0.04))
+        parts.append(disc)
+    mesh = trimesh.util.concatenate(parts)
+    rgba = np.array([*color, 255], dtype=np.uint8)
+    mesh.visual.face_colors = np.tile(rgba, (len(mesh.faces), 1))
+    mesh.visual.face_colors[-24 * 4 * 4 :] = (40, 40, 40, 255)  # the rotor discs dark
+    return mesh
+
+
+def wxyz_from_euler(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """Quaternion (w, x, y, z) of Z-Y-X Euler angles, rad (the state's convention)."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return np.array([
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    ])  # fmt: skip
+
+
+def ground_point(origin: np.ndarray, direction: np.ndarray, z: float = 0.0) -> np.ndarray | None:
+    """Where the ray ``origin + s direction`` (s > 0) meets the plane at height ``z``, m."""
+    o, d = np.asarray(origin, dtype=float), np.asarray(direction, dtype=float)
+    if abs(d[2]) < 1e-9:
+        return None
+    s = (z - o[2]) / d[2]
+    return None if s <= 0 else o + s * d
+
+
+def _circle(radius: float, n: int = 72) -> np.ndarray:
+    a = np.linspace(0, 2 * math.pi, n + 1)
+    p = np.column_stack([radius * np.cos(a), radius * np.sin(a), np.zeros(n + 1)])
+    return np.stack([p[:-1], p[1:]], axis=1)
+
+
+def _force_arrows(origin: np.ndarray, forces: np.ndarray, scale: float, cap: float) -> np.ndarray:
+    """Arrows ``(K, 2, 3)`` from ``origin`` along the horizontal ``forces`` ``(K, 2)``, N:
+    length ``scale`` m/N times |F|, at most ``cap`` m."""
+    f = np.asarray(forces, dtype=float).reshape(-1, 2)
+    norm = np.hypot(f[:, 0], f[:, 1])
+    length = np.minimum(norm * scale, cap)
+    unit = f / np.maximum(norm, 1e-12)[:, None]
+    tips = np.empty((len(f), 3))
+    tips[:, 0:2] = origin[0:2] + unit * length[:, None]
+    tips[:, 2] = origin[2]
+    return np.stack([np.broadcast_to(origin, tips.shape), tips], axis=1)
+
+
+@dataclass
+class ViewOptions:
+    """What the view shows; the GUI changes these (read every frame)."""
+
+    arrows: dict[str, bool] = field(default_factory=lambda: dict.fromkeys(ARROW_COLORS, True))
+    arrow_scale: float = 1.0
+    """Arrow length per newton, m/N."""
+    arrow_cap: float = 20.0
+    """Longest arrow, m."""
+    vehicle_scale: float = 6.0
+    """The quadrotor is drawn this many times its size (it is 1 m across in a 100 m world)."""
+    surface: bool = True
+    surface_depth: float = 20.0
+    """Height span of the potential surface, m (drawn below the ground)."""
+    surface_resolution: int = 129
+    """Grid points along each side of the bounds."""
+    sensing: bool = True
+    trails: bool = True
+
+
+@dataclass
+class _VehicleNodes:
+    frame: viser.FrameHandle
+    body: viser.GlbHandle
+    marker: viser.IcosphereHandle
+    """The vehicle's point on the potential surface."""
+    sensing: viser.LineSegmentsHandle
+    sensing_radius: float
+    arrows: dict[str, viser.ArrowsHandle | None] = field(default_factory=dict)
+    trails: list[viser.LineSegmentsHandle] = field(default_factory=list)
+    trail_len: int = 0
+    discs: list[viser.CylinderHandle] = field(default_factory=list)
+    disc_key: bytes = b""
+
+
+class SceneView:
+    """The 3D world of one app: every client sees the same handles (``server.scene``).
+
+    Args:
+        server: the viser server.
+        submit: where edits made by dragging go (the runner's ``submit``).
+        options: what to show.
+        on_obstacle_click: called with an obstacle's id when it is clicked (the GUI
+            decides: select it, or delete it in delete mode).
+    """
+
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        submit: Callable[[Command], None],
+        options: ViewOptions | None = None,
+        on_obstacle_click: Callable[[int, viser.ClientHandle | None], None] | None = None,
+    ):
+        self.server = server
+        self.scene = server.scene
+        self.submit = submit
+        self.options = options or ViewOptions()
+        self.on_obstacle_click = on_obstacle_click
+        self.selected: int | None = None
+        self._obstacles: dict[int, tuple[viser.CylinderHandle, tuple[float, float, float], bool]] = {}
+        self._vehicles: dict[str, _VehicleNodes] = {}
+        self._world: tuple | None = None
+        self._bounds: tuple[float, float, float, float] | None = None
+        self._last: Snapshot | None = None
+        self._surface: surfaces.Surface | None = None
+        self._surface_key: tuple | None = None
+        self._surface_handles: list = []
+        self._surface_wanted = threading.Event()
+        self._surface_lock = threading.Lock()
+        self._surface_times: list[tuple[float, float]] = []
+        """(when requested, when sent) of each rebuild, perf_counter s."""
+        self._requested_at = 0.0
+        self._drawn_options = ""
+        self._closed = False
+        self.scene.set_up_direction("+z")
+        self._start = self.scene.add_icosphere("/markers/start", radius=1.2, color=(52, 152, 219))
+        self._goal = self.scene.add_icosphere("/markers/goal", radius=1.2, color=(46, 204, 64))
+        self._drag_marker(self._start, "start")
+        self._drag_marker(self._goal, "goal")
+        self._surface_thread = threading.Thread(target=self._surface_loop, name="apf-viz-surface", daemon=True)
+        self._surface_thread.start()
+
+    def options_changed(self) -> bool:
+        """Have the options changed since the last :meth:`update`?"""
+        return repr(self.options) != self._drawn_options
+
+    def close(self) -> None:
+        self._closed = True
+        self._surface_wanted.set()
+
+    # One frame -------------------------------------------------------------------------
+
+    def update(self, snap: Snapshot) -> None:
+        """Bring every handle to ``snap``."""
+        self._drawn_options = repr(self.options)
+        with self.server.atomic():
+            scene = snap.scene
+            if scene.bounds != self._bounds:
+                self._draw_bounds(scene)
+            world = (scene.obstacles, snap.obstacle_ids, scene.start, scene.goal, self.selected)
+            known = snap.primary.known
+            if world != self._world or self._last is None or not np.array_equal(known, self._last.primary.known):
+                self._draw_world(snap)
+                self._world = world
+            if {v.planner for v in snap.vehicles} != set(self._vehicles):
+                self._drop_vehicles()
+            for v in snap.vehicles:
+                self._draw_vehicle(v, snap)
+            self._last = snap
+        key = (snap.world_version, snap.planner, self.options.surface_resolution, self.options.surface_depth)
+        if self.options.surface and key != self._surface_key:
+            self._surface_key = key
+            self._requested_at = time.perf_counter()
+            self._surface_wanted.set()
+        for h in self._surface_handles:
+            h.visible = self.options.surface
+
+    def _draw_bounds(self, scene: Scene) -> None:
+        xmin, xmax, ymin, ymax = scene.bounds
+        w, h = xmax - xmin, ymax - ymin
+        centre = ((xmin + xmax) / 2, (ymin + ymax) / 2, 0.0)
+        self.scene.add_grid(
+            "/ground", width=w, height=h, cell_size=max(w, h) / 20, section_size=max(w, h) / 4,
+            position=centre, plane_color=(235, 235, 240), plane_opacity=0.0, fade_distance=4 * max(w, h),
+        )  # fmt: skip
+        corners = np.array([[xmin, ymin, 0], [xmax, ymin, 0], [xmax, ymax, 0], [xmin, ymax, 0]], dtype=float)
+        segs = np.stack([corners, np.roll(corners, -1, axis=0)], axis=1)
+        self.scene.add_line_segments("/bounds", segs, colors=(60, 60, 60), thickness=3.0, thickness_units="screen")
+        self._bounds = scene.bounds
+
+    def _draw_world(self, snap: Snapshot) -> None:
+        scene = snap.scene
+        known = snap.primary.known
+        ids = set(snap.obstacle_ids)
+        for oid in list(self._obstacles):
+            if oid not in ids:
+                self._obstacles.pop(oid)[0].remove()
+        for i, (oid, o) in enumerate(zip(snap.obstacle_ids, scene.obstacles, strict=True)):
+            color = SELECTED_COLOR if oid == self.selected else OBSTACLE_COLOR if known[i] else UNKNOWN_COLOR
+            geom = (o.x, o.y, o.radius)
+            have = self._obstacles.get(oid)
+            if have is not None and have[1][2] == o.radius:
+                handle = have[0]
+                if have[1] != geom:
+                    handle.position = (o.x, o.y, OBSTACLE_HEIGHT / 2)
+                handle.color = color
+            else:
+                if have is not None:
+                    have[0].remove()
+                handle = self.scene.add_cylinder(
+                    f"/obstacles/{oid}", radius=max(o.radius, 0.05), height=OBSTACLE_HEIGHT, color=color,
+                    position=(o.x, o.y, OBSTACLE_HEIGHT / 2),
+                )  # fmt: skip
+                self._bind_obstacle(handle, oid)
+            self._obstacles[oid] = (handle, geom, bool(known[i]))
+        self._start.position = (*scene.start, 0.6)
+        self._goal.position = (*scene.goal, 0.6)
+
+    def _bind_obstacle(self, handle: viser.CylinderHandle, oid: int) -> None:
+        grab: dict[str, np.ndarray] = {}
+
+        @handle.on_click
+        def _(event) -> None:
+            if self.on_obstacle_click is not None:
+                self.on_obstacle_click(oid, event.client)
+
+        @handle.on_drag
+        async def _(event) -> None:  # async: phases arrive in order
+            camera = np.asarray(event.client.camera.position, dtype=float)
+            point = np.asarray(event.start_position, dtype=float) if event.phase == "start" else None
+            if event.phase == "start":
+                grab["offset"] = np.asarray(handle.position[:2]) - point[:2]
+                grab["z"] = point[2]
+                return
+            if "offset" not in grab:
+                return
+            hit = ground_point(camera, np.asarray(event.end_position) - camera, grab["z"])
+            if hit is not None:
+                x, y = hit[:2] + grab["offset"]
+                self.submit(MoveObstacle(oid, float(x), float(y), reply=reply_to(event.client)))
+            if event.phase == "end":
+                grab.clear()
+
+    def _drag_marker(self, handle: viser.IcosphereHandle, which: str) -> None:
+        grab: dict[str, np.ndarray] = {}
+
+        @handle.on_drag
+        async def _(event) -> None:
+            camera = np.asarray(event.client.camera.position, dtype=float)
+            if event.phase == "start":
+                grab["offset"] = np.asarray(handle.position[:2]) - np.asarray(event.start_position[:2])
+                grab["z"] = event.start_position[2]
+                return
+            if "offset" not in grab:
+                return
+            hit = ground_point(camera, np.asarray(event.end_position) - camera, grab["z"])
+            if hit is None:
+                return
+            x, y = (hit[:2] + grab["offset"]).tolist()
+            if which == "goal":
+                self.submit(MoveGoal(x, y, reply=reply_to(event.client)))
+            elif event.phase == "end":  # a new start restarts the flight: only on release
+                self.submit(MoveStart(x, y, reply=reply_to(event.client)))
+            else:
+                handle.position = (x, y, handle.position[2])
+            if event.phase == "end":
+                grab.clear()
+
+    def _drop_vehicles(self) -> None:
+        for nodes in self._vehicles.values():
+            nodes.frame.remove()
+            nodes.marker.remove()
+            nodes.sensing.remove()
+            for h in [*nodes.arrows.values(), *nodes.trails, *nodes.discs]:
+                if h is not None:
+                    h.remove()
+        self._vehicles.clear()
+
+    def _draw_vehicle(self, v, snap: Snapshot) -> None:
+        opt = self.options
+        name = f"/vehicles/{v.planner}"
+        nodes = self._vehicles.get(v.planner)
+        if nodes is None:
+            frame = self.scene.add_frame(name, show_axes=False)
+            body = self.scene.add_mesh_trimesh(f"{name}/body", quadrotor_mesh(QuadrotorParams(), v.color),
+                                               scale=opt.vehicle_scale)  # fmt: skip
+            marker = self.scene.add_icosphere(f"/surface_marks/{v.planner}", radius=0.8, color=v.color)
+            sensing = self.scene.add_line_segments(f"/sensing/{v.planner}", _circle(v.sensing_range),
+                                                   colors=v.color, thickness=1.5, thickness_units="screen")  # fmt: skip
+            nodes = _VehicleNodes(frame, body, marker, sensing, v.sensing_range)
+            self._vehicles[v.planner] = nodes
+        s = v.state
+        pos = (float(s[0]), float(s[1]), float(s[2]))
+        nodes.frame.position = pos
+        nodes.frame.wxyz = wxyz_from_euler(float(s[6]), float(s[7]), float(s[8]))
+        nodes.body.scale = opt.vehicle_scale
+        nodes.sensing.position = (pos[0], pos[1], 0.05)
+        nodes.sensing.visible = opt.sensing
+        if v.sensing_range != nodes.sensing_radius:
+            nodes.sensing.points = _circle(v.sensing_range).astype(np.float32)
+            nodes.sensing_radius = v.sensing_range
+        surf = self._surface
+        if surf is not None and opt.surface:
+            z = float(surfaces.height_at(surf, opt.surface_depth, np.array(pos[:2]))[0])
+            nodes.marker.position = (pos[0], pos[1], z + 0.8)
+            nodes.marker.visible = True
+        else:
+            nodes.marker.visible = False
+        self._draw_arrows(v, nodes, np.array(pos))
+        self._draw_trail(v, nodes)
+        self._draw_discs(v, nodes)
+
+    def _draw_arrows(self, v, nodes: _VehicleNodes, origin: np.ndarray) -> None:
+        opt = self.options
+        rep = v.repulsion[np.hypot(v.repulsion[:, 0], v.repulsion[:, 1]) > 1e-9]
+        wanted = {
+            "attraction": v.attraction.reshape(1, 2),
+            "repulsion": rep,
+            "virtual": v.virtual.reshape(1, 2) if np.hypot(*v.virtual) > 1e-9 else np.zeros((0, 2)),
+            "total": v.total.reshape(1, 2),
+        }
+        for kind, forces in wanted.items():
+            handle = nodes.arrows.get(kind)
+            show = opt.arrows.get(kind, True) and len(forces) > 0
+            if not show:
+                if handle is not None:
+                    handle.visible = False
+                continue
+            points = _force_arrows(origin, forces, opt.arrow_scale, opt.arrow_cap).astype(np.float32)
+            if handle is None or handle.points.shape != points.shape:
+                if handle is not None:
+                    handle.remove()
+                radius = 0.25 if kind == "total" else 0.15
+                handle = self.scene.add_arrows(
+                    f"/arrows/{v.planner}/{kind}", points, colors=ARROW_COLORS[kind],
+                    shaft_radius=radius, head_radius=2.5 * radius, head_length=6 * radius,
+                )  # fmt: skip
+                nodes.arrows[kind] = handle
+            else:
+                handle.points = points
+                handle.visible = True
+
+    def _draw_trail(self, v, nodes: _VehicleNodes) -> None:
+        trail = v.trail
+        n = len(trail)
+        if n < nodes.trail_len:  # a reset: the trail starts again
+            for h in nodes.trails:
+                h.remove()
+            nodes.trails, nodes.trail_len = [], 0
+        if n != nodes.trail_len and n >= 2:
+            first_dirty = max(0, (nodes.trail_len - 1) // TRAIL_CHUNK)
+            for k in range(first_dirty, (n - 2) // TRAIL_CHUNK + 1):
+                chunk = trail[k * TRAIL_CHUNK : min(n, (k + 1) * TRAIL_CHUNK + 1)]
+                segs = np.stack([chunk[:-1], chunk[1:]], axis=1).astype(np.float32)
+                if k < len(nodes.trails):
+                    nodes.trails[k].points = segs
+                else:
+                    name = f"/trails/{v.planner}/{k}"
+                    trail_handle = self.scene.add_line_segments(
+                        name, segs, colors=v.color, thickness=2.5, thickness_units="screen"
+                    )
+                    nodes.trails.append(trail_handle)
+            nodes.trail_len = n
+        for h in nodes.trails:
+            h.visible = self.options.trails
+
+    def _draw_discs(self, v, nodes: _VehicleNodes) -> None:
+        key = v.discs.tobytes()
+        if key == nodes.disc_key:
+            return
+        for h in nodes.discs:
+            h.remove()
+        nodes.discs = [
+            self.scene.add_cylinder(
+                f"/virtual/{v.planner}/{k}",
+                radius=float(r),
+                height=0.4,
+                color=v.color,
+                opacity=0.35,
+                position=(float(x), float(y), 0.2),
+                cast_shadow=False,
+            )  # fmt: skip
+            for k, (x, y, r) in enumerate(v.discs)
+        ]
+        nodes.disc_key = key
+
+    # The potential surface -----------------------------------------------------------
+
+    @property
+    def surface(self) -> surfaces.Surface | None:
+        """The surface last drawn."""
+        return self._surface
+
+    def surface_latencies(self) -> list[float]:
+        """Seconds from a world change to its surface being sent, for each rebuild."""
+        with self._surface_lock:
+            return [sent - asked for asked, sent in self._surface_times]
+
+    def _surface_loop(self, period: float = 0.1) -> None:
+        last = 0.0
+        while not self._closed:
+            self._surface_wanted.wait()
+            if self._closed:
+                return
+            wait = last + period - time.perf_counter()
+            if wait > 0:  # at most one rebuild per period: the newest world wins
+                time.sleep(wait)
+            self._surface_wanted.clear()
+            snap, asked = self._last, self._requested_at
+            if snap is None:
+                continue
+            last = time.perf_counter()
+            try:
+                self._build_surface(snap)
+            except Exception as e:  # a bad world must not kill the thread
+                print(f"apf-viz: surface not rebuilt: {e}")
+                continue
+            with self._surface_lock:
+                self._surface_times.append((asked, time.perf_counter()))
+
+    def _build_surface(self, snap: Snapshot) -> None:
+        opt = self.options
+        edits = {"planner": {k: getattr(snap.params, k) for k in ("k_a", "d_l", "k_r", "eta", "d_o", "robot_width",
+                                                                   "zhu_agents", "zhu_agent_radius")}}  # fmt: skip
+        surf = surfaces.compute(snap.scene, snap.planner, edits, resolution=opt.surface_resolution)
+        vertices, faces, colors = surfaces.height_field(surf, opt.surface_depth)
+        mesh = trimesh.Trimesh(vertices, faces, vertex_colors=colors, process=False)
+        with self.server.atomic():
+            handle = self.scene.add_mesh_trimesh("/surface/mesh", mesh, visible=opt.surface)
+            z_min = surfaces.height_at(surf, opt.surface_depth, surf.minima) if len(surf.minima) else np.zeros(0)
+            z_sad = surfaces.height_at(surf, opt.surface_depth, surf.saddles) if len(surf.saddles) else np.zeros(0)
+            minima = np.column_stack([surf.minima, z_min + 0.6]) if len(surf.minima) else np.zeros((0, 3))
+            saddles = np.column_stack([surf.saddles, z_sad + 0.6]) if len(surf.saddles) else np.zeros((0, 3))
+            pm = self.scene.add_point_cloud("/surface/minima", minima, colors=(220, 20, 60), point_size=2.0,
+                                            point_shape="circle", visible=opt.surface)  # fmt: skip
+            ps = self.scene.add_point_cloud("/surface/saddles", saddles, colors=(255, 165, 0), point_size=1.2,
+                                            point_shape="diamond", visible=opt.surface)  # fmt: skip
+        self._surface_handles = [handle, pm, ps]
+        self._surface = surf
+
+
+def reply_to(client: viser.ClientHandle | None) -> Callable[[str, str], None] | None:
+    """A command's reply that shows a rejection to ``client`` as a notification."""
+    if client is None:
+        return None
+
+    def reply(title: str, message: str) -> None:
+        client.add_notification(title, message, color="red", auto_close_seconds=8.0)
+
+    return reply
