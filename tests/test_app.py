@@ -1,0 +1,370 @@
+"""The app without a browser: the runner (commands in, snapshots out), the scene view
+adaptor on a real viser server, the potential surface, exports, and `apf-viz serve`."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from apf_viz import export
+from apf_viz import scene as sc
+from apf_viz.app import runner as rn
+from apf_viz.app import surface as surfaces
+from apf_viz.planners import PLANNERS, evaluate
+from apf_viz.simulation import Outcome, SimParams, make_vehicle, simulate
+
+ROOT = Path(__file__).resolve().parent.parent
+FIG7 = ROOT / "scenes" / "paper_fig7.toml"
+
+
+@pytest.fixture(scope="module")
+def fig7() -> sc.Scene:
+    return sc.load(FIG7)
+
+
+def near_obstacle_scene() -> sc.Scene:
+    """Start 18 m from an obstacle's surface (sensed at once, out of the 15 m range)."""
+    return sc.Scene(
+        name="near", bounds=(0.0, 100.0, 0.0, 100.0), start=(50.0, 10.0), goal=(50.0, 95.0),
+        obstacles=(sc.Obstacle(50.0, 30.0, 2.0),),
+    )  # fmt: skip
+
+
+class Replies:
+    def __init__(self) -> None:
+        self.got: list[tuple[str, str]] = []
+
+    def __call__(self, title: str, message: str) -> None:
+        self.got.append((title, message))
+
+
+# The runner ----------------------------------------------------------------------------
+
+
+def test_the_runner_flies_the_same_trajectory_as_the_headless_core(fig7):
+    """No edits: the app's flight is `apf-viz run`'s, bit for bit, to the end."""
+    runner = rn.Runner(fig7, planner="virtual")
+    while runner.snapshot.primary.outcome is Outcome.RUNNING:
+        runner.advance(10.0)
+    (app_result,) = runner.results()
+    (cli_result,) = simulate([make_vehicle(fig7, "virtual")], SimParams())
+    assert app_result.outcome is cli_result.outcome is Outcome.GOAL
+    assert app_result.time_s == cli_result.time_s
+    np.testing.assert_array_equal(app_result.trajectory, cli_result.trajectory)
+    assert runner.snapshot.primary.message == f"Goal reached in {cli_result.time_s:.1f} s"
+
+
+def test_snapshots_are_immutable_and_carry_the_force_breakdown(fig7):
+    runner = rn.Runner(fig7)
+    runner.advance(20.0)
+    snap = runner.snapshot
+    v = snap.primary
+    assert snap.t == pytest.approx(20.0) and v.outcome is Outcome.RUNNING
+    assert len(v.trail) == 201  # the start and one point every 0.1 s
+    assert v.known.all(), "by 20 s the pair is sensed"
+    assert len(v.discs) == 1 and v.discs[0] == pytest.approx([50.0, 50.0, 7.0])
+    np.testing.assert_allclose(v.total, v.attraction + v.repulsion.sum(axis=0) + v.virtual - 2.0 * v.state[3:5])
+    with pytest.raises(ValueError):
+        v.state[0] = 0.0
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        snap.t = 0.0  # type: ignore[misc]
+    runner.advance(1.0)
+    assert runner.snapshot is not snap and snap.t == pytest.approx(20.0)
+
+
+def test_an_obstacle_added_moved_and_deleted_mid_flight_changes_the_force_at_once():
+    runner = rn.Runner(near_obstacle_scene(), planner="modified")
+    runner.advance(0.1)
+    before = runner.snapshot
+    assert before.primary.known[0] and np.allclose(before.primary.repulsion, 0.0)
+
+    runner.submit(rn.MoveObstacle(0, 50.0, 20.0))
+    runner.advance(0.0)
+    moved = runner.snapshot
+    assert moved.scene.obstacles[0] == sc.Obstacle(50.0, 20.0, 2.0)
+    assert moved.world_version > before.world_version
+    assert moved.primary.repulsion[0, 1] < -1.0, "the obstacle now repels the vehicle back (-y)"
+    np.testing.assert_allclose(moved.primary.state, before.primary.state)  # the vehicle flew on from where it was
+
+    runner.submit(rn.AddObstacle(40.0, 12.0, 1.0))
+    runner.advance(0.0)
+    added = runner.snapshot
+    assert added.obstacle_ids == (0, 1) and len(added.primary.repulsion) == 2
+    assert not added.primary.known[1], "a new obstacle counts only once sensed"
+    runner.advance(0.01)
+    assert runner.snapshot.primary.known[1] and runner.snapshot.primary.repulsion[1, 0] > 0
+
+    runner.submit(rn.DeleteObstacle(0))
+    runner.advance(0.0)
+    assert runner.snapshot.obstacle_ids == (1,) and runner.snapshot.scene.obstacles == (sc.Obstacle(40.0, 12.0, 1.0),)
+    assert runner.snapshot.primary.known.tolist() == [True]
+
+
+def test_a_rejected_edit_is_reported_and_changes_nothing(fig7):
+    runner = rn.Runner(fig7)
+    runner.advance(1.0)
+    before = runner.snapshot
+    replies = Replies()
+    runner.submit(rn.AddObstacle(50.0, 10.0, 1.0, reply=replies))  # on the vehicle's start
+    runner.submit(rn.MoveGoal(500.0, 50.0, reply=replies))  # out of bounds
+    runner.submit(rn.SetParam("k_r", -5.0, reply=replies))
+    runner.submit(rn.DeleteObstacle(99, reply=replies))
+    runner.advance(0.0)
+    after = runner.snapshot
+    assert [t for t, _ in replies.got] == ["Not applied"] * 4
+    assert "start" in replies.got[0][1] and "goal" in replies.got[1][1]
+    assert "k_r" in replies.got[2][1] and "99" in replies.got[3][1]
+    assert after.scene == before.scene and after.world_version == before.world_version
+    assert after.params == before.params
+
+
+def test_dragging_an_obstacle_destroys_a_local_minimum_and_the_vehicle_flies_on(fig7):
+    """The paper's Fig. 7 traps the modified APF; moving one obstacle away frees it."""
+    runner = rn.Runner(fig7, planner="modified")
+    while runner.snapshot.primary.outcome is Outcome.RUNNING:
+        runner.advance(5.0)
+    stuck = runner.snapshot
+    assert stuck.primary.outcome is Outcome.LOCAL_MINIMUM
+    assert stuck.primary.message.startswith("Stuck in a local minimum at (50.0,")
+    runner.submit(rn.MoveObstacle(0, 25.0, 50.0))
+    runner.advance(0.0)
+    assert runner.snapshot.primary.outcome is Outcome.RUNNING
+    while runner.snapshot.primary.outcome is Outcome.RUNNING:
+        runner.advance(5.0)
+    done = runner.snapshot
+    assert done.primary.outcome is Outcome.GOAL and done.t > stuck.t
+    (result,) = runner.results()
+    assert result.outcome is Outcome.GOAL
+    t = result.trajectory[:, 0]
+    assert np.all(np.diff(t) >= 0) and t[-1] == pytest.approx(result.time_s)
+    assert [e.kind for e in result.events][-1] == "local_minimum"
+
+
+def test_a_gain_change_reaches_the_field(fig7):
+    runner = rn.Runner(fig7, planner="modified")
+    runner.advance(15.0)
+    f = runner.snapshot.primary.repulsion.copy()
+    runner.submit(rn.SetParam("k_r", 1800.0))
+    runner.advance(0.0)
+    snap = runner.snapshot
+    assert snap.params.k_r == 1800.0
+    np.testing.assert_allclose(snap.primary.repulsion, 2 * f)  # K_r / rho: linear in K_r
+    assert snap.scene.overrides["planner"]["k_r"] == 1800.0  # and the scene download holds it
+    runner.submit(rn.SetParam("max_tilt_deg", 20.0))
+    runner.advance(0.0)
+    assert runner.snapshot.controller.max_tilt_deg == 20.0
+
+
+def test_switching_the_planner_mid_flight_keeps_the_vehicle_where_it_is(fig7):
+    runner = rn.Runner(fig7, planner="modified")
+    runner.advance(10.0)
+    before = runner.snapshot
+    runner.submit(rn.SetPlanner("virtual"))
+    runner.advance(0.0)
+    after = runner.snapshot
+    assert after.planner == "virtual" and after.primary.planner == "virtual"
+    np.testing.assert_allclose(after.primary.state, before.primary.state)
+    assert after.t == pytest.approx(before.t)
+
+
+def test_compare_mode_flies_every_planner_as_the_command_line_does(fig7):
+    runner = rn.Runner(fig7, compare=True)
+    assert [v.planner for v in runner.snapshot.vehicles] == list(PLANNERS)
+    assert [v.color for v in runner.snapshot.vehicles] == [p.color for p in PLANNERS.values()]
+    while any(v.outcome is Outcome.RUNNING for v in runner.snapshot.vehicles):
+        runner.advance(10.0)
+    expected = {r.vehicle.planner: r.outcome for r in simulate([make_vehicle(fig7, p) for p in PLANNERS])}
+    assert {v.planner: v.outcome for v in runner.snapshot.vehicles} == expected
+
+
+def test_reset_start_move_and_scene_load(fig7):
+    runner = rn.Runner(fig7)
+    runner.advance(3.0)
+    runner.submit(rn.MoveStart(40.0, 10.0))
+    runner.advance(0.0)
+    snap = runner.snapshot
+    assert snap.t == 0.0 and snap.primary.state[:2] == pytest.approx([40.0, 10.0])
+    runner.submit(rn.LoadScene(sc.load(ROOT / "scenes" / "paper_fig9.toml"), source="paper_fig9"))
+    runner.advance(0.0)
+    snap = runner.snapshot
+    assert snap.scene.name.startswith("Paper Fig. 9") and snap.source == "paper_fig9" and snap.loads == 2
+    runner.advance(2.0)
+    runner.submit(rn.Reset())
+    runner.advance(0.0)
+    assert runner.snapshot.t == 0.0 and len(runner.snapshot.primary.trail) == 1
+
+
+def test_the_runner_thread_plays_pauses_and_answers_calls(fig7):
+    runner = rn.Runner(fig7, speed=5.0)
+    runner.start()
+    try:
+        deadline = time.monotonic() + 20
+        while runner.snapshot.t < 1.0 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert runner.snapshot.t >= 1.0, "playing: time advances"
+        runner.submit(rn.Pause())
+        t = runner.call(lambda r: r.t)
+        time.sleep(0.3)
+        assert runner.call(lambda r: r.t) == t, "paused: time stands still"
+        runner.submit(rn.Step(0.5))
+        assert runner.call(lambda r: r.t) == pytest.approx(t + 0.5)
+        with pytest.raises(ZeroDivisionError):
+            runner.call(lambda r: 1 / 0)
+    finally:
+        runner.stop()
+
+
+def test_the_scene_download_reloads_as_the_world_it_shows(fig7):
+    runner = rn.Runner(fig7, planner="khatib")
+    runner.submit(rn.AddObstacle(30.0, 60.0, 2.5))
+    runner.submit(rn.MoveObstacle(1, 58.0, 51.0))
+    runner.submit(rn.SetParam("eta", 16000.0))
+    runner.submit(rn.SetParam("k_r", 700.0))  # khatib does not use k_r: not in its file
+    runner.advance(0.0)
+    text = sc.dumps(runner.scene())
+    back = sc.loads(text, "download.toml")
+    assert back == runner.scene()
+    assert back.obstacles[1:] == (sc.Obstacle(58.0, 51.0, 0.5), sc.Obstacle(30.0, 60.0, 2.5))
+    assert back.planner == "khatib" and dict(back.overrides["planner"]) == {"eta": 16000.0}
+
+
+# The potential surface ----------------------------------------------------------------
+
+
+def test_the_surface_is_the_planners_potential_and_finds_the_papers_minimum():
+    fig8 = sc.load(ROOT / "scenes" / "paper_fig8.toml")
+    modified = surfaces.compute(fig8, "modified", resolution=129)
+    gx, gy = np.meshgrid(modified.xs, modified.ys)
+    direct = evaluate(surfaces.model_of(fig8, "modified"), np.stack([gx, gy], axis=-1)).potential
+    np.testing.assert_array_equal(modified.potential, direct)
+    assert len(modified.minima) == 1 and abs(modified.minima[0, 0] - 50.0) < 0.5 and 35 < modified.minima[0, 1] < 50
+    virtual = surfaces.compute(fig8, "virtual", resolution=129)
+    assert len(virtual.minima) == 0, "the virtual obstacle removes the minimum"
+    assert any(abs(x - 50.0) < 0.5 and y < 40 for x, y in virtual.saddles), "it leaves a saddle in front of the pair"
+
+
+def test_critical_points_of_a_known_function():
+    xs = ys = np.linspace(-2, 2, 81)
+    gx, gy = np.meshgrid(xs, ys)
+    u = (gx**2 - 1) ** 2 + gy**2  # minima at (+-1, 0), a saddle at (0, 0)
+    minima, saddles = surfaces.critical_points(u, xs, ys)
+    assert sorted(map(tuple, minima.round(6))) == [(-1.0, 0.0), (1.0, 0.0)]
+    assert saddles.round(6).tolist() == [[0.0, 0.0]]
+
+
+def test_the_height_field_spans_the_depth_below_the_ground(fig7):
+    surf = surfaces.compute(fig7, "virtual", resolution=33)
+    vertices, faces, colors = surfaces.height_field(surf, depth=20.0)
+    assert vertices.shape == (33 * 33, 3) and faces.shape == (2 * 32 * 32, 3) and colors.shape == (33 * 33, 4)
+    assert vertices[:, 2].min() == pytest.approx(-20.0) and vertices[:, 2].max() == pytest.approx(0.0)
+    goal_height = surfaces.height_at(surf, 20.0, np.array([fig7.goal]))[0]
+    assert goal_height < -19.0, "the goal is the bottom of the bowl"
+
+
+# The view and the app on a real server (no browser) -------------------------------------
+
+
+@pytest.fixture
+def app(tmp_path):
+    from apf_viz.app.server import App
+
+    a = App(near_obstacle_scene(), port=0, exports=tmp_path / "exports", planner="modified")
+    yield a
+    a.stop()
+
+
+def test_the_view_draws_the_snapshot(app):
+    app.runner.advance(0.1)
+    app.runner.submit(rn.MoveObstacle(0, 50.0, 20.0))
+    app.runner.advance(0.0)
+    snap = app.runner.snapshot
+    app.draw(snap)
+    view = app.view
+    (handle, geom, known) = view._obstacles[0]
+    assert geom == (50.0, 20.0, 2.0) and known and tuple(handle.position) == pytest.approx((50.0, 20.0, 5.0))
+    nodes = view._vehicles["modified"]
+    assert tuple(nodes.frame.position) == pytest.approx(tuple(snap.primary.state[0:3]), abs=1e-6)
+    arrows = nodes.arrows["repulsion"]
+    start, tip = arrows.points[0]
+    assert start == pytest.approx(snap.primary.state[0:3], abs=1e-4)
+    direction = (tip - start)[:2] / np.linalg.norm((tip - start)[:2])
+    force = snap.primary.repulsion[0] / np.linalg.norm(snap.primary.repulsion[0])
+    assert direction == pytest.approx(force, abs=1e-5)
+    deadline = time.monotonic() + 10
+    while view.surface is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert view.surface is not None and view.surface.potential.shape == (129, 129)
+    assert "/surface/mesh" in [h.name for h in view._surface_handles]
+
+
+def test_exports_are_written_under_the_exports_folder_with_generated_names(app):
+    app.runner.advance(2.0)
+    path, data = app.trajectory("csv")
+    assert path.parent == app.exports and re.fullmatch(r"near_modified_\d{8}-\d{6}\.csv", path.name)
+    assert data.decode().splitlines()[0] == ",".join(export.HEADER)
+    traj = export.read_csv(data.decode())["modified"]
+    assert 2.0 - SimParams().record_dt <= traj[-1, 0] < 2.0  # samples every record_dt, up to now
+    path2, data2 = app.trajectory("json")
+    scene, trajectories, runs = export.read_json(data2.decode())
+    assert scene.name == "near" and runs[0]["planner"] == "modified" and path2.read_bytes() == data2
+    assert app.trajectory("csv")[0] != path, "a second export does not overwrite the first"
+
+
+# `apf-viz serve` ------------------------------------------------------------------------
+
+
+def _serve(*args: str, cwd: Path) -> tuple[subprocess.Popen, str]:
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "apf_viz", *args], cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
+    deadline = time.monotonic() + 60
+    for line in proc.stdout:
+        match = re.search(r"apf-viz: serving .* on (http://\S+)", line)
+        if match:
+            return proc, match.group(1)
+        if time.monotonic() > deadline:
+            break
+    proc.kill()
+    raise AssertionError("the server printed no address")
+
+
+@pytest.mark.parametrize("args", [(), ("serve", "scenes/paper_fig9.toml", "--port", "0")])
+def test_serve_prints_its_local_address_serves_the_page_and_frees_the_port_on_ctrl_c(args, tmp_path):
+    if not args:
+        # With no arguments: port 8080, or the next free one if it is taken.
+        args_used: tuple[str, ...] = ()
+    else:
+        args_used = ("serve", str(ROOT / args[1]), *args[2:])
+    proc, url = _serve(*args_used, cwd=tmp_path)
+    try:
+        host, port = re.match(r"http://([\d.]+):(\d+)", url).groups()
+        assert host == "127.0.0.1"
+        if not args:
+            assert int(port) >= 8080
+        with urllib.request.urlopen(url, timeout=10) as page:
+            assert page.status == 200 and b"<html" in page.read().lower()
+    finally:
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=20)
+    assert proc.returncode == 0 and "stopped" in out and "Traceback" not in out
+    with pytest.raises(OSError), socket.create_connection((host, int(port)), timeout=2):
+        pass
+
+
+def test_serve_rejects_a_bad_scene_in_one_line(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "x"\n[world]\nbounds = [0, 10, 0, 10]\n[start]\nposition = [1, 1]\n')
+    out = subprocess.run([sys.executable, "-m", "apf_viz", "serve", str(bad)], capture_output=True, text=True,
+                         timeout=60, env={**os.environ})  # fmt: skip
+    assert out.returncode == 2 and out.stderr.strip() == f"apf-viz: error: {bad}: goal: missing"
