@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -10,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from apf_viz import export
+from apf_viz import bench, export
 from apf_viz import scene as sc
 from apf_viz.simulation import COLUMNS, SimParams, make_vehicle, simulate
 
@@ -135,6 +136,29 @@ def test_bench_prints_its_figures():
     assert doc["single_rtf"] > 0 and doc["compare_rtf"] > 0
     assert doc["details"]["single_rtf"]["conditions"]["physics_dt_s"] == 0.001
     assert doc["machine"]["cores"] >= 1
+    for key in ("command_rtf", "cold_run_s", "batch_vehicle_steps_per_s", "surface_ms", "surface_ms_small"):
+        assert doc[key] > 0 and doc["details"][key]["unit"], key
+    assert doc["details"]["batch_vehicle_steps_per_s"]["conditions"]["vehicles"] == 1024
+    assert doc["details"]["surface_ms"]["conditions"]["grid"] == "256x256"
+    assert doc["details"]["surface_ms"]["conditions"]["obstacles"] == 50
+    assert doc["details"]["surface_ms_small"]["conditions"]["grid"] == "128x128"
+
+
+def test_bench_prints_each_figure_with_its_unit_and_conditions(capsys):
+    figures = {
+        "single_rtf": {"value": 39.4, "unit": "simulated s / wall s", "conditions": {"vehicles": 1, "obstacles": 2}},
+        "surface_ms": {"value": 3.96, "unit": "ms (median)", "conditions": {"grid": "256x256", "obstacles": 50}},
+    }
+    bench.report(figures)
+    out = capsys.readouterr().out
+    assert re.search(r"on \d+ cores", out.splitlines()[0])
+    for key, figure in figures.items():
+        line = next(x for x in out.splitlines() if x.split()[0] == key)
+        assert figure["unit"] in line and str(figure["value"]) in line, line
+        assert all(f"{k}={v}" in line for k, v in figure["conditions"].items()), line
+    bench.report(figures, json_output=True)
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["surface_ms"] == 3.96 and doc["details"] == figures and doc["machine"]["cores"] >= 1
 
 
 def test_exports_round_trip():
