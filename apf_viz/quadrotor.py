@@ -171,15 +171,6 @@ def hover_state(position: np.ndarray, yaw: np.ndarray | float = 0.0) -> np.ndarr
     return state
 
 
-def thrust_direction(euler: np.ndarray) -> np.ndarray:
-    """Body z axis in the world frame, ``R e_z``, for Euler angles ``(N, 3)``; the
-    z-up form of the bracketed terms of eqs (32)-(34)."""
-    s, c = np.sin(euler), np.cos(euler)
-    sr, sp, sy = s[:, 0], s[:, 1], s[:, 2]
-    cr, cp, cy = c[:, 0], c[:, 1], c[:, 2]
-    return np.stack([cy * sp * cr + sy * sr, sy * sp * cr - cy * sr, cp * cr], axis=1)
-
-
 def step(state: np.ndarray, rotor_speeds: np.ndarray, fleet: Fleet, dt: float, n: int = 1) -> None:
     """Advance ``state`` ``(N, 12)`` in place by ``n`` steps of ``dt`` seconds with the
     rotor speeds ``(N, 4)``, rad/s, held.
