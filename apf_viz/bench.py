@@ -32,14 +32,16 @@ Figure = dict[str, Any]
 """``{"value": float, "unit": str, "conditions": dict}``."""
 
 
-def _timings(fn: Callable[[], Any], repeat: int) -> list[float]:
-    """Wall times of ``repeat`` calls, s (callers make one untimed call first)."""
-    out = []
+def _timings(fn: Callable[[], Any], repeat: int) -> tuple[list[float], list[float]]:
+    """Wall times and this process's CPU times of ``repeat`` calls, s (callers make one
+    untimed call first). A CPU time well below the wall time means the core was shared."""
+    walls, cpus = [], []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        out.append(time.perf_counter() - t0)
-    return out
+        walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+    return walls, cpus
 
 
 def _fig7() -> scenes.Scene:
@@ -52,7 +54,7 @@ def single_rtf(repeat: int = 3) -> Figure:
     sim = SimParams()
     vehicle = make_vehicle(_fig7(), "virtual")
     result = simulate([vehicle], sim)[0]
-    walls = _timings(lambda: simulate([vehicle], sim), repeat)
+    walls, cpus = _timings(lambda: simulate([vehicle], sim), repeat)
     return {
         "value": result.time_s / min(walls),
         "unit": "simulated s / wall s",
@@ -65,6 +67,7 @@ def single_rtf(repeat: int = 3) -> Figure:
             "control_dt_s": sim.control_dt,
             "simulated_s": result.time_s,
             "wall_s": min(walls),
+            "cpu_s": cpus[walls.index(min(walls))],
             "spread": [result.time_s / max(walls), result.time_s / min(walls)],
             "outcome": result.outcome.value,
         },
@@ -119,7 +122,7 @@ def compare_rtf(repeat: int = 3) -> Figure:
     vehicles = [make_vehicle(_fig7(), p) for p in PLANNERS]
     results = simulate(vehicles, sim)
     simulated = max(r.time_s for r in results)
-    walls = _timings(lambda: simulate(vehicles, sim), repeat)
+    walls, cpus = _timings(lambda: simulate(vehicles, sim), repeat)
     return {
         "value": simulated / min(walls),
         "unit": "simulated s / wall s",
@@ -131,6 +134,7 @@ def compare_rtf(repeat: int = 3) -> Figure:
             "physics_dt_s": sim.dt,
             "simulated_s": simulated,
             "wall_s": min(walls),
+            "cpu_s": cpus[walls.index(min(walls))],
             "spread": [simulated / max(walls), simulated / min(walls)],
         },
     }
@@ -204,7 +208,7 @@ def _surface(scene: scenes.Scene, planner: str, n: int, repeat: int) -> Figure:
     xmin, xmax, ymin, ymax = scene.bounds
     xs, ys = np.linspace(xmin, xmax, n), np.linspace(ymin, ymax, n)
     potential_grid(model, xs, ys)
-    times = _timings(lambda: potential_grid(model, xs, ys), max(20, 10 * repeat))
+    times, _ = _timings(lambda: potential_grid(model, xs, ys), max(20, 10 * repeat))
     return {
         "value": 1e3 * float(np.median(times)),
         "unit": "ms (median)",
