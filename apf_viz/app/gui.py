@@ -206,7 +206,7 @@ class Panels:
         def _(event) -> None:
             name, text = app.runner.call(lambda r: (app.slug(r.scene()), scenes.dumps(r.scene())))
             if event.client is not None:
-                event.client.send_file_download(f"{name}.toml", text.encode("utf-8"))
+                event.client.send_file_download(f"{name}.toml", text.encode("utf-8"), save_immediately=True)
 
         @self.export_csv.on_click
         def _(event) -> None:

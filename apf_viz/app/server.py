@@ -180,7 +180,7 @@ class App:
     def export_trajectory(self, fmt: str, client: viser.ClientHandle | None) -> Path:
         path, data = self.trajectory(fmt)
         if client is not None:
-            client.send_file_download(path.name, data)
+            client.send_file_download(path.name, data, save_immediately=True)
             client.add_notification("Trajectory exported", f"Written to {path}", auto_close_seconds=5.0)
         return path
 
@@ -209,7 +209,7 @@ class App:
                 "(a tab in the background does not render). Nothing was written.",
             )
             return None
-        client.send_file_download(path.name, data)
+        client.send_file_download(path.name, data, save_immediately=True)
         client.add_notification("Screenshot exported", f"Written to {path}", auto_close_seconds=5.0)
         return path
 

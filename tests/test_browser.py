@@ -1,0 +1,239 @@
+"""The app in a real browser: headless Chromium (software WebGL) against a server on a
+free port. Each test acts as a user does (clicks, drags, typing) and checks what
+reached the runner or came back as a download."""
+
+from __future__ import annotations
+
+import io
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from matplotlib.image import imread
+
+from apf_viz import export
+from apf_viz import scene as sc
+from apf_viz.app import runner as rn
+from apf_viz.app.server import App
+from apf_viz.planners import PLANNERS
+
+from conftest import VIEWPORT
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def near_obstacle_scene() -> sc.Scene:
+    """Start 18 m from an obstacle's surface: sensed at once, out of the 15 m range."""
+    return sc.Scene(
+        name="near", bounds=(0.0, 100.0, 0.0, 100.0), start=(50.0, 10.0), goal=(50.0, 95.0),
+        obstacles=(sc.Obstacle(50.0, 30.0, 2.0),),
+    )  # fmt: skip
+
+
+def wait_for(predicate, timeout: float = 20.0, what: str = "condition"):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.05)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+@pytest.fixture
+def app(tmp_path):
+    a = App(near_obstacle_scene(), port=0, exports=tmp_path / "exports", planner="modified").start()
+    a.runner.submit(rn.Pause())
+    a.runner.submit(rn.Step(0.1))  # the obstacle is sensed; the vehicle waits
+    yield a
+    a.stop()
+
+
+def open_page(browser, app: App):
+    page = browser.new_page(viewport=VIEWPORT, accept_downloads=True)
+    page.goto(app.url)
+    page.wait_for_function("!document.body.innerText.includes('Connecting')", timeout=60_000)
+    wait_for(lambda: app.server.get_clients(), what="the client to register")
+    # Wait until the world has reached this client's scene graph.
+    page.wait_for_function("window.__viserMutable?.nodeRefFromName?.['/vehicles/modified/body'] !== undefined",
+                           timeout=60_000)  # fmt: skip
+    return page
+
+
+@pytest.fixture
+def page(browser, app):
+    p = open_page(browser, app)
+    yield p
+    p.close()
+
+
+def client_of(app: App):
+    clients = list(app.server.get_clients().values())
+    assert len(clients) >= 1
+    return clients[-1]
+
+
+def project(app: App, point: tuple[float, float, float]) -> tuple[float, float]:
+    """Screen position (px) of a world point (m) in the client's view (three.js camera:
+    vertical field of view, canvas filling the viewport)."""
+    cam = client_of(app).camera
+    pos, look, up = (np.asarray(v, dtype=float) for v in (cam.position, cam.look_at, cam.up_direction))
+    f = look - pos
+    f /= np.linalg.norm(f)
+    r = np.cross(f, up)
+    r /= np.linalg.norm(r)
+    u = np.cross(r, f)
+    d = np.asarray(point, dtype=float) - pos
+    x, y, z = d @ r, d @ u, d @ f
+    w, h = VIEWPORT["width"], VIEWPORT["height"]
+    t = math.tan(cam.fov / 2)
+    return (x / (z * t * w / h) + 1) / 2 * w, (1 - y / (z * t)) / 2 * h
+
+
+def choose(page, label: str, option: str) -> None:
+    page.get_by_label(label, exact=True).click()
+    page.get_by_role("option", name=option, exact=True).click()
+
+
+def number_box(page, label: str):
+    """The number box beside the slider labelled ``label``."""
+    target = page.locator("label", has_text=label).first.get_attribute("for")
+    return page.locator(f"[id='{target}']").locator("xpath=..").locator("input.mantine-NumberInput-input")
+
+
+def test_the_page_connects_and_the_canvas_shows_the_rendered_world(page):
+    time.sleep(2.0)  # a few frames of software rendering
+    png = page.locator("canvas").first.screenshot()
+    image = imread(io.BytesIO(png))[..., :3]
+    flat = image.reshape(-1, 3)
+    background = np.median(flat[:: max(1, len(flat) // 2000)], axis=0)
+    differs = np.abs(flat - background).max(axis=1) > 0.05
+    assert differs.mean() > 0.10, "most of the canvas is blank"
+    colours = len(np.unique((flat * 31).astype(int), axis=0))
+    assert colours > 200, f"only {colours} colours: the surface and objects are not drawn"
+
+
+def test_a_click_in_add_obstacle_mode_places_an_obstacle_where_the_ray_meets_the_ground(page, app):
+    choose(page, "Click mode", "Add obstacle")
+    wait_for(lambda: app.panels.mode.value == "Add obstacle", what="the mode to reach the server")
+    page.mouse.click(*project(app, (30.0, 60.0, 0.0)))
+    snap = wait_for(lambda: len(app.runner.snapshot.scene.obstacles) == 2 and app.runner.snapshot, what="an obstacle")
+    added = snap.scene.obstacles[1]
+    assert math.hypot(added.x - 30.0, added.y - 60.0) < 1.0 and added.radius == app.panels.radius.value
+    name = f"/obstacles/{snap.obstacle_ids[1]}"
+    page.wait_for_function(f"window.__viserMutable.nodeRefFromName['{name}'] !== undefined", timeout=20_000)
+
+
+def test_dragging_an_obstacle_moves_it_and_changes_the_planners_force(page, app):
+    before = app.runner.snapshot
+    assert np.allclose(before.primary.repulsion, 0.0), "out of range at first"
+    start = project(app, (50.0, 30.0, 5.0))
+    end = project(app, (50.0, 20.0, 5.0))
+    page.mouse.move(*start)
+    time.sleep(0.3)
+    page.mouse.down()
+    time.sleep(0.1)
+    for k in range(1, 21):
+        page.mouse.move(start[0] + (end[0] - start[0]) * k / 20, start[1] + (end[1] - start[1]) * k / 20)
+        time.sleep(0.05)
+    time.sleep(0.2)
+    page.mouse.up()
+    snap = wait_for(lambda: (s := app.runner.snapshot).scene.obstacles[0].y < 22.0 and s, what="the obstacle to move")
+    moved = snap.scene.obstacles[0]
+    assert abs(moved.x - 50.0) < 1.0 and abs(moved.y - 20.0) < 1.0
+    assert snap.primary.repulsion[0, 1] < -1.0, "the moved obstacle now pushes the vehicle back"
+    assert np.linalg.norm(snap.primary.total - before.primary.total) > 1.0
+
+
+def test_a_slider_change_reaches_the_runner(page, app):
+    box = number_box(page, "K_r repulsion [N m^2]")
+    box.fill("1234")
+    box.press("Enter")
+    wait_for(lambda: app.runner.snapshot.params.k_r == 1234.0, what="k_r = 1234 in the runner")
+    assert app.runner.call(lambda r: r.planner_edits["modified"]["k_r"]) == 1234.0
+
+
+def test_the_trajectory_download_is_a_csv_with_the_documented_header(page, app):
+    app.runner.submit(rn.Step(1.0))
+    with page.expect_download(timeout=30_000) as info:
+        page.get_by_role("button", name="Trajectory CSV").click()
+    download = info.value
+    text = Path(download.path()).read_text()
+    assert text.splitlines()[0] == ",".join(export.HEADER)
+    assert download.suggested_filename.startswith("near_modified_") and download.suggested_filename.endswith(".csv")
+    written = app.exports / download.suggested_filename
+    assert written.read_text() == text, "the same file is written under exports/"
+    assert len(export.read_csv(text)["modified"]) >= 20
+
+
+def test_the_screenshot_download_is_a_png_of_the_view(page, app):
+    with page.expect_download(timeout=120_000) as info:
+        page.get_by_role("button", name="Screenshot PNG").click()
+    download = info.value
+    data = Path(download.path()).read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and download.suggested_filename.endswith(".png")
+    image = imread(io.BytesIO(data))
+    assert image.shape[:2] == (720, 1280)
+    assert len(np.unique((image[..., :3] * 31).astype(int).reshape(-1, 3), axis=0)) > 100, "a rendered view"
+    assert (app.exports / download.suggested_filename).read_bytes() == data
+
+
+def test_compare_mode_shows_one_vehicle_per_planner(page, app):
+    page.get_by_label("Compare all planners", exact=True).check()
+    wait_for(lambda: app.runner.snapshot.compare, what="compare mode in the runner")
+    names = [f"/vehicles/{p}/body" for p in PLANNERS]
+    js = "names => names.every(n => window.__viserMutable.nodeRefFromName[n] !== undefined)"
+    page.wait_for_function(js, arg=names, timeout=30_000)
+    shown = page.evaluate(
+        "() => Object.keys(window.__viserMutable.nodeRefFromName).filter(n => /^\\/vehicles\\/[^/]+$/.test(n))"
+    )
+    assert sorted(shown) == sorted(f"/vehicles/{p}" for p in PLANNERS)
+
+
+def test_a_bad_upload_shows_a_notification_and_leaves_the_world_as_it_was(page, app, tmp_path):
+    before = app.runner.snapshot
+    bad = tmp_path / "broken.toml"
+    bad.write_text('name = "broken"\n[world]\nbounds = [0, 100, 0, 100]\n[start]\nposition = [10, 10]\n'
+                   '[goal]\nposition = [90, 90]\n[[obstacles]]\nposition = [50, "fifty"]\n')  # fmt: skip
+    page.locator("input[type=file]").set_input_files(str(bad))
+    note = page.get_by_text("broken.toml: obstacles[0].position[1]: must be a number")
+    note.wait_for(timeout=20_000)
+    after = app.runner.snapshot
+    assert after.scene == before.scene and after.loads == before.loads and after.world_version == before.world_version
+
+
+def test_an_upload_of_a_good_scene_replaces_the_world(page, app):
+    page.locator("input[type=file]").set_input_files(str(ROOT / "scenes" / "paper_fig9.toml"))
+    wait_for(lambda: app.runner.snapshot.scene.name.startswith("Paper Fig. 9"), what="the uploaded scene")
+    assert len(app.runner.snapshot.scene.obstacles) == 2
+
+
+def test_clients_connected_at_once_see_the_same_world(browser, app, page):
+    second = open_page(browser, app)
+    try:
+        app.runner.submit(rn.AddObstacle(70.0, 40.0, 1.5))
+        app.runner.submit(rn.MoveObstacle(0, 45.0, 33.0))
+        read = """() => { const m = window.__viserMutable.nodeRefFromName;
+            const o = m['/obstacles/1'], z = m['/obstacles/0'], v = m['/vehicles/modified'];
+            if (!o || !z || !v) return null;
+            return [o.position.x, o.position.y, z.position.x, z.position.y, v.position.x, v.position.y]; }"""
+        expected = [70.0, 40.0, 45.0, 33.0, *app.runner.snapshot.primary.state[0:2]]
+        for p in (page, second):
+            p.wait_for_function(f"({read})()?.[2] === 45", timeout=20_000)
+            np.testing.assert_allclose(p.evaluate(read), expected, atol=1e-4)
+        assert len(app.server.get_clients()) == 2
+    finally:
+        second.close()
+
+
+def test_the_scene_download_is_the_edited_world_as_toml(page, app):
+    app.runner.submit(rn.AddObstacle(20.0, 70.0, 3.0))
+    with page.expect_download(timeout=30_000) as info:
+        page.get_by_role("button", name="Download scene (TOML)").click()
+    download = info.value
+    assert download.suggested_filename == "near.toml"
+    scene = sc.loads(Path(download.path()).read_text(), "near.toml")
+    assert scene == app.runner.call(lambda r: r.scene())
+    assert scene.obstacles[-1] == sc.Obstacle(20.0, 70.0, 3.0)
