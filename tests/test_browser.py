@@ -19,9 +19,8 @@ from apf_viz.app import runner as rn
 from apf_viz.app.server import App
 from apf_viz.planners import PLANNERS
 
-from conftest import VIEWPORT
-
 ROOT = Path(__file__).resolve().parent.parent
+VIEWPORT = {"width": 1280, "height": 800}
 
 
 def near_obstacle_scene() -> sc.Scene:
