@@ -41,7 +41,8 @@ class App:
         host: address to listen on (127.0.0.1: this machine only).
         port: port; 0 picks a free one (see :attr:`port`).
         exports: folder that exports are written to (made when first needed).
-        fps: view frames per second.
+        fps: view frames per second at most (a frame is drawn only when the runner
+            has published something new; it publishes at up to 60 Hz).
         planner: planner to fly (default: the scene's, else ``virtual``).
         compare: fly every planner at once.
     """
@@ -54,7 +55,7 @@ class App:
         host: str = "127.0.0.1",
         port: int = 8080,
         exports: Path = Path("exports"),
-        fps: float = 30.0,
+        fps: float = 60.0,
         planner: str | None = None,
         compare: bool = False,
         options: ViewOptions | None = None,

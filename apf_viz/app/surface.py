@@ -10,6 +10,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
 
 from apf_viz.planners import FieldModel, build_model, evaluate, get_planner
 from apf_viz.scene import Scene
@@ -82,17 +85,15 @@ def critical_points(u: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> tuple[np.n
 
 
 def _merged(points: np.ndarray, radius: float) -> np.ndarray:
-    """``points`` ``(K, 2)`` with those within ``radius`` of an earlier kept one dropped
-    into it (their mean position)."""
-    groups: list[list[np.ndarray]] = []
-    for p in points:
-        for g in groups:
-            if np.hypot(*(g[0] - p)) <= radius:
-                g.append(p)
-                break
-        else:
-            groups.append([p])
-    return np.array([np.mean(g, axis=0) for g in groups]).reshape(-1, 2)
+    """``points`` ``(K, 2)`` with every cluster of points within ``radius`` of one
+    another replaced by its mean position."""
+    if len(points) < 2:
+        return points.reshape(-1, 2)
+    pairs = cKDTree(points).query_pairs(radius, output_type="ndarray")
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(points), len(points)))
+    n, label = connected_components(graph, directed=False)
+    counts = np.bincount(label, minlength=n)
+    return np.column_stack([np.bincount(label, points[:, k], n) / counts for k in range(2)])
 
 
 def compute(

@@ -171,10 +171,11 @@ class SceneView:
         self._surface_handles: list = []
         self._surface_wanted = threading.Event()
         self._surface_lock = threading.Lock()
-        self._surface_times: list[tuple[float, float]] = []
-        """(when requested, when sent) of each rebuild, perf_counter s."""
+        self._surface_times: list[tuple[int, float, float]] = []
+        """(world version, when requested, when sent) of each rebuild, perf_counter s."""
         self._requested_at = 0.0
         self._drawn_options = ""
+        self._surface_shown = self.options.surface
         self._closed = False
         self.scene.set_up_direction("+z")
         self._start = self.scene.add_icosphere("/markers/start", radius=1.2, color=(52, 152, 219))
@@ -216,8 +217,11 @@ class SceneView:
             self._surface_key = key
             self._requested_at = time.perf_counter()
             self._surface_wanted.set()
-        for h in self._surface_handles:
-            h.visible = self.options.surface
+        if self.options.surface != self._surface_shown:
+            with self._surface_lock:
+                for h in self._surface_handles:
+                    h.visible = self.options.surface
+                self._surface_shown = self.options.surface
 
     def _draw_bounds(self, scene: Scene) -> None:
         xmin, xmax, ymin, ymax = scene.bounds
@@ -438,7 +442,12 @@ class SceneView:
     def surface_latencies(self) -> list[float]:
         """Seconds from a world change to its surface being sent, for each rebuild."""
         with self._surface_lock:
-            return [sent - asked for asked, sent in self._surface_times]
+            return [sent - asked for _, asked, sent in self._surface_times]
+
+    def surface_sent(self, version: int) -> float | None:
+        """When (perf_counter s) a surface of world ``version`` or newer was first sent."""
+        with self._surface_lock:
+            return next((sent for v, _, sent in self._surface_times if v >= version), None)
 
     def _surface_loop(self, period: float = 0.1) -> None:
         last = 0.0
@@ -460,7 +469,8 @@ class SceneView:
                 print(f"apf-viz: surface not rebuilt: {e}")
                 continue
             with self._surface_lock:
-                self._surface_times.append((asked, time.perf_counter()))
+                self._surface_times.append((snap.world_version, asked, time.perf_counter()))
+                del self._surface_times[:-1000]
 
     def _build_surface(self, snap: Snapshot) -> None:
         opt = self.options
@@ -469,16 +479,16 @@ class SceneView:
         surf = surfaces.compute(snap.scene, snap.planner, edits, resolution=opt.surface_resolution)
         vertices, faces, colors = surfaces.height_field(surf, opt.surface_depth)
         mesh = trimesh.Trimesh(vertices, faces, vertex_colors=colors, process=False)
-        with self.server.atomic():
-            handle = self.scene.add_mesh_trimesh("/surface/mesh", mesh, visible=opt.surface)
+        with self._surface_lock, self.server.atomic():
+            handle = self.scene.add_mesh_trimesh("/surface/mesh", mesh, visible=self._surface_shown)
             z_min = surfaces.height_at(surf, opt.surface_depth, surf.minima) if len(surf.minima) else np.zeros(0)
             z_sad = surfaces.height_at(surf, opt.surface_depth, surf.saddles) if len(surf.saddles) else np.zeros(0)
             minima = np.column_stack([surf.minima, z_min + 0.6]) if len(surf.minima) else np.zeros((0, 3))
             saddles = np.column_stack([surf.saddles, z_sad + 0.6]) if len(surf.saddles) else np.zeros((0, 3))
             pm = self.scene.add_point_cloud("/surface/minima", minima, colors=(220, 20, 60), point_size=2.0,
-                                            point_shape="circle", visible=opt.surface)  # fmt: skip
+                                            point_shape="circle", visible=self._surface_shown)  # fmt: skip
             ps = self.scene.add_point_cloud("/surface/saddles", saddles, colors=(255, 165, 0), point_size=1.2,
-                                            point_shape="diamond", visible=opt.surface)  # fmt: skip
+                                            point_shape="diamond", visible=self._surface_shown)  # fmt: skip
         self._surface_handles = [handle, pm, ps]
         self._surface = surf
 

@@ -1,0 +1,160 @@
+"""Benchmarks of the browser app: frames per second, surface latency, bytes sent.
+
+A real client is needed (the bytes and the frames go to it), so this drives Debian's
+Chromium through Playwright, as the browser tests do; both must be installed
+(``pip install -e '.[test]'``). ``apf-viz bench --view`` prints the figures.
+
+- ``view_fps``: frames the app drew and sent per second, compare mode (4 vehicles), 50
+  obstacles, while flying; ``updates_per_s``: websocket messages sent to the browser
+  per second over the same window (viser batches updates in 1/60 s windows).
+- ``surface_ms_median`` / ``surface_ms_p95``: from an obstacle move (a command
+  submitted, as a drag does) to the rebuilt potential surface being handed to the
+  websocket, at the default surface resolution; moves 250 ms apart (a surface is
+  rebuilt at most every 100 ms, so while dragging a move can wait up to that long more;
+  ``drag_surface_ms_*`` measures moves at a drag's 20 Hz).
+- ``bytes_per_s``: websocket bytes sent to the one browser per second while flying.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import statistics
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from apf_viz import scene as scenes
+from apf_viz.app import runner as rn
+
+CHROMIUM_ARGS = [
+    "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader", "--disable-background-networking",
+    "--disable-component-update", "--disable-sync", "--no-first-run", "--disable-quic",
+]  # fmt: skip
+
+
+def _chromium() -> str:
+    for name in ("chromium", "chromium-browser", "google-chrome"):
+        found = shutil.which(name)
+        if found:
+            return found
+    raise RuntimeError("no Chromium found: the view benchmark needs a browser (apt install chromium)")
+
+
+def _percentile(values: list[float], q: float) -> float:
+    ordered = sorted(values)
+    k = max(0, min(len(ordered) - 1, math.ceil(q * len(ordered)) - 1))
+    return ordered[k]
+
+
+def _moves(app: Any, count: int, spacing_s: float) -> list[float]:
+    """Latency, ms, from each obstacle move to its surface being sent."""
+    out = []
+    oid = app.runner.snapshot.obstacle_ids[0]
+    o = app.runner.snapshot.scene.obstacles[0]
+    for k in range(count):
+        version = app.runner.snapshot.world_version
+        dx = 1.5 if k % 2 == 0 else 0.0
+        t0 = time.perf_counter()
+        app.runner.submit(rn.MoveObstacle(oid, o.x + dx, o.y))
+        deadline = t0 + 10
+        while app.runner.snapshot.world_version <= version and time.perf_counter() < deadline:
+            time.sleep(0.0005)
+        new = app.runner.snapshot.world_version
+        sent = None
+        while sent is None and time.perf_counter() < deadline:
+            sent = app.view.surface_sent(new)
+            time.sleep(0.0005)
+        if sent is None:
+            raise RuntimeError("the surface was not rebuilt within 10 s")
+        out.append((sent - t0) * 1e3)
+        time.sleep(max(0.0, spacing_s - (time.perf_counter() - t0)))
+    return out
+
+
+def _count_sent() -> dict[str, int]:
+    """Count what the server's websockets send (viser's browser client reads them in a
+    web worker, out of reach of the page's network events): bytes and messages."""
+    from websockets.asyncio.server import ServerConnection
+
+    counts = {"bytes": 0, "messages": 0}
+    if getattr(ServerConnection.send, "_apf_viz_counts", None) is None:
+        original = ServerConnection.send
+
+        async def send(self, message, *args, **kwargs):
+            tally = send._apf_viz_counts
+            tally["bytes"] += len(message)
+            tally["messages"] += 1
+            return await original(self, message, *args, **kwargs)
+
+        ServerConnection.send = send
+    ServerConnection.send._apf_viz_counts = counts
+    return counts
+
+
+def view_figures(seconds: float = 8.0, obstacles: int = 50, moves: int = 40, fps: float = 60.0) -> dict[str, Any]:
+    """The view's figures as ``name -> {value, unit, conditions}``."""
+    from playwright.sync_api import sync_playwright
+
+    from apf_viz.app.server import App
+
+    scene = scenes.random_clutter(seed=10, count=obstacles)
+    received = _count_sent()
+    with tempfile.TemporaryDirectory() as tmp:
+        app = App(scene, port=0, exports=Path(tmp), compare=True, fps=fps).start()
+        try:
+            with sync_playwright() as p:
+                browser = p.chromium.launch(executable_path=_chromium(), args=CHROMIUM_ARGS)
+                page = browser.new_page(viewport={"width": 1280, "height": 800})
+                page.goto(app.url)
+                page.wait_for_function("!document.body.innerText.includes('Connecting')", timeout=60_000)
+                page.wait_for_function(
+                    "window.__viserMutable?.nodeRefFromName?.['/vehicles/virtual/body'] !== undefined", timeout=60_000
+                )
+                page.wait_for_timeout(3000)  # past the first frames of software rendering
+
+                b0, m0, t0 = received["bytes"], received["messages"], time.perf_counter()
+                page.wait_for_timeout(seconds * 1000)  # Playwright delivers the CDP events while it waits
+                t1 = time.perf_counter()
+                b1, m1 = received["bytes"], received["messages"]
+                drawn = [t for t in app._frames if t0 < t <= t1]
+                fps_value = len(drawn) / (t1 - t0)
+                rate = app.runner.snapshot.rate
+
+                isolated = _moves(app, moves, 0.25)
+                dragging = _moves(app, moves, 0.05)
+                browser.close()
+        finally:
+            app.stop()
+
+    common = {"vehicles": 4, "obstacles": obstacles, "compare": True, "cores": os.cpu_count()}
+    res = app.view.options.surface_resolution
+    surf = {**common, "grid": f"{res}x{res}", "planner": app.runner.snapshot.planner}
+    return {
+        "view_fps": {"value": fps_value, "unit": "frames/s",
+                     "conditions": {**common, "target_fps": fps, "window_s": seconds, "sim_rate": round(rate, 2)}},
+        "updates_per_s": {"value": (m1 - m0) / (t1 - t0), "unit": "websocket messages/s", "conditions": common},
+        "bytes_per_s": {"value": (b1 - b0) / (t1 - t0), "unit": "B/s", "conditions": common},
+        "surface_ms_median": {"value": statistics.median(isolated), "unit": "ms",
+                              "conditions": {**surf, "moves": moves, "spacing_ms": 250}},
+        "surface_ms_p95": {"value": _percentile(isolated, 0.95), "unit": "ms",
+                           "conditions": {**surf, "moves": moves, "spacing_ms": 250}},
+        "drag_surface_ms_median": {"value": statistics.median(dragging), "unit": "ms",
+                                   "conditions": {**surf, "moves": moves, "spacing_ms": 50}},
+        "drag_surface_ms_p95": {"value": _percentile(dragging, 0.95), "unit": "ms",
+                                "conditions": {**surf, "moves": moves, "spacing_ms": 50}},
+    }  # fmt: skip
+
+
+def main() -> None:
+    figures = view_figures()
+    print(f"apf-viz view benchmarks on {os.cpu_count()} cores")
+    for name, f in figures.items():
+        cond = ", ".join(f"{k}={v}" for k, v in f["conditions"].items())
+        print(f"  {name:<24} {f['value']:12.1f} {f['unit']}   [{cond}]")
+
+
+if __name__ == "__main__":
+    main()
