@@ -31,7 +31,7 @@ def near_obstacle_scene() -> sc.Scene:
     )  # fmt: skip
 
 
-def wait_for(predicate, timeout: float = 20.0, what: str = "condition"):
+def wait_for(predicate, timeout: float = 30.0, what: str = "condition"):
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         value = predicate()
@@ -134,10 +134,11 @@ def test_dragging_an_obstacle_moves_it_and_changes_the_planners_force(page, app)
     time.sleep(0.3)
     page.mouse.down()
     time.sleep(0.1)
-    for k in range(1, 21):
-        page.mouse.move(start[0] + (end[0] - start[0]) * k / 20, start[1] + (end[1] - start[1]) * k / 20)
-        time.sleep(0.05)
-    time.sleep(0.2)
+    steps = 8  # each move waits for a frame, and software WebGL draws a few per second
+    for k in range(1, steps + 1):
+        page.mouse.move(start[0] + (end[0] - start[0]) * k / steps, start[1] + (end[1] - start[1]) * k / steps)
+    time.sleep(0.3)
+    page.mouse.move(*end)  # hold still at the end before the release
     page.mouse.up()
     snap = wait_for(lambda: (s := app.runner.snapshot).scene.obstacles[0].y < 22.0 and s, what="the obstacle to move")
     moved = snap.scene.obstacles[0]
