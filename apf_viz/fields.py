@@ -124,7 +124,7 @@ def repulsion(
 
     Returns:
         ``(U, F)``: potential of each disc, J, shape ``(..., M)``; force of each disc,
-        N, shape ``(..., M, 2)``.
+        N, shape ``(..., M, 2)`` (laid out disc by disc in memory, see :func:`_disc_major`).
     """
     a = np.asarray(quadratic, dtype=float)[..., None]
     b = np.asarray(linear, dtype=float)[..., None]
