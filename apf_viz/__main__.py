@@ -1,3 +1,4 @@
 from apf_viz.cli import main
 
-main()
+if __name__ == "__main__":
+    main()

@@ -68,6 +68,8 @@ class Bench:
     """Print the figures as one JSON object."""
     repeat: int = 3
     """Timed repetitions of each figure (the best is reported)."""
+    view: bool = False
+    """Also the browser app's figures: frames/s, surface latency, bytes/s (needs Chromium and playwright)."""
 
 
 @dataclass(frozen=True)
@@ -280,6 +282,14 @@ def bench(cmd: Bench) -> None:
 
     if cmd.repeat < 1:
         raise UsageError(f"--repeat: must be >= 1, got {cmd.repeat}")
+    if cmd.view:
+        from apf_viz.app import bench as view_benchmarks
+
+        try:
+            view_benchmarks.main(json_output=cmd.json, repeat=cmd.repeat)
+        except (ImportError, RuntimeError) as e:
+            raise UsageError(f"--view: {e}") from None
+        return
     benchmarks.main(json_output=cmd.json, repeat=cmd.repeat)
 
 

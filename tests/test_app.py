@@ -254,6 +254,23 @@ def test_the_surface_is_the_planners_potential_and_finds_the_papers_minimum():
     assert any(abs(x - 50.0) < 0.5 and y < 40 for x, y in virtual.saddles), "it leaves a saddle in front of the pair"
 
 
+@pytest.mark.parametrize("name", ["paper_fig7", "paper_fig8", "paper_fig9"])
+def test_the_surface_shows_a_local_minimum_exactly_where_the_paper_has_one(name):
+    scene = sc.load(ROOT / "scenes" / f"{name}.toml")
+    expected = {
+        "paper_fig7": {"khatib": 1, "modified": 1, "zhu": 0, "virtual": 0},
+        "paper_fig8": {"khatib": 1, "modified": 1, "zhu": 1, "virtual": 0},
+        "paper_fig9": {"khatib": 0, "modified": 0, "zhu": 0, "virtual": 0},
+    }[name]
+    found = {}
+    for planner in PLANNERS:
+        minima = surfaces.compute(scene, planner).minima
+        found[planner] = len(minima)
+        for x, y in minima:  # on the axis, in front of the pair
+            assert x == pytest.approx(50.0) and 35.0 < y < 50.0
+    assert found == expected
+
+
 def test_critical_points_of_a_known_function():
     xs = ys = np.linspace(-2, 2, 81)
     gx, gy = np.meshgrid(xs, ys)
@@ -304,7 +321,7 @@ def test_the_view_draws_the_snapshot(app):
     deadline = time.monotonic() + 10
     while view.surface is None and time.monotonic() < deadline:
         time.sleep(0.05)
-    assert view.surface is not None and view.surface.potential.shape == (129, 129)
+    assert view.surface is not None and view.surface.potential.shape == (101, 101)
     assert "/surface/mesh" in [h.name for h in view._surface_handles]
 
 

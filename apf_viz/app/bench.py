@@ -2,17 +2,19 @@
 
 A real client is needed (the bytes and the frames go to it), so this drives Debian's
 Chromium through Playwright, as the browser tests do; both must be installed
-(``pip install -e '.[test]'``). ``apf-viz bench --view`` prints the figures.
+(``pip install -e '.[test]'``). ``apf-viz bench --view`` prints them after the core's.
 
 - ``view_fps``: frames the app drew and sent per second, compare mode (4 vehicles), 50
-  obstacles, while flying; ``updates_per_s``: websocket messages sent to the browser
+  obstacles, while flying; ``view_updates_per_s``: websocket messages sent to the browser
   per second over the same window (viser batches updates in 1/60 s windows).
-- ``surface_ms_median`` / ``surface_ms_p95``: from an obstacle move (a command
+- ``view_surface_ms_median`` / ``view_surface_ms_p95``: from an obstacle move (a command
   submitted, as a drag does) to the rebuilt potential surface being handed to the
   websocket, at the default surface resolution; moves 250 ms apart (a surface is
   rebuilt at most every 100 ms, so while dragging a move can wait up to that long more;
-  ``drag_surface_ms_*`` measures moves at a drag's 20 Hz).
-- ``bytes_per_s``: websocket bytes sent to the one browser per second while flying.
+  ``view_drag_surface_ms_*`` measures moves at a drag's 20 Hz).
+- ``view_snapshots_per_s``: snapshots the runner published per second (a frame is
+  drawn for each new one).
+- ``view_bytes_per_s``: websocket bytes sent to the one browser per second while flying.
 """
 
 from __future__ import annotations
@@ -50,23 +52,16 @@ def _percentile(values: list[float], q: float) -> float:
 
 
 def _moves(app: Any, count: int, spacing_s: float) -> list[float]:
-    """Latency, ms, from each obstacle move to its surface being sent."""
+    """Latency, ms, from each obstacle move (submitted as a drag submits it) to the
+    surface of the moved world being sent; the moves ``spacing_s`` apart."""
     out = []
     oid = app.runner.snapshot.obstacle_ids[0]
     o = app.runner.snapshot.scene.obstacles[0]
     for k in range(count):
         version = app.runner.snapshot.world_version
-        dx = 1.5 if k % 2 == 0 else 0.0
         t0 = time.perf_counter()
-        app.runner.submit(rn.MoveObstacle(oid, o.x + dx, o.y))
-        deadline = t0 + 10
-        while app.runner.snapshot.world_version <= version and time.perf_counter() < deadline:
-            time.sleep(0.0005)
-        new = app.runner.snapshot.world_version
-        sent = None
-        while sent is None and time.perf_counter() < deadline:
-            sent = app.view.surface_sent(new)
-            time.sleep(0.0005)
+        app.runner.submit(rn.MoveObstacle(oid, o.x + (1.5 if k % 2 == 0 else 0.0), o.y))
+        sent = app.view.surface_sent(version + 1, timeout=10.0)  # the move makes version + 1
         if sent is None:
             raise RuntimeError("the surface was not rebuilt within 10 s")
         out.append((sent - t0) * 1e3)
@@ -94,8 +89,34 @@ def _count_sent() -> dict[str, int]:
     return counts
 
 
-def view_figures(seconds: float = 8.0, obstacles: int = 50, moves: int = 40, fps: float = 60.0) -> dict[str, Any]:
-    """The view's figures as ``name -> {value, unit, conditions}``."""
+def _renice_browser(niceness: int) -> int:
+    """Lower the priority of every Chromium process of this user to ``niceness``; how
+    many. Headless Chromium renders WebGL in software (SwiftShader) on the CPU, and its
+    processes run above normal priority: on a 2-core machine they take most of both
+    cores from the server being measured, where a browser with a GPU would take little."""
+    count = 0
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            if "chrom" in (entry / "comm").read_text():
+                os.setpriority(os.PRIO_PROCESS, int(entry.name), niceness)
+                count += 1
+        except (OSError, PermissionError):
+            continue
+    return count
+
+
+def view_figures(
+    seconds: float = 8.0,
+    obstacles: int = 50,
+    moves: int = 40,
+    fps: float = 60.0,
+    browser_nice: int | None = 10,
+    viewport: tuple[int, int] = (1280, 800),
+) -> dict[str, Any]:
+    """The view's figures as ``name -> {value, unit, conditions}``; ``browser_nice``
+    (None: leave it) is the priority the browser's processes are given."""
     from playwright.sync_api import sync_playwright
 
     from apf_viz.app.server import App
@@ -107,20 +128,22 @@ def view_figures(seconds: float = 8.0, obstacles: int = 50, moves: int = 40, fps
         try:
             with sync_playwright() as p:
                 browser = p.chromium.launch(executable_path=_chromium(), args=CHROMIUM_ARGS)
-                page = browser.new_page(viewport={"width": 1280, "height": 800})
+                page = browser.new_page(viewport={"width": viewport[0], "height": viewport[1]})
                 page.goto(app.url)
                 page.wait_for_function("!document.body.innerText.includes('Connecting')", timeout=60_000)
                 page.wait_for_function(
                     "window.__viserMutable?.nodeRefFromName?.['/vehicles/virtual/body'] !== undefined", timeout=60_000
                 )
+                reniced = _renice_browser(browser_nice) if browser_nice is not None else 0
                 page.wait_for_timeout(3000)  # past the first frames of software rendering
 
                 b0, m0, t0 = received["bytes"], received["messages"], time.perf_counter()
+                s0, f0 = app.runner.snapshot.seq, app.frames_drawn
                 page.wait_for_timeout(seconds * 1000)  # Playwright delivers the CDP events while it waits
                 t1 = time.perf_counter()
                 b1, m1 = received["bytes"], received["messages"]
-                drawn = [t for t in app._frames if t0 < t <= t1]
-                fps_value = len(drawn) / (t1 - t0)
+                snapshots, frames = app.runner.snapshot.seq - s0, app.frames_drawn - f0
+                fps_value = frames / (t1 - t0)
                 rate = app.runner.snapshot.rate
 
                 isolated = _moves(app, moves, 0.25)
@@ -129,31 +152,47 @@ def view_figures(seconds: float = 8.0, obstacles: int = 50, moves: int = 40, fps
         finally:
             app.stop()
 
-    common = {"vehicles": 4, "obstacles": obstacles, "compare": True, "cores": os.cpu_count()}
+    browser = (f"headless Chromium, software WebGL, {viewport[0]}x{viewport[1]}, nice {browser_nice} "
+               f"({reniced} processes)")  # fmt: skip
+    common = {"vehicles": 4, "obstacles": obstacles, "compare": True, "cores": os.cpu_count(), "browser": browser}
     res = app.view.options.surface_resolution
     surf = {**common, "grid": f"{res}x{res}", "planner": app.runner.snapshot.planner}
     return {
         "view_fps": {"value": fps_value, "unit": "frames/s",
                      "conditions": {**common, "target_fps": fps, "window_s": seconds, "sim_rate": round(rate, 2)}},
-        "updates_per_s": {"value": (m1 - m0) / (t1 - t0), "unit": "websocket messages/s", "conditions": common},
-        "bytes_per_s": {"value": (b1 - b0) / (t1 - t0), "unit": "B/s", "conditions": common},
-        "surface_ms_median": {"value": statistics.median(isolated), "unit": "ms",
+        "view_snapshots_per_s": {"value": snapshots / (t1 - t0), "unit": "snapshots/s", "conditions": common},
+        "view_updates_per_s": {"value": (m1 - m0) / (t1 - t0), "unit": "websocket messages/s", "conditions": common},
+        "view_bytes_per_s": {"value": (b1 - b0) / (t1 - t0), "unit": "B/s", "conditions": common},
+        "view_surface_ms_median": {"value": statistics.median(isolated), "unit": "ms",
                               "conditions": {**surf, "moves": moves, "spacing_ms": 250}},
-        "surface_ms_p95": {"value": _percentile(isolated, 0.95), "unit": "ms",
+        "view_surface_ms_p95": {"value": _percentile(isolated, 0.95), "unit": "ms",
                            "conditions": {**surf, "moves": moves, "spacing_ms": 250}},
-        "drag_surface_ms_median": {"value": statistics.median(dragging), "unit": "ms",
+        "view_drag_surface_ms_median": {"value": statistics.median(dragging), "unit": "ms",
                                    "conditions": {**surf, "moves": moves, "spacing_ms": 50}},
-        "drag_surface_ms_p95": {"value": _percentile(dragging, 0.95), "unit": "ms",
+        "view_drag_surface_ms_p95": {"value": _percentile(dragging, 0.95), "unit": "ms",
                                 "conditions": {**surf, "moves": moves, "spacing_ms": 50}},
     }  # fmt: skip
 
 
-def main() -> None:
-    figures = view_figures()
-    print(f"apf-viz view benchmarks on {os.cpu_count()} cores")
-    for name, f in figures.items():
-        cond = ", ".join(f"{k}={v}" for k, v in f["conditions"].items())
-        print(f"  {name:<24} {f['value']:12.1f} {f['unit']}   [{cond}]")
+def main(json_output: bool = False, repeat: int = 3) -> None:
+    """``apf-viz bench --view``: the core's figures, then the view's."""
+    from apf_viz import bench
+
+    view: dict[str, Any] = {}
+
+    def figure(name: str):
+        def measure(_repeat: int) -> dict[str, Any]:
+            if not view:
+                view.update(view_figures())
+            return view[name]
+
+        return measure
+
+    names = (
+        "view_fps", "view_snapshots_per_s", "view_updates_per_s", "view_bytes_per_s", "view_surface_ms_median",
+        "view_surface_ms_p95", "view_drag_surface_ms_median", "view_drag_surface_ms_p95",
+    )  # fmt: skip
+    bench.main(json_output, repeat, {**bench.FIGURES, **{n: figure(n) for n in names}})
 
 
 if __name__ == "__main__":

@@ -122,7 +122,7 @@ class Panels:
             self.vehicle_scale = gui.add_slider("Vehicle drawn x", 1.0, 20.0, 0.5, opt.vehicle_scale)
             self.surface = gui.add_checkbox("Potential surface", opt.surface)
             self.depth = gui.add_slider("Surface depth [m]", 2.0, 60.0, 1.0, opt.surface_depth)
-            self.resolution = gui.add_slider("Surface grid", 33, 257, 8, opt.surface_resolution)
+            self.resolution = gui.add_slider("Surface grid", 21, 251, 10, opt.surface_resolution)
             self.sensing = gui.add_checkbox("Sensing range", opt.sensing)
             self.trails = gui.add_checkbox("Trails", opt.trails)
             gui.add_markdown(f"Surface marks: {_swatch((220, 20, 60))} local minimum {_swatch((255, 165, 0))} saddle")

@@ -412,9 +412,11 @@ class Runner:
         self._step_for(seconds)
         self._publish()
 
-    def _step_for(self, seconds: float, deadline: float = math.inf) -> float:
+    def _step_for(self, seconds: float, deadline: float = math.inf, interruptible: bool = False) -> float:
         """Step the whole control periods in ``seconds``, stopping early at the
-        wall-clock ``deadline``; returns the simulated time stepped, s."""
+        wall-clock ``deadline`` or, if ``interruptible``, when a command arrives (an
+        edit is applied within a few control periods); returns the simulated time
+        stepped, s."""
         dt = self.sim_params.control_dt
         n = int(seconds / dt + 1e-9)
         every = max(1, round(TRAIL_DT / dt))
@@ -429,7 +431,7 @@ class Runner:
                 for tr in self._tracks:
                     tr.live = False
                 self._sim = None
-            if done % 8 == 0 and time.perf_counter() > deadline:
+            if done % 8 == 0 and (time.perf_counter() > deadline or (interruptible and self._wake.is_set())):
                 break
         self._dirty = self._dirty or done > 0
         return done * dt
@@ -451,23 +453,26 @@ class Runner:
     def _loop(self) -> None:
         frame = 1 / 60
         owed = 0.0  # simulated time due, s
-        last = time.perf_counter()
+        last = next_at = time.perf_counter()
         while not self._stop.is_set():
-            self._wake.wait(frame)
+            self._wake.wait(max(0.0, next_at - time.perf_counter()))  # the next frame, or a command
             self._wake.clear()
             edited = self.process()
             now = time.perf_counter()
+            ticked = now >= next_at
+            if ticked:  # on a fixed 60 Hz schedule; a late frame is skipped, not made up
+                next_at = next_at + frame if next_at + frame > now else now + frame
             stepped = 0.0
             if self.playing and self._sim is not None:
                 # At most a quarter second behind: a slow machine runs slower, not in bursts.
                 owed = min(owed + (now - last) * self.speed, 0.25 * max(self.speed, 1.0))
-                stepped = self._step_for(owed, deadline=now + 0.8 * frame)
+                stepped = self._step_for(owed, deadline=now + 0.8 * frame, interruptible=True)
                 owed -= stepped
             else:
                 owed = 0.0
             last = now
             self._rate_window = [(t, s) for t, s in self._rate_window if now - t < 1.0] + [(now, stepped)]
-            if edited or self._dirty:
+            if edited or (ticked and self._dirty):
                 self._publish()
 
     @property

@@ -68,8 +68,11 @@ class App:
         self.server.gui.configure_theme(control_width="large", dark_mode=False)
         self.view = SceneView(self.server, self.runner.submit, options, on_obstacle_click=self._obstacle_clicked)
         self.panels = Panels(self)
+        self.runner.subscribe(self.view.notify)
         self._stop = threading.Event()
         self._frames: list[float] = []
+        self.frames_drawn = 0
+        """Frames drawn since the start."""
         self._thread = threading.Thread(target=self._frame_loop, name="apf-viz-frames", daemon=True)
 
         @self.server.on_client_connect
@@ -98,10 +101,10 @@ class App:
     def stop(self) -> None:
         """Stop the threads and the server; the port is free when this returns."""
         self._stop.set()
-        self.runner.stop()
-        self.view.close()
         if self._thread.is_alive():
             self._thread.join(timeout=5)
+        self.runner.stop()
+        self.view.close()
         self.server.stop()
 
     def _obstacle_clicked(self, oid: int, client: viser.ClientHandle | None) -> None:
@@ -127,9 +130,9 @@ class App:
                 except Exception as e:  # a frame that fails must not end the loop
                     print(f"apf-viz: frame not drawn: {type(e).__name__}: {e}")
                 last_seq = snap.seq
-                now = time.perf_counter()
-                self._frames.append(now)
-                self._frames = self._frames[-256:]
+                self.frames_drawn += 1
+                self._frames.append(time.perf_counter())
+                del self._frames[:-1024]
             next_at += period
             delay = next_at - time.perf_counter()
             if delay > 0:

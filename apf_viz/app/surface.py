@@ -14,7 +14,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from apf_viz.planners import FieldModel, build_model, evaluate, get_planner
+from apf_viz.planners import FieldModel, build_model, get_planner, potential_grid
 from apf_viz.scene import Scene
 from apf_viz.simulation import make_vehicle
 
@@ -36,14 +36,19 @@ class Surface:
     """Local minima away from the goal, m, ``(K, 2)``: where a vehicle can be trapped."""
     saddles: np.ndarray
     """Saddles, m, ``(S, 2)``."""
+    range: tuple[float, float] = (0.0, 1.0)
+    """Potential range ``(lo, hi)``, J, the height field spans (see :func:`clip_range`)."""
 
-    def clipped(self, quantile: float = 0.9) -> tuple[float, float]:
-        """Potential range ``(lo, hi)``, J, the height field spans: from the lowest
-        value to the ``quantile`` of the values, so that the repulsion's peaks near
-        obstacles (up to ``K_r / RHO_MIN``) do not flatten the rest."""
-        lo = float(self.potential.min())
-        hi = float(np.quantile(self.potential, quantile))
-        return lo, max(hi, lo + 1e-9)
+    def clipped(self) -> tuple[float, float]:
+        return self.range
+
+
+def clip_range(u: np.ndarray, quantile: float = 0.9) -> tuple[float, float]:
+    """From the lowest potential of ``u`` to its ``quantile``, J: the repulsion's peaks
+    near obstacles (up to ``K_r / RHO_MIN``) are clipped so they do not flatten the rest."""
+    lo = float(u.min())
+    hi = float(np.quantile(u, quantile))
+    return lo, max(hi, lo + 1e-9)
 
 
 def model_of(scene: Scene, planner: str, overrides: dict | None = None) -> FieldModel:
@@ -51,14 +56,6 @@ def model_of(scene: Scene, planner: str, overrides: dict | None = None) -> Field
     ``overrides`` (by table, as :func:`apf_viz.simulation.make_vehicle` takes them)."""
     v = make_vehicle(scene, planner, overrides)
     return build_model(get_planner(planner), v.params, scene.obstacle_array(), scene.goal)
-
-
-def grid_potential(model: FieldModel, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
-    """Potential of the one-vehicle ``model`` at every grid point, J, ``(ny, nx)``,
-    with every obstacle known: eqs (10)-(17) and (44)-(53) (``khatib``: (5)-(8))."""
-    gx, gy = np.meshgrid(xs, ys)
-    points = np.stack([gx, gy], axis=-1)
-    return evaluate(model, points).potential
 
 
 def critical_points(u: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -97,7 +94,7 @@ def _merged(points: np.ndarray, radius: float) -> np.ndarray:
 
 
 def compute(
-    scene: Scene, planner: str, overrides: dict | None = None, resolution: int = 129, goal_cells: float = 2.0
+    scene: Scene, planner: str, overrides: dict | None = None, resolution: int = 101, goal_cells: float = 2.0
 ) -> Surface:
     """The :class:`Surface` of ``planner`` on ``scene``: ``resolution`` points along
     each side of the bounds. A minimum within ``goal_cells`` grid cells of the goal is
@@ -106,13 +103,13 @@ def compute(
     xs = np.linspace(xmin, xmax, resolution)
     ys = np.linspace(ymin, ymax, resolution)
     model = model_of(scene, planner, overrides)
-    u = grid_potential(model, xs, ys)
+    u = potential_grid(model, xs, ys)  # every obstacle known; each disc only within its range
     minima, saddles = critical_points(u, xs, ys)
     cell = max(xs[1] - xs[0], ys[1] - ys[0])
     if len(minima):
         away = np.hypot(*(minima - np.asarray(scene.goal)).T) > goal_cells * cell + scene.goal_tolerance
         minima = minima[away]
-    return Surface(xs, ys, u, minima, saddles)
+    return Surface(xs, ys, u, minima, saddles, clip_range(u))
 
 
 def height_field(
@@ -143,3 +140,36 @@ def height_at(surface: Surface, depth: float, points: np.ndarray) -> np.ndarray:
     i = np.clip(np.searchsorted(surface.ys, points[:, 1]), 0, len(surface.ys) - 1)
     level = (np.clip(surface.potential[i, j], lo, hi) - lo) / (hi - lo)
     return (level - 1.0) * depth
+
+
+@dataclass(frozen=True)
+class Drawn:
+    """A surface ready to send: the grid and its critical points, the height field as
+    GLB bytes, and the marks' positions on it, m."""
+
+    surface: Surface
+    glb: bytes
+    minima: np.ndarray
+    """``(K, 3)``, just above the drawn surface."""
+    saddles: np.ndarray
+    """``(S, 3)``."""
+
+
+def draw(scene: Scene, planner: str, overrides: dict | None, resolution: int, depth: float) -> Drawn:
+    """Everything the view sends for a surface, computed in one call (the app runs it in
+    a worker process, so the server's threads never wait on it)."""
+    import io
+
+    import trimesh
+
+    surf = compute(scene, planner, overrides, resolution=resolution)
+    vertices, faces, colors = height_field(surf, depth)
+    buf = io.BytesIO()
+    trimesh.Trimesh(vertices, faces, vertex_colors=colors, process=False).export(buf, file_type="glb")
+
+    def lifted(points: np.ndarray) -> np.ndarray:
+        if not len(points):
+            return np.zeros((0, 3))
+        return np.column_stack([points, height_at(surf, depth, points) + 0.6])
+
+    return Drawn(surf, buf.getvalue(), lifted(surf.minima), lifted(surf.saddles))

@@ -9,10 +9,14 @@ rebuilt on its own thread, at most every ``surface_period`` s, so dragging stays
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import multiprocessing
 import threading
 import time
 from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -116,7 +120,7 @@ class ViewOptions:
     surface: bool = True
     surface_depth: float = 20.0
     """Height span of the potential surface, m (drawn below the ground)."""
-    surface_resolution: int = 129
+    surface_resolution: int = 101
     """Grid points along each side of the bounds."""
     sensing: bool = True
     trails: bool = True
@@ -135,6 +139,15 @@ class _VehicleNodes:
     trail_len: int = 0
     discs: list[viser.CylinderHandle] = field(default_factory=list)
     disc_key: bytes = b""
+    shown: dict[str, object] = field(default_factory=dict)
+    """The last value given to each cheap property (a frame sends only changes)."""
+
+    def set(self, handle, prop: str, value, key: str | None = None) -> None:
+        """``handle.prop = value`` unless that was the last value given."""
+        key = key or f"{id(handle)}.{prop}"
+        if self.shown.get(key, object()) != value:
+            setattr(handle, prop, value)
+            self.shown[key] = value
 
 
 class SceneView:
@@ -146,6 +159,8 @@ class SceneView:
         options: what to show.
         on_obstacle_click: called with an obstacle's id when it is clicked (the GUI
             decides: select it, or delete it in delete mode).
+        surface_worker: compute the potential surface in a worker process (else on
+            the view's surface thread, in this process).
     """
 
     def __init__(
@@ -154,6 +169,7 @@ class SceneView:
         submit: Callable[[Command], None],
         options: ViewOptions | None = None,
         on_obstacle_click: Callable[[int, viser.ClientHandle | None], None] | None = None,
+        surface_worker: bool = True,
     ):
         self.server = server
         self.scene = server.scene
@@ -171,9 +187,12 @@ class SceneView:
         self._surface_handles: list = []
         self._surface_wanted = threading.Event()
         self._surface_lock = threading.Lock()
+        self.surface_built = threading.Condition(self._surface_lock)
+        """Notified each time a surface has been sent."""
         self._surface_times: list[tuple[int, float, float]] = []
         """(world version, when requested, when sent) of each rebuild, perf_counter s."""
         self._requested_at = 0.0
+        self._surface_snap: Snapshot | None = None
         self._drawn_options = ""
         self._surface_shown = self.options.surface
         self._closed = False
@@ -182,6 +201,11 @@ class SceneView:
         self._goal = self.scene.add_icosphere("/markers/goal", radius=1.2, color=(46, 204, 64))
         self._drag_marker(self._start, "start")
         self._drag_marker(self._goal, "goal")
+        self._pool: ProcessPoolExecutor | None = None
+        if surface_worker:
+            # A process of its own: the surface's numpy work never holds the server's GIL.
+            self._pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
+            self._pool.submit(int)  # start it now, not at the first rebuild
         self._surface_thread = threading.Thread(target=self._surface_loop, name="apf-viz-surface", daemon=True)
         self._surface_thread.start()
 
@@ -190,8 +214,13 @@ class SceneView:
         return repr(self.options) != self._drawn_options
 
     def close(self) -> None:
+        """Stop the surface thread (it finishes a rebuild under way first)."""
         self._closed = True
         self._surface_wanted.set()
+        if self._surface_thread.is_alive():
+            self._surface_thread.join(timeout=10)
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
 
     # One frame -------------------------------------------------------------------------
 
@@ -212,16 +241,27 @@ class SceneView:
             for v in snap.vehicles:
                 self._draw_vehicle(v, snap)
             self._last = snap
-        key = (snap.world_version, snap.planner, self.options.surface_resolution, self.options.surface_depth)
-        if self.options.surface and key != self._surface_key:
-            self._surface_key = key
-            self._requested_at = time.perf_counter()
-            self._surface_wanted.set()
+        self.notify(snap)
         if self.options.surface != self._surface_shown:
             with self._surface_lock:
                 for h in self._surface_handles:
                     h.visible = self.options.surface
                 self._surface_shown = self.options.surface
+
+    def notify(self, snap: Snapshot) -> None:
+        """Ask for the surface of ``snap`` if its world (or the surface options) differ
+        from the last one asked for. Cheap, from any thread: the runner calls it as it
+        publishes, so a rebuild does not wait for the next frame."""
+        key = (snap.world_version, snap.planner, self.options.surface_resolution, self.options.surface_depth)
+        if not self.options.surface:
+            return
+        with self._surface_lock:
+            if key == self._surface_key:
+                return
+            self._surface_key = key
+            self._surface_snap = snap
+            self._requested_at = time.perf_counter()
+        self._surface_wanted.set()
 
     def _draw_bounds(self, scene: Scene) -> None:
         xmin, xmax, ymin, ymax = scene.bounds
@@ -337,13 +377,18 @@ class SceneView:
                                                    colors=v.color, thickness=1.5, thickness_units="screen")  # fmt: skip
             nodes = _VehicleNodes(frame, body, marker, sensing, v.sensing_range)
             self._vehicles[v.planner] = nodes
+        key = (v.state.tobytes(), v.total.tobytes(), v.repulsion.tobytes(), len(v.trail), v.discs.tobytes(),
+               v.sensing_range, self._drawn_options, id(self._surface))  # fmt: skip
+        if key == nodes.shown.get("frame"):
+            return  # a vehicle that has ended: nothing to send
+        nodes.shown["frame"] = key
         s = v.state
         pos = (float(s[0]), float(s[1]), float(s[2]))
         nodes.frame.position = pos
         nodes.frame.wxyz = wxyz_from_euler(float(s[6]), float(s[7]), float(s[8]))
-        nodes.body.scale = opt.vehicle_scale
+        nodes.set(nodes.body, "scale", opt.vehicle_scale)
         nodes.sensing.position = (pos[0], pos[1], 0.05)
-        nodes.sensing.visible = opt.sensing
+        nodes.set(nodes.sensing, "visible", opt.sensing)
         if v.sensing_range != nodes.sensing_radius:
             nodes.sensing.points = _circle(v.sensing_range).astype(np.float32)
             nodes.sensing_radius = v.sensing_range
@@ -351,9 +396,9 @@ class SceneView:
         if surf is not None and opt.surface:
             z = float(surfaces.height_at(surf, opt.surface_depth, np.array(pos[:2]))[0])
             nodes.marker.position = (pos[0], pos[1], z + 0.8)
-            nodes.marker.visible = True
+            nodes.set(nodes.marker, "visible", True)
         else:
-            nodes.marker.visible = False
+            nodes.set(nodes.marker, "visible", False)
         self._draw_arrows(v, nodes, np.array(pos))
         self._draw_trail(v, nodes)
         self._draw_discs(v, nodes)
@@ -372,7 +417,7 @@ class SceneView:
             show = opt.arrows.get(kind, True) and len(forces) > 0
             if not show:
                 if handle is not None:
-                    handle.visible = False
+                    nodes.set(handle, "visible", False)
                 continue
             points = _force_arrows(origin, forces, opt.arrow_scale, opt.arrow_cap).astype(np.float32)
             if handle is None or handle.points.shape != points.shape:
@@ -384,9 +429,10 @@ class SceneView:
                     shaft_radius=radius, head_radius=2.5 * radius, head_length=6 * radius,
                 )  # fmt: skip
                 nodes.arrows[kind] = handle
+                nodes.shown[f"{id(handle)}.visible"] = True
             else:
                 handle.points = points
-                handle.visible = True
+                nodes.set(handle, "visible", True)
 
     def _draw_trail(self, v, nodes: _VehicleNodes) -> None:
         trail = v.trail
@@ -409,8 +455,10 @@ class SceneView:
                     )
                     nodes.trails.append(trail_handle)
             nodes.trail_len = n
-        for h in nodes.trails:
-            h.visible = self.options.trails
+        if nodes.shown.get("trails") != (self.options.trails, len(nodes.trails)):
+            for h in nodes.trails:
+                h.visible = self.options.trails
+            nodes.shown["trails"] = (self.options.trails, len(nodes.trails))
 
     def _draw_discs(self, v, nodes: _VehicleNodes) -> None:
         key = v.discs.tobytes()
@@ -444,10 +492,15 @@ class SceneView:
         with self._surface_lock:
             return [sent - asked for _, asked, sent in self._surface_times]
 
-    def surface_sent(self, version: int) -> float | None:
-        """When (perf_counter s) a surface of world ``version`` or newer was first sent."""
+    def surface_sent(self, version: int, timeout: float = 0.0) -> float | None:
+        """When (perf_counter s) a surface of world ``version`` or newer was first sent;
+        waits up to ``timeout`` s for it."""
+
+        def sent() -> float | None:
+            return next((t for v, _, t in self._surface_times if v >= version), None)
+
         with self._surface_lock:
-            return next((sent for v, _, sent in self._surface_times if v >= version), None)
+            return self.surface_built.wait_for(sent, timeout) if timeout > 0 else sent()
 
     def _surface_loop(self, period: float = 0.1) -> None:
         last = 0.0
@@ -458,8 +511,11 @@ class SceneView:
             wait = last + period - time.perf_counter()
             if wait > 0:  # at most one rebuild per period: the newest world wins
                 time.sleep(wait)
+            if self._closed:
+                return
             self._surface_wanted.clear()
-            snap, asked = self._last, self._requested_at
+            with self._surface_lock:
+                snap, asked = self._surface_snap, self._requested_at
             if snap is None:
                 continue
             last = time.perf_counter()
@@ -471,26 +527,30 @@ class SceneView:
             with self._surface_lock:
                 self._surface_times.append((snap.world_version, asked, time.perf_counter()))
                 del self._surface_times[:-1000]
+                self.surface_built.notify_all()
 
     def _build_surface(self, snap: Snapshot) -> None:
         opt = self.options
-        edits = {"planner": {k: getattr(snap.params, k) for k in ("k_a", "d_l", "k_r", "eta", "d_o", "robot_width",
-                                                                   "zhu_agents", "zhu_agent_radius")}}  # fmt: skip
-        surf = surfaces.compute(snap.scene, snap.planner, edits, resolution=opt.surface_resolution)
-        vertices, faces, colors = surfaces.height_field(surf, opt.surface_depth)
-        mesh = trimesh.Trimesh(vertices, faces, vertex_colors=colors, process=False)
+        args = (snap.scene, snap.planner, {"planner": dataclasses.asdict(snap.params)}, opt.surface_resolution,
+                opt.surface_depth)  # fmt: skip
+        drawn = None
+        if self._pool is not None:
+            try:
+                drawn = self._pool.submit(surfaces.draw, *args).result(timeout=30)
+            except (BrokenProcessPool, TimeoutError, OSError) as e:
+                print(f"apf-viz: surface worker failed ({type(e).__name__}); computing surfaces in the server")
+                self._pool = None
+        if drawn is None:
+            drawn = surfaces.draw(*args)
         with self._surface_lock, self.server.atomic():
-            handle = self.scene.add_mesh_trimesh("/surface/mesh", mesh, visible=self._surface_shown)
-            z_min = surfaces.height_at(surf, opt.surface_depth, surf.minima) if len(surf.minima) else np.zeros(0)
-            z_sad = surfaces.height_at(surf, opt.surface_depth, surf.saddles) if len(surf.saddles) else np.zeros(0)
-            minima = np.column_stack([surf.minima, z_min + 0.6]) if len(surf.minima) else np.zeros((0, 3))
-            saddles = np.column_stack([surf.saddles, z_sad + 0.6]) if len(surf.saddles) else np.zeros((0, 3))
-            pm = self.scene.add_point_cloud("/surface/minima", minima, colors=(220, 20, 60), point_size=2.0,
-                                            point_shape="circle", visible=self._surface_shown)  # fmt: skip
-            ps = self.scene.add_point_cloud("/surface/saddles", saddles, colors=(255, 165, 0), point_size=1.2,
-                                            point_shape="diamond", visible=self._surface_shown)  # fmt: skip
+            shown = self._surface_shown
+            handle = self.scene.add_glb("/surface/mesh", drawn.glb, visible=shown)
+            pm = self.scene.add_point_cloud("/surface/minima", drawn.minima, colors=(220, 20, 60), point_size=2.0,
+                                            point_shape="circle", visible=shown)  # fmt: skip
+            ps = self.scene.add_point_cloud("/surface/saddles", drawn.saddles, colors=(255, 165, 0), point_size=1.2,
+                                            point_shape="diamond", visible=shown)  # fmt: skip
         self._surface_handles = [handle, pm, ps]
-        self._surface = surf
+        self._surface = drawn.surface
 
 
 def reply_to(client: viser.ClientHandle | None) -> Callable[[str, str], None] | None:
