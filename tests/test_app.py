@@ -343,8 +343,9 @@ def test_exports_are_written_under_the_exports_folder_with_generated_names(app):
 
 def _serve(*args: str, cwd: Path) -> tuple[subprocess.Popen, str]:
     proc = subprocess.Popen(
-        [sys.executable, "-m", "apf_viz", *args], cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
-    )
+        [sys.executable, "-m", "apf_viz", *args], cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        start_new_session=True,
+    )  # fmt: skip
     deadline = time.monotonic() + 60
     for line in proc.stdout:
         match = re.search(r"apf-viz: serving .* on (http://\S+)", line)
@@ -372,7 +373,7 @@ def test_serve_prints_its_local_address_serves_the_page_and_frees_the_port_on_ct
         with urllib.request.urlopen(url, timeout=10) as page:
             assert page.status == 200 and b"<html" in page.read().lower()
     finally:
-        proc.send_signal(signal.SIGINT)
+        os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C: to the whole group, the surface worker too
         out, _ = proc.communicate(timeout=20)
     assert proc.returncode == 0 and "stopped" in out and "Traceback" not in out
     with pytest.raises(OSError), socket.create_connection((host, int(port)), timeout=2):

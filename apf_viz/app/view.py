@@ -204,7 +204,8 @@ class SceneView:
         self._pool: ProcessPoolExecutor | None = None
         if surface_worker:
             # A process of its own: the surface's numpy work never holds the server's GIL.
-            self._pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
+            spawn = multiprocessing.get_context("spawn")
+            self._pool = ProcessPoolExecutor(max_workers=1, mp_context=spawn, initializer=surfaces.worker_init)
             self._pool.submit(int)  # start it now, not at the first rebuild
         self._surface_thread = threading.Thread(target=self._surface_loop, name="apf-viz-surface", daemon=True)
         self._surface_thread.start()
