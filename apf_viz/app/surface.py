@@ -155,14 +155,6 @@ class Drawn:
     """``(S, 3)``."""
 
 
-def worker_init() -> None:
-    """Initialiser of a surface worker process: Ctrl-C in the terminal reaches the
-    whole process group; the server shuts its worker down itself."""
-    import signal
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
 def draw(scene: Scene, planner: str, overrides: dict | None, resolution: int, depth: float) -> Drawn:
     """Everything the view sends for a surface, computed in one call (the app runs it in
     a worker process, so the server's threads never wait on it)."""

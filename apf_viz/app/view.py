@@ -9,9 +9,11 @@ rebuilt on its own thread, at most every ``surface_period`` s, so dragging stays
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import multiprocessing
+import signal
 import threading
 import time
 from collections.abc import Callable
@@ -205,8 +207,9 @@ class SceneView:
         if surface_worker:
             # A process of its own: the surface's numpy work never holds the server's GIL.
             spawn = multiprocessing.get_context("spawn")
-            self._pool = ProcessPoolExecutor(max_workers=1, mp_context=spawn, initializer=surfaces.worker_init)
-            self._pool.submit(int)  # start it now, not at the first rebuild
+            self._pool = ProcessPoolExecutor(max_workers=1, mp_context=spawn)
+            with _interrupts_ignored():  # the worker starts deaf to Ctrl-C, which the server handles
+                self._pool.submit(int)  # start it now, not at the first rebuild
         self._surface_thread = threading.Thread(target=self._surface_loop, name="apf-viz-surface", daemon=True)
         self._surface_thread.start()
 
@@ -552,6 +555,21 @@ class SceneView:
                                             point_shape="diamond", visible=shown)  # fmt: skip
         self._surface_handles = [handle, pm, ps]
         self._surface = drawn.surface
+
+
+@contextlib.contextmanager
+def _interrupts_ignored():
+    """SIGINT ignored meanwhile (in the main thread; elsewhere nothing changes): a
+    process started now inherits that, so Ctrl-C cannot interrupt it while it starts."""
+    try:
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except ValueError:  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def reply_to(client: viser.ClientHandle | None) -> Callable[[str, str], None] | None:
