@@ -12,6 +12,8 @@ Chromium through Playwright, as the browser tests do; both must be installed
   websocket, at the default surface resolution; moves 250 ms apart (a surface is
   rebuilt at most every 100 ms, so while dragging a move can wait up to that long more;
   ``view_drag_surface_ms_*`` measures moves at a drag's 20 Hz).
+- ``view_surface_ms_*_no_client``: the same before any browser connects, so that
+  headless Chromium's software rendering does not share the two cores.
 - ``view_snapshots_per_s``: snapshots the runner published per second (a frame is
   drawn for each new one).
 - ``view_bytes_per_s``: websocket bytes sent to the one browser per second while flying.
@@ -126,6 +128,8 @@ def view_figures(
     with tempfile.TemporaryDirectory() as tmp:
         app = App(scene, port=0, exports=Path(tmp), compare=True, fps=fps).start()
         try:
+            time.sleep(3.0)  # the surface worker starts
+            alone = _moves(app, moves, 0.25)  # no client yet: the server's pipeline alone
             with sync_playwright() as p:
                 browser = p.chromium.launch(executable_path=_chromium(), args=CHROMIUM_ARGS)
                 page = browser.new_page(viewport={"width": viewport[0], "height": viewport[1]})
@@ -167,6 +171,11 @@ def view_figures(
                               "conditions": {**surf, "moves": moves, "spacing_ms": 250}},
         "view_surface_ms_p95": {"value": _percentile(isolated, 0.95), "unit": "ms",
                            "conditions": {**surf, "moves": moves, "spacing_ms": 250}},
+        "view_surface_ms_median_no_client": {"value": statistics.median(alone), "unit": "ms",
+                                             "conditions": {**surf, "browser": "none", "moves": moves,
+                                                            "spacing_ms": 250}},
+        "view_surface_ms_p95_no_client": {"value": _percentile(alone, 0.95), "unit": "ms",
+                                          "conditions": {**surf, "browser": "none", "moves": moves, "spacing_ms": 250}},
         "view_drag_surface_ms_median": {"value": statistics.median(dragging), "unit": "ms",
                                    "conditions": {**surf, "moves": moves, "spacing_ms": 50}},
         "view_drag_surface_ms_p95": {"value": _percentile(dragging, 0.95), "unit": "ms",
@@ -190,7 +199,8 @@ def main(json_output: bool = False, repeat: int = 3) -> None:
 
     names = (
         "view_fps", "view_snapshots_per_s", "view_updates_per_s", "view_bytes_per_s", "view_surface_ms_median",
-        "view_surface_ms_p95", "view_drag_surface_ms_median", "view_drag_surface_ms_p95",
+        "view_surface_ms_p95", "view_surface_ms_median_no_client", "view_surface_ms_p95_no_client",
+        "view_drag_surface_ms_median", "view_drag_surface_ms_p95",
     )  # fmt: skip
     bench.main(json_output, repeat, {**bench.FIGURES, **{n: figure(n) for n in names}})
 
