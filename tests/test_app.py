@@ -4,12 +4,15 @@ adaptor on a real viser server, the potential surface, exports, and `apf-viz ser
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
+import queue
 import re
 import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 import urllib.request
 from pathlib import Path
@@ -75,8 +78,9 @@ def test_snapshots_are_immutable_and_carry_the_force_breakdown(fig7):
     assert v.known.all(), "by 20 s the pair is sensed"
     assert len(v.discs) == 1 and v.discs[0] == pytest.approx([50.0, 50.0, 7.0])
     np.testing.assert_allclose(v.total, v.attraction + v.repulsion.sum(axis=0) + v.virtual - 2.0 * v.state[3:5])
-    with pytest.raises(ValueError):
-        v.state[0] = 0.0
+    for array in (v.state, v.attraction, v.repulsion, v.virtual, v.total, v.known, v.discs, v.trail, snap.history):
+        with pytest.raises(ValueError):
+            array[0] = 0
     with pytest.raises(dataclasses.FrozenInstanceError):
         snap.t = 0.0  # type: ignore[misc]
     runner.advance(1.0)
@@ -205,6 +209,55 @@ def test_reset_start_move_and_scene_load(fig7):
     assert runner.snapshot.t == 0.0 and len(runner.snapshot.primary.trail) == 1
 
 
+def test_a_command_that_fails_is_reported_and_the_runner_goes_on(fig7):
+    runner = rn.Runner(fig7, planner="zhu")
+    runner.start()
+    try:
+        replies = Replies()
+        runner.submit(rn.SetParam("zhu_agents", math.inf, reply=replies))  # int(inf): OverflowError
+        assert runner.call(lambda r: r.planner_edits["zhu"]) == {}
+        assert replies.got and replies.got[0][0] == "Not applied"
+        runner.submit(rn.SetParam("zhu_agents", 3.0))
+        assert runner.call(lambda r: r.planner_edits["zhu"]) == {"zhu_agents": 3}
+    finally:
+        runner.stop()
+
+
+def test_the_flight_waits_for_a_viewer_unless_told_otherwise(fig7):
+    runner = rn.Runner(fig7, playing=False)
+    runner.advance(1.0)
+    assert runner.snapshot.playing is False
+    runner.submit(rn.Play(unless_touched=True))  # the first browser connects
+    runner.advance(0.0)
+    assert runner.snapshot.playing is True
+    runner.submit(rn.Pause())
+    runner.submit(rn.Play(unless_touched=True))  # a second browser connects: the user's pause holds
+    runner.advance(0.0)
+    assert runner.snapshot.playing is False
+
+
+def test_switching_the_planner_after_the_flight_ended_flies_the_new_one_from_the_start():
+    runner = rn.Runner(sc.load(ROOT / "scenes" / "paper_fig9.toml"), planner="virtual")
+    while runner.snapshot.primary.outcome is Outcome.RUNNING:
+        runner.advance(10.0)
+    runner.submit(rn.SetPlanner("khatib"))
+    runner.advance(0.0)
+    snap = runner.snapshot
+    assert snap.t == 0.0 and snap.primary.planner == "khatib" and snap.primary.outcome is Outcome.RUNNING
+    assert runner.results()[0].vehicle.planner == "khatib" and len(runner.results()[0].trajectory) <= 1
+
+
+def test_obstacle_ids_are_never_reused_so_a_stale_edit_misses(fig7):
+    runner = rn.Runner(fig7)
+    first = runner.snapshot.obstacle_ids
+    runner.submit(rn.LoadScene(sc.load(ROOT / "scenes" / "paper_fig9.toml")))
+    replies = Replies()
+    runner.submit(rn.MoveObstacle(first[1], 20.0, 20.0, reply=replies))  # queued before the load took effect
+    runner.advance(0.0)
+    assert set(runner.snapshot.obstacle_ids).isdisjoint(first) and replies.got
+    assert runner.snapshot.scene.obstacles == sc.load(ROOT / "scenes" / "paper_fig9.toml").obstacles
+
+
 def test_the_runner_thread_plays_pauses_and_answers_calls(fig7):
     runner = rn.Runner(fig7, speed=5.0)
     runner.start()
@@ -325,6 +378,17 @@ def test_the_view_draws_the_snapshot(app):
     assert "/surface/mesh" in [h.name for h in view._surface_handles]
 
 
+def test_a_scene_with_any_valid_tilt_limit_opens(tmp_path):
+    from apf_viz.app.server import App
+
+    steep = dataclasses.replace(near_obstacle_scene(), overrides={"controller": {"max_tilt_deg": 79.0}})
+    a = App(steep, port=0, exports=tmp_path)
+    try:
+        assert a.panels.tilt.value == 79.0 and a.runner.snapshot.controller.max_tilt_deg == 79.0
+    finally:
+        a.stop()
+
+
 def test_exports_are_written_under_the_exports_folder_with_generated_names(app):
     app.runner.advance(2.0)
     path, data = app.trajectory("csv")
@@ -346,15 +410,20 @@ def _serve(*args: str, cwd: Path) -> tuple[subprocess.Popen, str]:
         [sys.executable, "-m", "apf_viz", *args], cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
         start_new_session=True,
     )  # fmt: skip
+    lines: queue.Queue[str] = queue.Queue()
+    threading.Thread(target=lambda: [lines.put(line) for line in proc.stdout], daemon=True).start()
     deadline = time.monotonic() + 60
-    for line in proc.stdout:
+    while time.monotonic() < deadline:
+        try:
+            line = lines.get(timeout=1.0)
+        except queue.Empty:
+            continue
         match = re.search(r"apf-viz: serving .* on (http://\S+)", line)
         if match:
+            proc.lines = lines  # type: ignore[attr-defined]  # the rest of the output
             return proc, match.group(1)
-        if time.monotonic() > deadline:
-            break
     proc.kill()
-    raise AssertionError("the server printed no address")
+    raise AssertionError("the server printed no address within 60 s")
 
 
 @pytest.mark.parametrize("args", [(), ("serve", "scenes/paper_fig9.toml", "--port", "0")])
@@ -374,10 +443,40 @@ def test_serve_prints_its_local_address_serves_the_page_and_frees_the_port_on_ct
             assert page.status == 200 and b"<html" in page.read().lower()
     finally:
         os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C: to the whole group, the surface worker too
-        out, _ = proc.communicate(timeout=20)
+        proc.wait(timeout=20)
+    time.sleep(0.2)
+    out = "".join(iter_queue(proc.lines))
     assert proc.returncode == 0 and "stopped" in out and "Traceback" not in out
     with pytest.raises(OSError), socket.create_connection((host, int(port)), timeout=2):
         pass
+
+
+def iter_queue(q: queue.Queue):
+    while True:
+        try:
+            yield q.get_nowait()
+        except queue.Empty:
+            return
+
+
+def test_kill_stops_the_server_and_its_worker(tmp_path):
+    proc, url = _serve("serve", "--port", "0", cwd=tmp_path)
+    port = int(url.rsplit(":", 1)[1])
+    proc.terminate()  # SIGTERM to the server alone
+    proc.wait(timeout=20)
+    assert proc.returncode == 0
+    time.sleep(0.5)
+    with pytest.raises(OSError), socket.create_connection(("127.0.0.1", port), timeout=2):
+        pass
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:  # nothing of its group is left: the surface worker stopped too
+        try:
+            os.killpg(proc.pid, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.1)
+    else:
+        raise AssertionError("a process of the server's group outlived it by 10 s")
 
 
 def test_serve_rejects_a_bad_scene_in_one_line(tmp_path):

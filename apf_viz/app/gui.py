@@ -10,6 +10,7 @@ ignored, so the GUI never echoes a stale value back to the runner.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -70,6 +71,7 @@ class Panels:
         snap = app.runner.snapshot
         self._planner_synced: tuple | None = None
         self._status_seq = -1
+        self._plotted, self._plotted_at = 0, 0.0
 
         with gui.add_folder("Simulation"):
             self.transport = gui.add_button_group("Run", ("Play", "Pause", "Step", "Reset"))
@@ -99,7 +101,7 @@ class Panels:
                 label = f"{spec.label} [{spec.unit}]" if spec.unit else spec.label
                 value = min(max(value if math.isfinite(value) else spec.high, spec.low), spec.high)
                 self.sliders[spec.key] = gui.add_slider(label, spec.low, spec.high, spec.step, value)
-            self.tilt = gui.add_slider("max tilt [deg]", 5.0, 60.0, 1.0, snap.controller.max_tilt_deg)
+            self.tilt = gui.add_slider("max tilt [deg]", 1.0, 79.0, 1.0, snap.controller.max_tilt_deg)
 
         with gui.add_folder("Edit"):
             self.mode = gui.add_dropdown("Click mode", MODES, initial_value=MODES[0])
@@ -272,7 +274,7 @@ class Panels:
                 value = getattr(snap.params, key)
                 if math.isfinite(value):
                     slider.value = min(max(value, slider.min), slider.max)
-            self.tilt.value = snap.controller.max_tilt_deg
+            self.tilt.value = min(max(snap.controller.max_tilt_deg, self.tilt.min), self.tilt.max)
             self.planner.value = snap.planner
             self.compare.value = snap.compare
             name = snap.source
@@ -291,13 +293,16 @@ class Panels:
         ]
         for v in snap.vehicles:
             lines.append(f"{_swatch(v.color)} {v.planner}: {v.message}  ")
-        if self.app.view.surface is not None:
+        if self.app.view.surface is not None and self.app.view.options.surface:
             s = self.app.view.surface
             where = ", ".join(f"({x:.1f}, {y:.1f})" for x, y in s.minima[:4])
             lines.append(f"Surface: {len(s.minima)} local minima{' at ' + where if where else ''}, "
                          f"{len(s.saddles)} saddles  ")  # fmt: skip
         self.status.content = "\n".join(lines)
         h = snap.history
-        if len(h) >= 2 and snap.seq % 6 == 0:  # plots at a fifth of the frame rate
+        now = time.monotonic()
+        shrank = len(h) < self._plotted  # a reset or a new scene: clear the old curves at once
+        if len(h) != self._plotted and (shrank or now - self._plotted_at >= 0.2):  # plots at 5 Hz at most
             self.plot_attitude.data = (h[:, 0], h[:, 1], h[:, 2])
             self.plot_speed.data = (h[:, 0], h[:, 3], h[:, 4])
+            self._plotted, self._plotted_at = len(h), now

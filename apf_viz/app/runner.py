@@ -10,8 +10,8 @@ An edit mid-flight (an obstacle placed, dragged or deleted, the goal moved, a ga
 changed, another planner chosen) rebuilds the field and resumes every vehicle from its
 state and from what it has sensed (:class:`apf_viz.simulation.Simulation` with
 ``state=`` and ``known=``): the planner reacts at once. A vehicle stopped in a local
-minimum, at the goal or by the time limit flies on if the edit lets it; one that
-collided or diverged stays where it ended until a reset.
+minimum, or at a goal that moved away, flies on if the edit lets it; one that
+collided, diverged or ran out of time stays where it ended until a reset.
 """
 
 from __future__ import annotations
@@ -57,7 +57,9 @@ class Command:
 
 @dataclass(frozen=True)
 class Play(Command):
-    pass
+    unless_touched: bool = False
+    """Only if nobody has played, paused or stepped yet (the app starts the flight
+    when the first browser connects, not when the server starts)."""
 
 
 @dataclass(frozen=True)
@@ -157,6 +159,12 @@ class Call(Command):
 
 
 # --- Snapshots -----------------------------------------------------------------------
+
+
+def _frozen_bool(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, dtype=bool)
+    a.flags.writeable = False
+    return a
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:
@@ -327,6 +335,7 @@ class Runner:
         compare: bool = False,
         speed: float = 1.0,
         source: str = "",
+        playing: bool = True,
     ):
         self._commands: queue.Queue[Command] = queue.Queue()
         self._wake = threading.Event()
@@ -337,7 +346,9 @@ class Runner:
         self._seq = 0
         self._version = 0
         self._listeners: list[Callable[[Snapshot], None]] = []
-        self.playing = True
+        self.playing = playing
+        self._touched = False
+        """Has a Play, Pause or Step been applied?"""
         self.speed = float(speed)
         self._rate_window: list[tuple[float, float]] = []
         self._loads = 0
@@ -354,9 +365,11 @@ class Runner:
     def call(self, fn: Callable[[Runner], Any], timeout: float = 10.0) -> Any:
         """The result of ``fn(runner)``, run on the runner's thread after every command
         queued before it (or here, if the thread is not running)."""
-        if self._thread is None or not self._thread.is_alive():
+        if self._thread is None:
             self.process()
             return fn(self)
+        if not self._thread.is_alive():
+            raise RuntimeError("the runner has stopped")
         cmd = Call(fn=fn)
         self.submit(cmd)
         if not cmd.done.wait(timeout):
@@ -378,9 +391,13 @@ class Runner:
             n += 1
             try:
                 self._apply(cmd)
-            except (ValueError, SceneError) as e:
+            except (ValueError, SceneError, OverflowError) as e:
                 if cmd.reply is not None:
                     cmd.reply("Not applied", str(e))
+            except Exception as e:  # a defect: reported, and the runner goes on
+                print(f"apf-viz: command {type(cmd).__name__} failed: {type(e).__name__}: {e}", flush=True)
+                if cmd.reply is not None:
+                    cmd.reply("Not applied", f"internal error: {type(e).__name__}: {e}")
             finally:
                 if isinstance(cmd, Call):
                     cmd.done.set()
@@ -455,25 +472,37 @@ class Runner:
         owed = 0.0  # simulated time due, s
         last = next_at = time.perf_counter()
         while not self._stop.is_set():
-            self._wake.wait(max(0.0, next_at - time.perf_counter()))  # the next frame, or a command
-            self._wake.clear()
-            edited = self.process()
-            now = time.perf_counter()
-            ticked = now >= next_at
-            if ticked:  # on a fixed 60 Hz schedule; a late frame is skipped, not made up
-                next_at = next_at + frame if next_at + frame > now else now + frame
-            stepped = 0.0
-            if self.playing and self._sim is not None:
-                # At most a quarter second behind: a slow machine runs slower, not in bursts.
-                owed = min(owed + (now - last) * self.speed, 0.25 * max(self.speed, 1.0))
-                stepped = self._step_for(owed, deadline=now + 0.8 * frame, interruptible=True)
-                owed -= stepped
-            else:
-                owed = 0.0
-            last = now
-            self._rate_window = [(t, s) for t, s in self._rate_window if now - t < 1.0] + [(now, stepped)]
-            if edited or (ticked and self._dirty):
-                self._publish()
+            try:
+                next_at, last, owed = self._turn(frame, next_at, last, owed)
+            except Exception as e:  # a defect: reported; the flight pauses, the app stays alive
+                print(f"apf-viz: runner step failed: {type(e).__name__}: {e}", flush=True)
+                self.playing = False
+                self._dirty = True
+                next_at = time.perf_counter() + frame
+
+    def _turn(self, frame: float, next_at: float, last: float, owed: float) -> tuple[float, float, float]:
+        """One turn of the loop: wait for the next frame or a command, apply commands,
+        step what is due, publish."""
+        self._wake.wait(max(0.0, next_at - time.perf_counter()))  # the next frame, or a command
+        self._wake.clear()
+        edited = self.process()
+        now = time.perf_counter()
+        ticked = now >= next_at
+        if ticked:  # on a fixed 60 Hz schedule; a late frame is skipped, not made up
+            next_at = next_at + frame if next_at + frame > now else now + frame
+        stepped = 0.0
+        if self.playing and self._sim is not None:
+            # At most a quarter second behind: a slow machine runs slower, not in bursts.
+            owed = min(owed + (now - last) * self.speed, 0.25 * max(self.speed, 1.0))
+            stepped = self._step_for(owed, deadline=now + 0.8 * frame, interruptible=True)
+            owed -= stepped
+        else:
+            owed = 0.0
+        last = now
+        self._rate_window = [(t, s) for t, s in self._rate_window if now - t < 1.0] + [(now, stepped)]
+        if edited or (ticked and self._dirty):
+            self._publish()
+        return next_at, last, owed
 
     @property
     def rate(self) -> float:
@@ -491,8 +520,9 @@ class Runner:
         self.source = source
         self.base = scene
         """The world as loaded and edited, with the scene file's own overrides."""
-        self.obstacle_ids = list(range(len(scene.obstacles)))
-        self._next_id = len(scene.obstacles)
+        first = getattr(self, "_next_id", 0)  # ids never repeat, so a stale edit cannot hit a new obstacle
+        self.obstacle_ids = list(range(first, first + len(scene.obstacles)))
+        self._next_id = first + len(scene.obstacles)
         self.planner = planner
         self.compare = compare
         self.planner_edits: dict[str, dict[str, float]] = {p: {} for p in PLANNERS}
@@ -568,12 +598,16 @@ class Runner:
 
     def _apply(self, cmd: Command) -> None:
         match cmd:
-            case Play():
-                self.playing = True
+            case Play(unless_touched=unless):
+                if not (unless and self._touched):
+                    self.playing = True
+                self._touched = True
             case Pause():
                 self.playing = False
+                self._touched = True
             case Step(seconds=s):
                 self.playing = False
+                self._touched = True
                 self._step_for(s)
             case Reset():
                 self._reset()
@@ -589,9 +623,11 @@ class Runner:
                 if self.compare:  # the sliders and the surface follow the chosen planner
                     self._version += 1
                     self._dirty = True
-                else:  # the vehicle flies on under the new planner
-                    self._tracks[0].planner = name
+                elif self._tracks[0].live and self.result(self._tracks[0]).outcome is Outcome.RUNNING:
+                    self._tracks[0].planner = name  # the vehicle flies on under the new planner
                     self._rebuild()
+                else:  # the flight has ended: the new planner flies from the start
+                    self._reset()
             case SetCompare(on=on):
                 if on != self.compare:
                     self.compare = on
@@ -747,7 +783,7 @@ class Runner:
                     virtual=_frozen(virt),
                     total=_frozen(total),
                     potential=pot,
-                    known=np.array(kn, dtype=bool).reshape(m),
+                    known=_frozen_bool(np.reshape(kn, m)),
                     discs=_frozen(np.reshape(discs, (-1, 3))),
                     sensing_range=tr.vehicle.params.sensing_range,
                     outcome=outcome,

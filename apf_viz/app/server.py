@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import io
 import re
+import signal
 import threading
 import time
 from datetime import datetime
@@ -22,7 +23,7 @@ import viser
 from apf_viz import export
 from apf_viz import scene as scenes
 from apf_viz.app.gui import Panels
-from apf_viz.app.runner import Runner, Snapshot
+from apf_viz.app.runner import Play, Runner, Snapshot
 from apf_viz.app.view import SceneView, ViewOptions, reply_to
 from apf_viz.scene import Scene
 
@@ -63,7 +64,8 @@ class App:
         self.scene_path = scene_path
         self.exports = Path(exports)
         self.fps = fps
-        self.runner = Runner(scene, planner=planner, compare=compare, source=scene_path.stem if scene_path else "")
+        source = scene_path.stem if scene_path else ""
+        self.runner = Runner(scene, planner=planner, compare=compare, source=source, playing=False)
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.server.gui.configure_theme(control_width="large", dark_mode=False)
         self.view = SceneView(self.server, self.runner.submit, options, on_obstacle_click=self._obstacle_clicked)
@@ -83,6 +85,7 @@ class App:
             client.camera.up_direction = (0.0, 0.0, 1.0)
             client.camera.position = tuple(centre + np.array([0.0, -0.8 * span, 0.65 * span]))
             client.camera.look_at = tuple(centre)
+            self.runner.submit(Play(unless_touched=True))  # the flight starts when someone watches
 
     @property
     def port(self) -> int:
@@ -231,6 +234,11 @@ def serve(
     scene = scenes.load(path)
     app = App(scene, scene_path=Path(path), host=host, port=port, exports=exports, planner=planner, compare=compare)
     app.start()
+
+    def terminate(signum, frame) -> None:  # `kill` stops the app as Ctrl-C does
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, terminate)
     print(f"apf-viz: serving {scene.name!r} on {app.url}  (Ctrl-C to stop)", flush=True)
     try:
         while True:

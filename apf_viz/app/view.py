@@ -113,7 +113,7 @@ class ViewOptions:
     """What the view shows; the GUI changes these (read every frame)."""
 
     arrows: dict[str, bool] = field(default_factory=lambda: dict.fromkeys(ARROW_COLORS, True))
-    arrow_scale: float = 1.0
+    arrow_scale: float = 2.0
     """Arrow length per newton, m/N."""
     arrow_cap: float = 20.0
     """Longest arrow, m."""
@@ -224,7 +224,7 @@ class SceneView:
         if self._surface_thread.is_alive():
             self._surface_thread.join(timeout=10)
         if self._pool is not None:
-            self._pool.shutdown(wait=False, cancel_futures=True)
+            self._pool.shutdown(wait=True, cancel_futures=True)
 
     # One frame -------------------------------------------------------------------------
 
@@ -327,10 +327,11 @@ class SceneView:
             if "offset" not in grab:
                 return
             hit = ground_point(camera, np.asarray(event.end_position) - camera, grab["z"])
-            if hit is not None:
+            end = event.phase == "end"
+            if hit is not None:  # a rejected position is reported once, on release
                 x, y = hit[:2] + grab["offset"]
-                self.submit(MoveObstacle(oid, float(x), float(y), reply=reply_to(event.client)))
-            if event.phase == "end":
+                self.submit(MoveObstacle(oid, float(x), float(y), reply=reply_to(event.client) if end else None))
+            if end:
                 grab.clear()
 
     def _drag_marker(self, handle: viser.IcosphereHandle, which: str) -> None:
@@ -348,14 +349,19 @@ class SceneView:
             hit = ground_point(camera, np.asarray(event.end_position) - camera, grab["z"])
             if hit is None:
                 return
+            xmin, xmax, ymin, ymax = self._bounds or (-math.inf, math.inf, -math.inf, math.inf)
             x, y = (hit[:2] + grab["offset"]).tolist()
+            x, y = min(max(x, xmin), xmax), min(max(y, ymin), ymax)  # start and goal stay in the world
+            end = event.phase == "end"
+            reply = reply_to(event.client) if end else None  # a rejection is reported once, on release
             if which == "goal":
-                self.submit(MoveGoal(x, y, reply=reply_to(event.client)))
-            elif event.phase == "end":  # a new start restarts the flight: only on release
-                self.submit(MoveStart(x, y, reply=reply_to(event.client)))
+                self.submit(MoveGoal(x, y, reply=reply))
+            elif end:  # a new start restarts the flight: only on release
+                self.submit(MoveStart(x, y, reply=reply))
+                self._world = None  # redraw the markers from the world, whether the move is taken or not
             else:
                 handle.position = (x, y, handle.position[2])
-            if event.phase == "end":
+            if end:
                 grab.clear()
 
     def _drop_vehicles(self) -> None:
