@@ -128,23 +128,41 @@ def test_a_click_in_add_obstacle_mode_places_an_obstacle_where_the_ray_meets_the
 def test_dragging_an_obstacle_moves_it_and_changes_the_planners_force(page, app):
     before = app.runner.snapshot
     assert np.allclose(before.primary.repulsion, 0.0), "out of range at first"
-    start = project(app, (50.0, 30.0, 5.0))
-    end = project(app, (50.0, 20.0, 5.0))
-    page.mouse.move(*start)
-    time.sleep(0.3)
-    page.mouse.down()
-    time.sleep(0.1)
-    steps = 8  # each move waits for a frame, and software WebGL draws a few per second
-    for k in range(1, steps + 1):
-        page.mouse.move(start[0] + (end[0] - start[0]) * k / steps, start[1] + (end[1] - start[1]) * k / steps)
-    time.sleep(0.3)
-    page.mouse.move(*end)  # hold still at the end before the release
-    page.mouse.up()
+    drag(page, project(app, (50.0, 30.0, 5.0)), project(app, (50.0, 20.0, 5.0)))
     snap = wait_for(lambda: (s := app.runner.snapshot).scene.obstacles[0].y < 22.0 and s, what="the obstacle to move")
     moved = snap.scene.obstacles[0]
     assert abs(moved.x - 50.0) < 1.0 and abs(moved.y - 20.0) < 1.0
     assert snap.primary.repulsion[0, 1] < -1.0, "the moved obstacle now pushes the vehicle back"
     assert np.linalg.norm(snap.primary.total - before.primary.total) > 1.0
+
+
+def drag(page, start: tuple[float, float], end: tuple[float, float], steps: int = 8) -> None:
+    """Press at ``start``, move to ``end`` in ``steps`` (each waits for a frame; software
+    WebGL draws a few per second), hold, release."""
+    page.mouse.move(*start)
+    time.sleep(0.3)
+    page.mouse.down()
+    time.sleep(0.1)
+    for k in range(1, steps + 1):
+        page.mouse.move(start[0] + (end[0] - start[0]) * k / steps, start[1] + (end[1] - start[1]) * k / steps)
+    time.sleep(0.3)
+    page.mouse.move(*end)
+    page.mouse.up()
+
+
+def test_dragging_the_goal_past_the_bounds_keeps_it_inside_and_a_refused_start_goes_back(page, app):
+    drag(page, project(app, (50.0, 95.0, 0.6)), project(app, (75.0, 130.0, 0.6)))
+    wait_for(lambda: app.runner.snapshot.scene.goal[1] == 100.0, what="the goal to move to the bound")
+    gx, gy = app.runner.snapshot.scene.goal
+    assert 60.0 < gx < 90.0 and gy == 100.0, "clamped to the world's edge, not refused"
+    assert page.get_by_text("Not applied").count() == 0
+    # The start dropped onto the obstacle at (50, 30): refused, reported once, and its marker goes back.
+    drag(page, project(app, (50.0, 10.0, 0.6)), project(app, (50.0, 30.0, 0.6)))
+    page.get_by_text("Not applied").first.wait_for(timeout=20_000)
+    assert page.get_by_text("Not applied").count() == 1
+    assert app.runner.snapshot.scene.start == (50.0, 10.0)
+    marker = "window.__viserMutable.nodeRefFromName['/markers/start'].position"
+    page.wait_for_function(f"Math.abs({marker}.y - 10) < 1e-6", timeout=20_000)
 
 
 def test_a_slider_change_reaches_the_runner(page, app):

@@ -127,6 +127,7 @@ def view_figures(
     received = _count_sent()
     with tempfile.TemporaryDirectory() as tmp:
         app = App(scene, port=0, exports=Path(tmp), compare=True, fps=fps).start()
+        app.runner.submit(rn.Play())  # flying from the start, before any browser connects
         try:
             time.sleep(3.0)  # the surface worker starts
             alone = _moves(app, moves, 0.25)  # no client yet: the server's pipeline alone
