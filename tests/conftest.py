@@ -7,33 +7,10 @@ Where no Chromium is found the browser tests skip with a message, unless
 from __future__ import annotations
 
 import os
-import shutil
-from pathlib import Path
 
 import pytest
 
-CHROMIUM_ARGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--enable-unsafe-swiftshader",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-    "--disable-quic",
-]
-
-
-def chromium_path() -> str | None:
-    """The system Chromium (``APF_VIZ_CHROMIUM`` overrides the search)."""
-    explicit = os.environ.get("APF_VIZ_CHROMIUM")
-    if explicit:
-        return explicit if Path(explicit).exists() else None
-    for name in ("chromium", "chromium-browser", "google-chrome"):
-        found = shutil.which(name)
-        if found:
-            return found
-    return None
+from apf_viz.app.bench import CHROMIUM_ARGS, chromium_path
 
 
 @pytest.fixture(scope="session")

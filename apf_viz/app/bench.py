@@ -37,14 +37,27 @@ CHROMIUM_ARGS = [
     "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader", "--disable-background-networking",
     "--disable-component-update", "--disable-sync", "--no-first-run", "--disable-quic",
 ]  # fmt: skip
+"""Headless Chromium's flags here: no sandbox (containers), WebGL in software, and no
+calls home on a closed network. The browser tests use the same."""
 
 
-def _chromium() -> str:
+def chromium_path() -> str | None:
+    """The system Chromium (``APF_VIZ_CHROMIUM`` names another binary), or None."""
+    explicit = os.environ.get("APF_VIZ_CHROMIUM")
+    if explicit:
+        return explicit if Path(explicit).exists() else None
     for name in ("chromium", "chromium-browser", "google-chrome"):
         found = shutil.which(name)
         if found:
             return found
-    raise RuntimeError("no Chromium found: the view benchmark needs a browser (apt install chromium)")
+    return None
+
+
+def _chromium() -> str:
+    path = chromium_path()
+    if path is None:
+        raise RuntimeError("no Chromium found: the view benchmark needs a browser (apt install chromium)")
+    return path
 
 
 def _percentile(values: list[float], q: float) -> float:
