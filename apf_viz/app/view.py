@@ -14,6 +14,7 @@ import dataclasses
 import math
 import multiprocessing
 import signal
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -208,7 +209,7 @@ class SceneView:
             # A process of its own: the surface's numpy work never holds the server's GIL.
             spawn = multiprocessing.get_context("spawn")
             self._pool = ProcessPoolExecutor(max_workers=1, mp_context=spawn)
-            with _interrupts_ignored():  # the worker starts deaf to Ctrl-C, which the server handles
+            with _interrupts_ignored(), _main_not_reimported():
                 self._pool.submit(int)  # start it now, not at the first rebuild
         self._surface_thread = threading.Thread(target=self._surface_loop, name="apf-viz-surface", daemon=True)
         self._surface_thread.start()
@@ -564,9 +565,26 @@ class SceneView:
 
 
 @contextlib.contextmanager
+def _main_not_reimported():
+    """A process spawned meanwhile does not import this program's main script again
+    (multiprocessing's spawn does that unless the script guards itself with ``if
+    __name__ == "__main__"``; the worker needs only :mod:`apf_viz.app.surface`)."""
+    main = sys.modules["__main__"]
+    saved = {k: main.__dict__[k] for k in ("__file__", "__spec__") if k in main.__dict__}
+    main.__dict__.pop("__file__", None)
+    main.__spec__ = None
+    try:
+        yield
+    finally:
+        main.__dict__.pop("__spec__", None)
+        main.__dict__.update(saved)
+
+
+@contextlib.contextmanager
 def _interrupts_ignored():
     """SIGINT ignored meanwhile (in the main thread; elsewhere nothing changes): a
-    process started now inherits that, so Ctrl-C cannot interrupt it while it starts."""
+    process started now inherits that, so Ctrl-C (which reaches the whole process
+    group) cannot interrupt it; the server stops it."""
     try:
         previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
     except ValueError:  # not the main thread
