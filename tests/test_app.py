@@ -485,3 +485,23 @@ def test_serve_rejects_a_bad_scene_in_one_line(tmp_path):
     out = subprocess.run([sys.executable, "-m", "apf_viz", "serve", str(bad)], capture_output=True, text=True,
                          timeout=60, env={**os.environ})  # fmt: skip
     assert out.returncode == 2 and out.stderr.strip() == f"apf-viz: error: {bad}: goal: missing"
+
+
+def test_a_script_without_a_main_guard_can_open_the_app(tmp_path):
+    """The surface worker is a spawned process; it must not run the user's script again."""
+    script = tmp_path / "lab.py"
+    script.write_text(
+        "import time\n"
+        "from apf_viz import scene\n"
+        "from apf_viz.app.server import App\n"
+        f"app = App(scene.load({str(FIG7)!r}), port=0, exports={str(tmp_path)!r}).start()\n"
+        "deadline = time.monotonic() + 30\n"
+        "while app.view.surface is None and time.monotonic() < deadline:\n"
+        "    time.sleep(0.1)\n"
+        "print('surface', app.view.surface is not None, app.view._pool is not None)\n"
+        "app.stop()\n"
+    )
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert "surface True True" in out.stdout, "drawn by the worker, not by the fallback"
+    assert "Traceback" not in out.stderr + out.stdout
