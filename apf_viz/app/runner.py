@@ -161,14 +161,9 @@ class Call(Command):
 # --- Snapshots -----------------------------------------------------------------------
 
 
-def _frozen_bool(a: np.ndarray) -> np.ndarray:
-    a = np.array(a, dtype=bool)
-    a.flags.writeable = False
-    return a
-
-
-def _frozen(a: np.ndarray) -> np.ndarray:
-    a = np.array(a, dtype=float)
+def _frozen(a: np.ndarray, dtype: type = float) -> np.ndarray:
+    """A read-only copy of ``a``."""
+    a = np.array(a, dtype=dtype)
     a.flags.writeable = False
     return a
 
@@ -783,7 +778,7 @@ class Runner:
                     virtual=_frozen(virt),
                     total=_frozen(total),
                     potential=pot,
-                    known=_frozen_bool(np.reshape(kn, m)),
+                    known=_frozen(np.reshape(kn, m), bool),
                     discs=_frozen(np.reshape(discs, (-1, 3))),
                     sensing_range=tr.vehicle.params.sensing_range,
                     outcome=outcome,

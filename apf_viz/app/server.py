@@ -72,7 +72,6 @@ class App:
         self.panels = Panels(self)
         self.runner.subscribe(self.view.notify)
         self._stop = threading.Event()
-        self._frames: list[float] = []
         self.frames_drawn = 0
         """Frames drawn since the start."""
         self._thread = threading.Thread(target=self._frame_loop, name="apf-viz-frames", daemon=True)
@@ -134,22 +133,12 @@ class App:
                     print(f"apf-viz: frame not drawn: {type(e).__name__}: {e}")
                 last_seq = snap.seq
                 self.frames_drawn += 1
-                self._frames.append(time.perf_counter())
-                del self._frames[:-1024]
             next_at += period
             delay = next_at - time.perf_counter()
             if delay > 0:
                 self._stop.wait(delay)
             else:
                 next_at = time.perf_counter()
-
-    def frame_rate(self, window: float = 2.0) -> float:
-        """Frames drawn per second over the last ``window`` s."""
-        now = time.perf_counter()
-        recent = [t for t in self._frames if now - t <= window]
-        if len(recent) < 2:
-            return 0.0
-        return (len(recent) - 1) / (recent[-1] - recent[0])
 
     # Exports -----------------------------------------------------------------------------
 

@@ -192,9 +192,8 @@ class SceneView:
         self._surface_lock = threading.Lock()
         self.surface_built = threading.Condition(self._surface_lock)
         """Notified each time a surface has been sent."""
-        self._surface_times: list[tuple[int, float, float]] = []
-        """(world version, when requested, when sent) of each rebuild, perf_counter s."""
-        self._requested_at = 0.0
+        self._surface_times: list[tuple[int, float]] = []
+        """(world version, when sent) of each rebuild, perf_counter s."""
         self._surface_snap: Snapshot | None = None
         self._drawn_options = ""
         self._surface_shown = self.options.surface
@@ -265,7 +264,6 @@ class SceneView:
                 return
             self._surface_key = key
             self._surface_snap = snap
-            self._requested_at = time.perf_counter()
         self._surface_wanted.set()
 
     def _draw_bounds(self, scene: Scene) -> None:
@@ -498,17 +496,12 @@ class SceneView:
         """The surface last drawn."""
         return self._surface
 
-    def surface_latencies(self) -> list[float]:
-        """Seconds from a world change to its surface being sent, for each rebuild."""
-        with self._surface_lock:
-            return [sent - asked for _, asked, sent in self._surface_times]
-
     def surface_sent(self, version: int, timeout: float = 0.0) -> float | None:
         """When (perf_counter s) a surface of world ``version`` or newer was first sent;
         waits up to ``timeout`` s for it."""
 
         def sent() -> float | None:
-            return next((t for v, _, t in self._surface_times if v >= version), None)
+            return next((t for v, t in self._surface_times if v >= version), None)
 
         with self._surface_lock:
             return self.surface_built.wait_for(sent, timeout) if timeout > 0 else sent()
@@ -526,7 +519,7 @@ class SceneView:
                 return
             self._surface_wanted.clear()
             with self._surface_lock:
-                snap, asked = self._surface_snap, self._requested_at
+                snap = self._surface_snap
             if snap is None:
                 continue
             last = time.perf_counter()
@@ -536,7 +529,7 @@ class SceneView:
                 print(f"apf-viz: surface not rebuilt: {e}")
                 continue
             with self._surface_lock:
-                self._surface_times.append((snap.world_version, asked, time.perf_counter()))
+                self._surface_times.append((snap.world_version, time.perf_counter()))
                 del self._surface_times[:-1000]
                 self.surface_built.notify_all()
 
