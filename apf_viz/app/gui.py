@@ -13,6 +13,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -22,7 +23,7 @@ from apf_viz import scene as scenes
 from apf_viz.app import runner as rn
 from apf_viz.app.view import ARROW_COLORS, ViewOptions, ground_point, reply_to
 from apf_viz.planners import PLANNERS
-from apf_viz.scene import SceneError
+from apf_viz.scene import Scene, SceneError
 
 if TYPE_CHECKING:
     from apf_viz.app.server import App
@@ -107,11 +108,13 @@ class Panels:
             self.mode = gui.add_dropdown("Click mode", MODES, initial_value=MODES[0])
             self.radius = gui.add_slider("New obstacle radius [m]", 0.2, 10.0, 0.1, 0.5)
             self.delete = gui.add_button("Delete selected obstacle", disabled=True)
-            self.scene_names = {p.stem: p for p in sorted(scenes.scenes_dir().glob("*.toml"))}
+            self.scene_names: dict[str, Path | Scene] = {p.stem: p for p in sorted(scenes.scenes_dir().glob("*.toml"))}
+            """The scenes to pick, by entry: a file, or a scene uploaded in this session."""
             if app.scene_path is not None and app.scene_path.stem not in self.scene_names:
                 self.scene_names[app.scene_path.stem] = app.scene_path
             initial = app.scene_path.stem if app.scene_path is not None else next(iter(self.scene_names))
             self.scene_pick = gui.add_dropdown("Scene", tuple(self.scene_names), initial_value=initial)
+            self.reload = gui.add_button("Reload scene", icon=viser.Icon.REFRESH)
             self.upload = gui.add_upload_button("Upload scene (TOML)", icon=viser.Icon.UPLOAD, mime_type=".toml")
             self.download = gui.add_button("Download scene (TOML)", icon=viser.Icon.DOWNLOAD)
 
@@ -173,18 +176,18 @@ class Panels:
                 submit(rn.DeleteObstacle(app.view.selected, reply=self.reply(event)))
                 self.select(None)
 
-        @self.scene_pick.on_update
-        def _(event) -> None:
-            if event.client is None:
-                return
-            path = self.scene_names[self.scene_pick.value]
+        def load_picked(event) -> None:
+            entry = self.scene_names[self.scene_pick.value]
             try:
-                scene = scenes.load(path)
+                scene = entry if isinstance(entry, Scene) else scenes.load(entry)
             except SceneError as e:
                 self.reply(event)("Scene not loaded", str(e))
                 return
             self.select(None)
             submit(rn.LoadScene(scene, source=self.scene_pick.value))
+
+        self.scene_pick.on_update(from_user(load_picked))
+        self.reload.on_click(load_picked)  # the picked scene as its file has it, edits undone
 
         @self.upload.on_upload
         def _(event) -> None:
@@ -200,7 +203,10 @@ class Panels:
                 reply("Scene not loaded", str(e))
                 return
             self.select(None)
-            submit(rn.LoadScene(scene))
+            entry = f"{Path(file.name).stem} (uploaded)"
+            self.scene_names[entry] = scene
+            self.scene_pick.options = tuple(self.scene_names)
+            submit(rn.LoadScene(scene, source=entry))
             if event.client is not None:
                 event.client.add_notification("Scene loaded", f"{file.name}: {scene.name}", auto_close_seconds=4.0)
 
