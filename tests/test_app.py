@@ -505,3 +505,27 @@ def test_a_script_without_a_main_guard_can_open_the_app(tmp_path):
     assert out.returncode == 0, out.stderr
     assert "surface True True" in out.stdout, "drawn by the worker, not by the fallback"
     assert "Traceback" not in out.stderr + out.stdout
+
+
+class _BrowserThatNeverRenders:
+    """A client whose renderer does not answer (a tab in the background)."""
+
+    def __init__(self) -> None:
+        self.notes: list[tuple[str, str]] = []
+        self.downloads: list[str] = []
+
+    def get_render(self, **kwargs):
+        raise TimeoutError
+
+    def add_notification(self, title: str, body: str, **kwargs) -> None:
+        self.notes.append((title, body))
+
+    def send_file_download(self, name: str, data: bytes, **kwargs) -> None:
+        self.downloads.append(name)
+
+
+def test_a_screenshot_the_browser_does_not_render_says_so_and_writes_nothing(app):
+    client = _BrowserThatNeverRenders()
+    assert app.export_screenshot(client) is None
+    assert client.notes and client.notes[0][0] == "Screenshot failed" and "did not render" in client.notes[0][1]
+    assert client.downloads == [] and not app.exports.exists()

@@ -58,6 +58,13 @@ MODES = ("Drag", "Add obstacle", "Delete")
 ground adds an obstacle; a click on an obstacle deletes it."""
 
 
+def _plot(gui, title: str, *curves: tuple[str, str]) -> viser.GuiUplotHandle:
+    """A uPlot of ``curves`` (label, colour) against simulated time, s."""
+    series = ({"label": "t [s]"}, *({"label": label, "stroke": color} for label, color in curves))
+    data = tuple(np.zeros(1) for _ in series)
+    return gui.add_uplot(data=data, series=series, title=title, aspect=2.0, scales={"x": {"time": False}})
+
+
 def _swatch(rgb: tuple[int, int, int]) -> str:
     return f'<span style="color: rgb{rgb}; font-size: 1.2em">&#9632;</span>'
 
@@ -73,6 +80,8 @@ class Panels:
         self._planner_synced: tuple | None = None
         self._status_seq = -1
         self._plotted, self._plotted_at = 0, 0.0
+        self._status_messages: tuple[str, ...] = ()
+        self._status_at = 0.0
 
         with gui.add_folder("Simulation"):
             self.transport = gui.add_button_group("Run", ("Play", "Pause", "Step", "Reset"))
@@ -82,18 +91,8 @@ class Panels:
 
         with gui.add_folder("Status"):
             self.status = gui.add_markdown("")
-            self.plot_attitude = gui.add_uplot(
-                data=(np.zeros(1), np.zeros(1), np.zeros(1)),
-                series=({"label": "t [s]"}, {"label": "roll [deg]", "stroke": "#e74c3c"},
-                        {"label": "pitch [deg]", "stroke": "#3498db"}),
-                title="Attitude", aspect=2.0, scales={"x": {"time": False}},
-            )  # fmt: skip
-            self.plot_speed = gui.add_uplot(
-                data=(np.zeros(1), np.zeros(1), np.zeros(1)),
-                series=({"label": "t [s]"}, {"label": "speed [m/s]", "stroke": "#2ecc71"},
-                        {"label": "|F| [N]", "stroke": "#f1c40f"}),
-                title="Speed and force", aspect=2.0, scales={"x": {"time": False}},
-            )  # fmt: skip
+            self.plot_attitude = _plot(gui, "Attitude", ("roll [deg]", "#e74c3c"), ("pitch [deg]", "#3498db"))
+            self.plot_speed = _plot(gui, "Speed and force", ("speed [m/s]", "#2ecc71"), ("|F| [N]", "#f1c40f"))
 
         with gui.add_folder("Gains"):
             self.sliders: dict[str, viser.GuiSliderHandle] = {}
@@ -289,13 +288,18 @@ class Panels:
         if snap.seq == self._status_seq:
             return
         self._status_seq = snap.seq
+        now = time.monotonic()
+        messages = tuple(v.message for v in snap.vehicles)
+        if messages == self._status_messages and now - self._status_at < 0.1:
+            return  # the text at 10 Hz (an outcome at once): each change re-renders it in every browser
+        self._status_messages, self._status_at = messages, now
         p = snap.primary
         goal = np.asarray(snap.scene.goal)
         lines = [
             f"**{PLANNERS[snap.planner].title}**  ",
             f"t = {snap.t:.1f} s ({'playing' if snap.playing else 'paused'}, x{snap.rate:.1f} achieved)  ",
             f"distance to goal {math.hypot(*(p.state[0:2] - goal)):.1f} m, |F| = {p.force:.2f} N, "
-            f"speed {p.speed:.2f} m/s  ",
+            f"U = {p.potential:.1f} J, speed {p.speed:.2f} m/s  ",
         ]
         for v in snap.vehicles:
             lines.append(f"{_swatch(v.color)} {v.planner}: {v.message}  ")
@@ -306,7 +310,6 @@ class Panels:
                          f"{len(s.saddles)} saddles  ")  # fmt: skip
         self.status.content = "\n".join(lines)
         h = snap.history
-        now = time.monotonic()
         shrank = len(h) < self._plotted  # a reset or a new scene: clear the old curves at once
         if len(h) != self._plotted and (shrank or now - self._plotted_at >= 0.2):  # plots at 5 Hz at most
             self.plot_attitude.data = (h[:, 0], h[:, 1], h[:, 2])

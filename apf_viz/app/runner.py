@@ -267,8 +267,24 @@ class _Track:
     """State at the end of the last finished segment, ``(12,)``."""
     known_ids: frozenset[int] = frozenset()
     """Ids of the obstacles sensed by the end of the last finished segment."""
-    trail: list[tuple[float, float, float]] = field(default_factory=list)
+    trail_points: np.ndarray = field(default_factory=lambda: np.empty((256, 3)))
+    """Past positions, m: the first ``trail_len`` rows (grown by doubling, never rewritten)."""
+    trail_len: int = 0
     history: list[tuple[float, float, float, float, float]] = field(default_factory=list)
+
+    def add_to_trail(self, point: np.ndarray) -> None:
+        if self.trail_len == len(self.trail_points):
+            self.trail_points = np.concatenate([self.trail_points, np.empty_like(self.trail_points)])
+        self.trail_points[self.trail_len] = point
+        self.trail_len += 1
+
+    @property
+    def trail(self) -> np.ndarray:
+        """The trail so far, ``(T, 3)``, read-only: a view, not a copy, since rows that
+        are written are never written again (a snapshot's trail stays as it was)."""
+        view = self.trail_points[: self.trail_len]
+        view.flags.writeable = False
+        return view
 
 
 def _message(outcome: Outcome, t: float, xy: np.ndarray, events: tuple[Event, ...]) -> str:
@@ -733,7 +749,7 @@ class Runner:
             if not flying[i]:
                 continue
             s = state[i]
-            tr.trail.append((float(s[0]), float(s[1]), float(s[2])))
+            tr.add_to_trail(s[0:3])
             tr.history.append((t, math.degrees(s[6]), math.degrees(s[7]), float(np.hypot(s[3], s[4])), float(force[i])))
             if len(tr.history) > HISTORY_LEN:
                 del tr.history[0]
@@ -759,8 +775,8 @@ class Runner:
                 discs = np.column_stack([sim.model.virtual_centres[i][on], sim.model.virtual_radii[i][on]])
                 outcome, events = outcomes[i], tuple(sim.events[i])
                 t = self.t if outcome is Outcome.RUNNING else self._offset + sim.end_tick[i] * sim.params.control_dt
-            else:  # ended before the last rebuild: as it ended
-                r = self.result(tr)
+            else:  # ended before the last rebuild: as its last segment ended
+                r = tr.segments[-1] if tr.segments else self.result(tr)
                 row = r.trajectory[-1] if len(r.trajectory) else np.zeros(len(COLUMNS))
                 s = tr.final_state if tr.final_state is not None else np.zeros(12)
                 kn = np.array([oid in tr.known_ids for oid in self.obstacle_ids], dtype=bool)
@@ -783,7 +799,7 @@ class Runner:
                     sensing_range=tr.vehicle.params.sensing_range,
                     outcome=outcome,
                     message=_message(outcome, t, s[0:2], events),
-                    trail=_frozen(np.reshape(tr.trail, (-1, 3))),
+                    trail=tr.trail,
                 )
             )
         primary = next((tr for tr in self._tracks if tr.planner == self.planner), self._tracks[0])

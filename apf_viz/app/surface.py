@@ -39,9 +39,6 @@ class Surface:
     range: tuple[float, float] = (0.0, 1.0)
     """Potential range ``(lo, hi)``, J, the height field spans (see :func:`clip_range`)."""
 
-    def clipped(self) -> tuple[float, float]:
-        return self.range
-
 
 def clip_range(u: np.ndarray, quantile: float = 0.9) -> tuple[float, float]:
     """From the lowest potential of ``u`` to its ``quantile``, J: the repulsion's peaks
@@ -120,7 +117,7 @@ def height_field(
     the top of :meth:`Surface.clipped`, coloured by the same clipped value."""
     from matplotlib import colormaps
 
-    lo, hi = surface.clipped()
+    lo, hi = surface.range
     level = (np.clip(surface.potential, lo, hi) - lo) / (hi - lo)
     gx, gy = np.meshgrid(surface.xs, surface.ys)
     vertices = np.column_stack([gx.ravel(), gy.ravel(), (level.ravel() - 1.0) * depth])
@@ -134,7 +131,7 @@ def height_field(
 
 def height_at(surface: Surface, depth: float, points: np.ndarray) -> np.ndarray:
     """Heights of the drawn surface, m, at ``points`` ``(K, 2)`` (nearest grid point)."""
-    lo, hi = surface.clipped()
+    lo, hi = surface.range
     points = np.asarray(points, dtype=float).reshape(-1, 2)
     j = np.clip(np.searchsorted(surface.xs, points[:, 0]), 0, len(surface.xs) - 1)
     i = np.clip(np.searchsorted(surface.ys, points[:, 1]), 0, len(surface.ys) - 1)
