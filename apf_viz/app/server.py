@@ -221,19 +221,23 @@ def serve(
     """Serve the app until Ctrl-C; prints the address."""
     path = scene_path or scenes.scenes_dir() / DEFAULT_SCENE
     scene = scenes.load(path)
-    app = App(scene, scene_path=Path(path), host=host, port=port, exports=exports, planner=planner, compare=compare)
-    app.start()
-
-    def terminate(signum, frame) -> None:  # `kill` stops the app as Ctrl-C does
-        raise KeyboardInterrupt
-
-    signal.signal(signal.SIGTERM, terminate)
-    print(f"apf-viz: serving {scene.name!r} on {app.url}  (Ctrl-C to stop)", flush=True)
+    # Ctrl-C and `kill` only raise a flag. A handler that raised KeyboardInterrupt could land
+    # anywhere, even before the `try` below, and make the exit status a signal's; one that set
+    # a threading.Event could deadlock on the event's own lock.
+    stopping: list[int] = []
+    previous = {sig: signal.signal(sig, lambda signum, frame: stopping.append(signum))
+                for sig in (signal.SIGINT, signal.SIGTERM)}  # fmt: skip
+    app = None
     try:
-        while True:
-            time.sleep(3600)
-    except KeyboardInterrupt:
-        pass
+        app = App(scene, scene_path=Path(path), host=host, port=port, exports=exports, planner=planner,
+                  compare=compare)  # fmt: skip
+        app.start()
+        print(f"apf-viz: serving {scene.name!r} on {app.url}  (Ctrl-C to stop)", flush=True)
+        while not stopping:
+            time.sleep(0.2)  # a signal cuts the sleep short and runs the handler
     finally:
-        app.stop()
+        for sig, handler in previous.items():  # a second Ctrl-C while stopping stops at once
+            signal.signal(sig, handler)
+        if app is not None:
+            app.stop()
         print("apf-viz: stopped", flush=True)
