@@ -292,6 +292,26 @@ def test_the_scene_download_reloads_as_the_world_it_shows(fig7):
     assert back.planner == "khatib" and dict(back.overrides["planner"]) == {"eta": 16000.0}
 
 
+
+def test_a_compare_mode_download_keeps_each_planners_own_edits(fig7):
+    runner = rn.Runner(fig7, planner="zhu")
+    runner.submit(rn.SetParam("zhu_agents", 3.0))
+    runner.submit(rn.SetParam("k_r", 1500.0))  # zhu's alone: virtual, chosen below, keeps its own
+    runner.submit(rn.SetPlanner("virtual"))
+    runner.submit(rn.SetCompare(True))
+    runner.submit(rn.SetParam("robot_width", 12.0))
+    runner.submit(rn.SetParam("d_o", 7.0))  # in compare mode: every planner's
+    runner.advance(0.0)
+    back = sc.loads(sc.dumps(runner.scene()), "download.toml")
+    assert back.planner == "virtual"
+    assert dict(back.overrides["planner"]) == {"zhu_agents": 3, "robot_width": 12.0, "d_o": 7.0}
+    again = rn.Runner(back, planner="virtual", compare=True)
+    for name, planner in PLANNERS.items():  # every planner flies the gains it flew before
+        flown = again.call(lambda r, name=name: r._vehicle(name).params)
+        edited = runner.call(lambda r, name=name: r._vehicle(name).params)
+        differ = {k for k in planner.uses if getattr(flown, k) != getattr(edited, k)}
+        assert differ == ({"k_r"} if name == "zhu" else set()), name  # zhu's k_r: no place in the file
+
 # The potential surface ----------------------------------------------------------------
 
 

@@ -725,11 +725,20 @@ class Runner:
 
     def scene(self) -> Scene:
         """The current world as a scene file holds it: the chosen planner, with its
-        parameters and the controller's as edited in the app."""
+        parameters and the controller's as edited in the app.
+
+        A scene has one ``[planner]`` table, so the chosen planner's edits go in for every
+        key it uses, and another planner's for a key only that planner uses (``eta``,
+        ``zhu_agents``, ``robot_width``...): compare mode reloads as it was flown. An edit
+        to a shared key made for another planner alone has no place in the file."""
         overrides: dict[str, Mapping[str, Any]] = {k: dict(v) for k, v in self.base.overrides.items()}
         uses = PLANNERS[self.planner].uses
         planner = dict(overrides.get("planner", {}))
-        planner.update({k: v for k, v in self.planner_edits[self.planner].items() if k in uses})
+        for name, edits in self.planner_edits.items():
+            for key, value in edits.items():
+                users = [p for p in PLANNERS if key in PLANNERS[p].uses]
+                if (key in uses and name == self.planner) or (key not in uses and users == [name]):
+                    planner[key] = value
         if planner:
             overrides["planner"] = planner
         if self.controller_edits:
