@@ -292,7 +292,6 @@ def test_the_scene_download_reloads_as_the_world_it_shows(fig7):
     assert back.planner == "khatib" and dict(back.overrides["planner"]) == {"eta": 16000.0}
 
 
-
 def test_a_compare_mode_download_keeps_each_planners_own_edits(fig7):
     runner = rn.Runner(fig7, planner="zhu")
     runner.submit(rn.SetParam("zhu_agents", 3.0))
@@ -311,6 +310,7 @@ def test_a_compare_mode_download_keeps_each_planners_own_edits(fig7):
         edited = runner.call(lambda r, name=name: r._vehicle(name).params)
         differ = {k for k in planner.uses if getattr(flown, k) != getattr(edited, k)}
         assert differ == ({"k_r"} if name == "zhu" else set()), name  # zhu's k_r: no place in the file
+
 
 # The potential surface ----------------------------------------------------------------
 
