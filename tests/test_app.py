@@ -398,6 +398,123 @@ def test_the_view_draws_the_snapshot(app):
     assert "/surface/mesh" in [h.name for h in view._surface_handles]
 
 
+class _WireClient:
+    """A viewer without a browser: a websocket client that decodes viser's frames (16 bytes
+    of sizes, zstd-compressed msgpack, then the raw arrays) and keeps the broadcast scene
+    they describe, node by node."""
+
+    def __init__(self, url: str):
+        import viser
+        import websockets.sync.client
+
+        protocol = f"viser-v{viser.__version__}"
+        self.ws = websockets.sync.client.connect(url.replace("http", "ws"), subprotocols=[protocol], max_size=None)
+        # A browser reports its camera first; only then is it a connected client.
+        camera = {"type": "ViewerCameraMessage", "wxyz": (1.0, 0.0, 0.0, 0.0), "position": (50.0, -30.0, 60.0),
+                  "fov": 1.0, "near": 0.1, "far": 1000.0, "image_height": 720, "image_width": 1280,
+                  "look_at": (50.0, 50.0, 0.0), "up_direction": (0.0, 0.0, 1.0)}  # fmt: skip
+        import msgspec
+
+        self.ws.send(msgspec.msgpack.encode(camera))
+        self.nodes: dict[str, dict] = {}
+        self.last_scene_message = time.monotonic()
+        self._thread = threading.Thread(target=self._receive, daemon=True)
+        self._thread.start()
+
+    def _receive(self) -> None:
+        import msgspec
+        import websockets
+        import zstandard
+
+        try:
+            for data in self.ws:
+                size, packed = int.from_bytes(data[0:8], "little"), int.from_bytes(data[8:16], "little")
+                frame = msgspec.msgpack.decode(zstandard.ZstdDecompressor().decompress(data[16 : 16 + packed], size))
+                offset, buffers = 16 + packed, []
+                for n in frame["binaryBufferLengths"]:
+                    offset += -offset % 8
+                    buffers.append(bytes(data[offset : offset + n]))
+                    offset += n
+                for message in frame["messages"]:
+                    self._apply(_unpack(message, buffers))
+        except websockets.ConnectionClosed:
+            pass
+
+    def _apply(self, m: dict) -> None:
+        kind, name = m["type"], m.get("name")
+        if kind.startswith("Gui") or name is None or m.get("owner", "") != "":
+            return  # the panels, and anything drawn for one client alone
+        self.last_scene_message = time.monotonic()
+        if "props" in m:
+            self.nodes[name] = {"type": kind, **m["props"]}
+        elif kind == "RemoveSceneNodeMessage":
+            self.nodes.pop(name, None)
+        elif kind == "SetPositionMessage":
+            self.nodes.setdefault(name, {})["position"] = tuple(m["position"])
+        elif kind == "SetOrientationMessage":
+            self.nodes.setdefault(name, {})["wxyz"] = tuple(m["wxyz"])
+        elif kind == "SetSceneNodeVisibilityMessage":
+            self.nodes.setdefault(name, {})["visible"] = m["visible"]
+        elif kind == "SceneNodeUpdateMessage":
+            self.nodes.setdefault(name, {}).update(m["updates"])
+
+    def settled(self, quiet_s: float = 1.0, timeout: float = 30.0) -> dict[str, dict]:
+        """The scene once no scene message has come for ``quiet_s``."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() - self.last_scene_message < quiet_s:
+            assert time.monotonic() < deadline, "the scene never settled"
+            time.sleep(0.1)
+        return self.nodes
+
+    def close(self) -> None:
+        self.ws.close()
+        self._thread.join(timeout=5)
+
+
+def _unpack(value, buffers: list[bytes]):
+    """``value`` with viser's array placeholders replaced by the arrays' bytes and dtype."""
+    if isinstance(value, dict):
+        if "__binary_index" in value and "dtype" in value:
+            return ("array", value["dtype"], buffers[value["__binary_index"]])
+        return {k: _unpack(v, buffers) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_unpack(v, buffers) for v in value]
+    return value
+
+
+def test_clients_connected_at_once_and_one_joining_late_see_the_same_world(tmp_path):
+    from apf_viz.app.server import App
+
+    fig8 = sc.load(ROOT / "scenes" / "paper_fig8.toml")
+    app = App(fig8, port=0, exports=tmp_path, compare=True).start()
+    clients = []
+    try:
+        clients = [_WireClient(app.url), _WireClient(app.url)]
+        deadline = time.monotonic() + 30  # the first viewer starts the flight
+        while app.runner.snapshot.t < 2.0:
+            assert time.monotonic() < deadline, "the flight did not start"
+            time.sleep(0.05)
+        app.runner.submit(rn.MoveObstacle(0, 30.0, 40.0))  # an edit while both watch
+        app.runner.submit(rn.AddObstacle(70.0, 70.0, 3.0))
+        app.runner.submit(rn.Pause())
+        snap = app.runner.call(lambda r: r.snapshot)
+        clients.append(_WireClient(app.url))  # joins late: gets the world as it is now
+        worlds = [c.settled() for c in clients]
+        assert worlds[1] == worlds[0] and worlds[2] == worlds[0]
+        world = worlds[0]
+        assert world["/obstacles/0"]["position"] == pytest.approx((30.0, 40.0, 5.0))
+        added = max(int(n.rsplit("/", 1)[1]) for n in world if n.startswith("/obstacles/"))
+        assert world[f"/obstacles/{added}"]["position"] == pytest.approx((70.0, 70.0, 5.0))
+        assert world[f"/obstacles/{added}"]["radius"] == pytest.approx(3.0)
+        for v in snap.vehicles:  # each planner's quadrotor where the runner last had it
+            assert world[f"/vehicles/{v.planner}"]["position"] == pytest.approx(tuple(v.state[0:3]), abs=1e-6)
+        assert world["/surface/mesh"]["type"] == "GlbMessage"
+    finally:
+        for c in clients:
+            c.close()
+        app.stop()
+
+
 def test_a_scene_with_any_valid_tilt_limit_opens(tmp_path):
     from apf_viz.app.server import App
 
