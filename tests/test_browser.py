@@ -74,21 +74,29 @@ def client_of(app: App):
     return clients[-1]
 
 
-def project(app: App, point: tuple[float, float, float]) -> tuple[float, float]:
-    """Screen position (px) of a world point (m) in the client's view (three.js camera:
-    vertical field of view, canvas filling the viewport)."""
-    cam = client_of(app).camera
-    pos, look, up = (np.asarray(v, dtype=float) for v in (cam.position, cam.look_at, cam.up_direction))
-    f = look - pos
-    f /= np.linalg.norm(f)
-    r = np.cross(f, up)
-    r /= np.linalg.norm(r)
-    u = np.cross(r, f)
-    d = np.asarray(point, dtype=float) - pos
-    x, y, z = d @ r, d @ u, d @ f
-    w, h = VIEWPORT["width"], VIEWPORT["height"]
-    t = math.tan(cam.fov / 2)
-    return (x / (z * t * w / h) + 1) / 2 * w, (1 - y / (z * t)) / 2 * h
+PROJECT_JS = """([x, y, z]) => {
+  const m = window.__viserMutable, root = m.nodeRefFromName[""], cam = m.camera;
+  root.updateWorldMatrix(true, false);
+  cam.updateMatrixWorld();
+  const v = cam.position.clone().set(x, y, z).applyMatrix4(root.matrixWorld).project(cam);
+  const r = m.canvas.getBoundingClientRect();
+  return [r.left + (v.x + 1) / 2 * r.width, r.top + (1 - v.y) / 2 * r.height];
+}"""
+
+
+def project(page, point: tuple[float, float, float]) -> tuple[float, float]:
+    """Screen position (px) of a world point (m) as the page draws it: through its own
+    three.js camera and the scene's root frame, once the camera holds still (the pose the
+    server sets on connect may still be arriving or easing in)."""
+    seen = page.evaluate(PROJECT_JS, list(point))
+    deadline = time.monotonic() + 20
+    while True:
+        page.wait_for_timeout(150)
+        now = page.evaluate(PROJECT_JS, list(point))
+        if max(abs(now[0] - seen[0]), abs(now[1] - seen[1])) < 0.5:
+            return now[0], now[1]
+        assert time.monotonic() < deadline, "the camera did not settle within 20 s"
+        seen = now
 
 
 def choose(page, label: str, option: str) -> None:
@@ -117,7 +125,7 @@ def test_the_page_connects_and_the_canvas_shows_the_rendered_world(page):
 def test_a_click_in_add_obstacle_mode_places_an_obstacle_where_the_ray_meets_the_ground(page, app):
     choose(page, "Click mode", "Add obstacle")
     wait_for(lambda: app.panels.mode.value == "Add obstacle", what="the mode to reach the server")
-    page.mouse.click(*project(app, (30.0, 60.0, 0.0)))
+    page.mouse.click(*project(page, (30.0, 60.0, 0.0)))
     snap = wait_for(lambda: len(app.runner.snapshot.scene.obstacles) == 2 and app.runner.snapshot, what="an obstacle")
     added = snap.scene.obstacles[1]
     assert math.hypot(added.x - 30.0, added.y - 60.0) < 1.0 and added.radius == app.panels.radius.value
@@ -128,7 +136,7 @@ def test_a_click_in_add_obstacle_mode_places_an_obstacle_where_the_ray_meets_the
 def test_dragging_an_obstacle_moves_it_and_changes_the_planners_force(page, app):
     before = app.runner.snapshot
     assert np.allclose(before.primary.repulsion, 0.0), "out of range at first"
-    drag(page, project(app, (50.0, 30.0, 5.0)), project(app, (50.0, 20.0, 5.0)))
+    drag(page, project(page, (50.0, 30.0, 5.0)), project(page, (50.0, 20.0, 5.0)))
     snap = wait_for(lambda: (s := app.runner.snapshot).scene.obstacles[0].y < 22.0 and s, what="the obstacle to move")
     moved = snap.scene.obstacles[0]
     assert abs(moved.x - 50.0) < 1.0 and abs(moved.y - 20.0) < 1.0
@@ -136,28 +144,40 @@ def test_dragging_an_obstacle_moves_it_and_changes_the_planners_force(page, app)
     assert np.linalg.norm(snap.primary.total - before.primary.total) > 1.0
 
 
+LOCKS_JS = "window.__viserPointer.cameraLockReasons()"
+
+
 def drag(page, start: tuple[float, float], end: tuple[float, float], steps: int = 8) -> None:
-    """Press at ``start``, move to ``end`` in ``steps`` (each waits for a frame; software
-    WebGL draws a few per second), hold, release."""
+    """Press at ``start``, move to ``end`` in ``steps``, hold, release, as a user does;
+    each stage waits until viser's client has taken it (software WebGL draws only a few
+    frames a second): the press must grab a node (its camera lock says so), the first
+    moves turn it into a drag, and the release ends it."""
     page.mouse.move(*start)
-    time.sleep(0.3)
+    page.wait_for_timeout(300)  # hovered, as a hand would be
     page.mouse.down()
-    time.sleep(0.1)
+    try:
+        page.wait_for_function(f"{LOCKS_JS}.length > 0", timeout=10_000)
+    except Exception as e:
+        raise AssertionError(f"the press at {start} grabbed no draggable node") from e
     for k in range(1, steps + 1):
         page.mouse.move(start[0] + (end[0] - start[0]) * k / steps, start[1] + (end[1] - start[1]) * k / steps)
-    time.sleep(0.3)
+        if k == 1:
+            page.wait_for_function(f"{LOCKS_JS}.includes('node-drag')", timeout=10_000)
+        page.wait_for_timeout(30)
+    page.wait_for_timeout(300)
     page.mouse.move(*end)
     page.mouse.up()
+    page.wait_for_function(f"{LOCKS_JS}.length === 0", timeout=10_000)
 
 
 def test_dragging_the_goal_past_the_bounds_keeps_it_inside_and_a_refused_start_goes_back(page, app):
-    drag(page, project(app, (50.0, 95.0, 0.6)), project(app, (75.0, 130.0, 0.6)))
+    drag(page, project(page, (50.0, 95.0, 0.6)), project(page, (75.0, 130.0, 0.6)))
     wait_for(lambda: app.runner.snapshot.scene.goal[1] == 100.0, what="the goal to move to the bound")
     gx, gy = app.runner.snapshot.scene.goal
     assert 60.0 < gx < 90.0 and gy == 100.0, "clamped to the world's edge, not refused"
     assert page.get_by_text("Not applied").count() == 0
     # The start dropped onto the obstacle at (50, 30): refused, reported once, and its marker goes back.
-    drag(page, project(app, (50.0, 10.0, 0.6)), project(app, (50.0, 30.0, 0.6)))
+    drag(page, project(page, (50.0, 10.0, 0.6)), project(page, (50.0, 30.0, 0.6)))
     page.get_by_text("Not applied").first.wait_for(timeout=20_000)
     assert page.get_by_text("Not applied").count() == 1
     assert app.runner.snapshot.scene.start == (50.0, 10.0)
