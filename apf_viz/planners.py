@@ -21,6 +21,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from apf_viz import fields
@@ -445,13 +446,14 @@ def potential_grid(model: FieldModel, xs: np.ndarray, ys: np.ndarray, known: np.
     A disc of radius ``r`` repels only where ``rho = |p - c| - r <= d_o``, so only
     inside the square of half-side ``r + d_o`` round its centre: its repulsion is
     evaluated on the rows and columns of that window (a cell of margin either side) and
-    added there. A 256 x 256 grid over 100 m x 100 m with 50 obstacles of ``d_o`` 15 m
-    evaluates some 0.3 million disc-point distances instead of 3.3 million. The
-    attraction, which has no range, is evaluated on every cell. Discs that do not
-    count (unknown obstacles, virtual ones whose parents are unknown, padding) are
-    skipped. The laws are those of :mod:`apf_viz.fields`; only the order in which the
-    discs' potentials are summed differs from :func:`evaluate` (rounding, about 1e-16
-    of the potential; none with fewer than 8 real and 8 virtual discs).
+    added there, disc by disc and point by point in a compiled loop (numba). A 256 x 256
+    grid over 100 m x 100 m with 50 obstacles of ``d_o`` 15 m evaluates some 0.3 million
+    disc-point distances instead of 3.3 million. The attraction, which has no range, is
+    evaluated on every cell. Discs that do not count (unknown obstacles, virtual ones
+    whose parents are unknown, padding) are skipped. The laws are those of
+    :mod:`apf_viz.fields`; only the order in which the discs' potentials are summed
+    differs from :func:`evaluate` (rounding, about 1e-16 of the potential; none with
+    fewer than 8 real and 8 virtual discs).
 
     Args:
         model: one vehicle's field (N = 1): :func:`build_model`, or
@@ -476,18 +478,43 @@ def potential_grid(model: FieldModel, xs: np.ndarray, ys: np.ndarray, known: np.
     a, b, d_o = float(model.rep_quadratic[0]), float(model.rep_linear[0]), float(model.d_o[0])
     m = model.obstacle_radii.shape[1]
     real, virtual = np.zeros_like(attraction), np.zeros_like(attraction)
-    centres, radii = model.disc_centres[0], model.disc_radii[0]
-    nx, ny = len(xs), len(ys)
-    for k in np.flatnonzero(active):
-        (cx, cy), r = centres[k], radii[k]
-        reach = r + d_o
-        j0 = max(int(np.searchsorted(xs, cx - reach)) - 1, 0)
-        j1 = min(int(np.searchsorted(xs, cx + reach, side="right")) + 1, nx)
-        i0 = max(int(np.searchsorted(ys, cy - reach)) - 1, 0)
-        i1 = min(int(np.searchsorted(ys, cy + reach, side="right")) + 1, ny)
-        if j0 >= j1 or i0 >= i1:
-            continue  # the disc's range misses the grid
-        dx, dy = xs[j0:j1] - cx, ys[i0:i1] - cy
-        dist = np.sqrt((dx * dx)[None, :] + (dy * dy)[:, None])
-        (real if k < m else virtual)[i0:i1, j0:j1] += fields.repulsion_potential(dist, r, a, b, d_o)
+    ks = np.flatnonzero(active)
+    (cx, cy), r = model.disc_centres[0][ks].T, model.disc_radii[0][ks]
+    reach = r + d_o  # each disc's window: the cells within its range, a cell of margin either side
+    j0 = np.maximum(np.searchsorted(xs, cx - reach) - 1, 0)
+    j1 = np.minimum(np.searchsorted(xs, cx + reach, side="right") + 1, len(xs))
+    i0 = np.maximum(np.searchsorted(ys, cy - reach) - 1, 0)
+    i1 = np.minimum(np.searchsorted(ys, cy + reach, side="right") + 1, len(ys))
+    windows = np.column_stack([i0, i1, j0, j1]).astype(np.int64)
+    _add_repulsion(xs, ys, np.ascontiguousarray(cx), np.ascontiguousarray(cy), np.ascontiguousarray(r), windows,
+                   ks < m, a, b, d_o, real, virtual)  # fmt: skip
     return attraction + real + virtual
+
+
+@numba.njit(cache=True, nogil=True)
+def _repulsion_at(dist: float, radius: float, a: float, b: float, d_o: float) -> float:
+    """The repulsion potential, J, at ``dist``, m, from a disc's centre: the law of
+    :func:`apf_viz.fields.repulsion_potential` (eqs 12 and 19-20 by the model's
+    coefficients ``a``, ``b``), for one point, in the same operations (the tests hold the
+    two to the bit)."""
+    rho = dist - radius
+    if not rho <= d_o:
+        return 0.0
+    u = 1.0 / max(rho, fields.RHO_MIN) - 1.0 / d_o
+    return (0.5 * a * u + b) * u
+
+
+@numba.njit(cache=True, nogil=True)
+def _add_repulsion(xs, ys, cx, cy, radii, windows, is_real, a, b, d_o, real, virtual):
+    """Add each disc's repulsion potential, J, to ``real`` or ``virtual`` ``(ny, nx)`` on
+    its window ``(i0, i1, j0, j1)`` of rows and columns, disc after disc (the order of
+    :func:`potential_grid`'s sum): the loop that would otherwise run in Python, one numpy
+    call per disc."""
+    for n in range(len(cx)):
+        i0, i1, j0, j1 = windows[n, 0], windows[n, 1], windows[n, 2], windows[n, 3]
+        out = real if is_real[n] else virtual
+        for i in range(i0, i1):
+            dy = ys[i] - cy[n]
+            for j in range(j0, j1):
+                dx = xs[j] - cx[n]
+                out[i, j] += _repulsion_at(np.sqrt(dx * dx + dy * dy), radii[n], a, b, d_o)

@@ -216,3 +216,17 @@ def test_the_windowed_grid_touches_only_cells_in_range():
         np.testing.assert_array_equal(potential_grid(model, xs, ys, known), evaluate(model, grid, known).potential)
     with pytest.raises(ValueError, match="one vehicle"):
         potential_grid(stack_models([model, model]), xs, ys)
+
+
+def test_the_compiled_repulsion_of_one_point_is_the_fields_law_to_the_bit():
+    """``potential_grid`` runs the law point by point in a compiled loop; it must be
+    :func:`fields.repulsion_potential`'s, across its range ``d_o`` and its core ``RHO_MIN``."""
+    from apf_viz.planners import _repulsion_at
+
+    radius, d_o = 0.5, 15.0
+    edges = radius + np.array([0.0, fields.RHO_MIN, d_o])
+    dist = np.concatenate([np.linspace(0.0, 25.0, 2001), edges, np.nextafter(edges, 0), np.nextafter(edges, 99)])
+    for a, b in ((900.0, 0.0), (2.0 * 16000.0, -16000.0 / 15.0), (1234.5, 7.25)):
+        law = fields.repulsion_potential(dist, radius, a, b, d_o)
+        compiled = np.array([_repulsion_at(x, radius, a, b, d_o) for x in dist])
+        np.testing.assert_array_equal(compiled, law)
