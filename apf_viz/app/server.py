@@ -238,6 +238,6 @@ def serve(
     finally:
         for sig, handler in previous.items():  # a second Ctrl-C while stopping stops at once
             signal.signal(sig, handler)
-        if app is not None:
+        if app is not None:  # None: it did not start (the caller reports why)
             app.stop()
-        print("apf-viz: stopped", flush=True)
+            print("apf-viz: stopped", flush=True)
