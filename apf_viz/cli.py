@@ -70,6 +70,9 @@ class Bench:
     """Timed repetitions of each figure (the best is reported)."""
     view: bool = False
     """Also the browser app's figures: frames/s, surface latency, bytes/s (needs Chromium and playwright)."""
+    browser_nice: int = 10
+    """With --view: the nice value (0-19) the browser's session runs at; 0 leaves it as
+    started. Headless Chromium renders WebGL in software on the server's own cores."""
 
 
 @dataclass(frozen=True)
@@ -282,11 +285,13 @@ def bench(cmd: Bench) -> None:
 
     if cmd.repeat < 1:
         raise UsageError(f"--repeat: must be >= 1, got {cmd.repeat}")
+    if not 0 <= cmd.browser_nice <= 19:
+        raise UsageError(f"--browser-nice: must be in 0..19, got {cmd.browser_nice}")
     if cmd.view:
         from apf_viz.app import bench as view_benchmarks
 
         try:
-            view_benchmarks.main(json_output=cmd.json, repeat=cmd.repeat)
+            view_benchmarks.main(json_output=cmd.json, repeat=cmd.repeat, browser_nice=cmd.browser_nice)
         except (ImportError, RuntimeError) as e:
             raise UsageError(f"--view: {e}") from None
         return

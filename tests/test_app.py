@@ -398,6 +398,24 @@ def test_the_view_draws_the_snapshot(app):
     assert "/surface/mesh" in [h.name for h in view._surface_handles]
 
 
+def test_a_frame_drawn_from_an_older_snapshot_does_not_bring_its_surface_back(app):
+    # The frame thread draws the snapshot it read, and asks for its surface after the
+    # runner has published (and asked for) a newer world's.
+    view = app.view
+    old = app.runner.snapshot
+    app.runner.submit(rn.MoveObstacle(0, 50.0, 20.0))
+    app.runner.advance(0.0)
+    new = app.runner.snapshot
+    assert new.world_version > old.world_version
+    view.notify(new)
+    assert view.surface_sent(new.world_version, timeout=30.0) is not None
+    drawn = view.surface
+    view.notify(old)
+    with view.surface_built:
+        rebuilt = view.surface_built.wait(timeout=2.0)  # a rebuild would come within ~0.2 s
+    assert not rebuilt and view.surface is drawn
+
+
 class _WireClient:
     """A viewer without a browser: a websocket client that decodes viser's frames (16 bytes
     of sizes, zstd-compressed msgpack, then the raw arrays) and keeps the broadcast scene

@@ -17,6 +17,10 @@ Chromium through Playwright, as the browser tests do; both must be installed
 - ``view_snapshots_per_s``: snapshots the runner published per second (a frame is
   drawn for each new one).
 - ``view_bytes_per_s``: websocket bytes sent to the one browser per second while flying.
+
+Headless Chromium renders WebGL in software on the same cores as the server, which a
+browser with a GPU does not; by default its session is lowered to nice 10 once the page
+is up (``--browser-nice``; 0 leaves it as started).
 """
 
 from __future__ import annotations
@@ -104,20 +108,48 @@ def _count_sent() -> dict[str, int]:
     return counts
 
 
-def _renice_browser(niceness: int) -> int:
-    """Lower the priority of every Chromium process of this user to ``niceness``; how
-    many. Headless Chromium renders WebGL in software (SwiftShader) on the CPU, and its
-    processes run above normal priority: on a 2-core machine they take most of both
-    cores from the server being measured, where a browser with a GPU would take little."""
-    count = 0
+def _descendants(root: int) -> list[int]:
+    """The process ids below ``root`` in the process tree (Linux ``/proc``)."""
+    children: dict[int, list[int]] = {}
     for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue
+            ppid = int(stat.rsplit(")", 1)[1].split()[1])  # the name, in brackets, may hold spaces
+            children.setdefault(ppid, []).append(int(entry.name))
+    out, todo = [], [root]
+    while todo:
+        for child in children.get(todo.pop(), []):
+            out.append(child)
+            todo.append(child)
+    return out
+
+
+def _renice_browser(niceness: int) -> int:
+    """Lower the priority of the Chromium processes this process started (through
+    Playwright's driver) to ``niceness``; how many. Headless Chromium renders WebGL in
+    software (SwiftShader): on a 2-core machine it takes most of both cores from the
+    server being measured, where a browser with a GPU would take little."""
+    count = 0
+    for pid in _descendants(os.getpid()):
+        proc = Path("/proc") / str(pid)
         try:
-            if "chrom" in (entry / "comm").read_text():
-                os.setpriority(os.PRIO_PROCESS, int(entry.name), niceness)
-                count += 1
-        except (OSError, PermissionError):
+            if "chrom" not in (proc / "comm").read_text():
+                continue
+            # Linux keeps a nice value per thread: each of the process's threads (the
+            # renderer's and SwiftShader's among them), not only its first.
+            for task in (proc / "task").iterdir():
+                os.setpriority(os.PRIO_PROCESS, int(task.name), niceness)
+            # Playwright starts the browser in a session of its own, and with autogroup
+            # scheduling (/proc/sys/kernel/sched_autogroup_enabled) sessions share the
+            # CPUs by their group's nice value, whatever their threads' own.
+            autogroup = proc / "autogroup"
+            if autogroup.exists():
+                autogroup.write_text(str(niceness))
+            count += 1
+        except OSError:  # it ended meanwhile, or the kernel has no autogroups
             continue
     return count
 
@@ -170,8 +202,8 @@ def view_figures(
         finally:
             app.stop()
 
-    browser = (f"headless Chromium, software WebGL, {viewport[0]}x{viewport[1]}, nice {browser_nice} "
-               f"({reniced} processes)")  # fmt: skip
+    browser = (f"headless Chromium, software WebGL, {viewport[0]}x{viewport[1]}, session nice {browser_nice or 0} "
+               f"({reniced} processes reniced)")  # fmt: skip
     common = {"vehicles": 4, "obstacles": obstacles, "compare": True, "cores": os.cpu_count(), "browser": browser}
     res = app.view.options.surface_resolution
     surf = {**common, "grid": f"{res}x{res}", "planner": app.runner.snapshot.planner}
@@ -197,7 +229,7 @@ def view_figures(
     }  # fmt: skip
 
 
-def main(json_output: bool = False, repeat: int = 3) -> None:
+def main(json_output: bool = False, repeat: int = 3, browser_nice: int = 10) -> None:
     """``apf-viz bench --view``: the core's figures, then the view's."""
     from apf_viz import bench
 
@@ -206,7 +238,7 @@ def main(json_output: bool = False, repeat: int = 3) -> None:
     def figure(name: str):
         def measure(_repeat: int) -> dict[str, Any]:
             if not view:
-                view.update(view_figures())
+                view.update(view_figures(browser_nice=browser_nice or None))
             return view[name]
 
         return measure

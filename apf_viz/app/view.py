@@ -255,11 +255,15 @@ class SceneView:
     def notify(self, snap: Snapshot) -> None:
         """Ask for the surface of ``snap`` if its world (or the surface options) differ
         from the last one asked for. Cheap, from any thread: the runner calls it as it
-        publishes, so a rebuild does not wait for the next frame."""
-        key = (snap.world_version, snap.planner, self.options.surface_resolution, self.options.surface_depth)
+        publishes, so a rebuild does not wait for the next frame. A snapshot older than
+        the one last asked for (a frame drawn while the runner published) stands for
+        the newer one: the surface never goes back to an older world."""
         if not self.options.surface:
             return
         with self._surface_lock:
+            if self._surface_snap is not None and snap.seq < self._surface_snap.seq:
+                snap = self._surface_snap
+            key = (snap.world_version, snap.planner, self.options.surface_resolution, self.options.surface_depth)
             if key == self._surface_key:
                 return
             self._surface_key = key
