@@ -109,6 +109,7 @@ def test_set_overrides_change_the_run():
         (["run", FIG[7], "--out", "x.txt"], ["x.txt", "unknown format"]),
         (["compare", FIG[7], "--figure", "x.jpg"], ["--figure", "x.jpg", "unknown format"]),
         (["compare", FIG[7], "--out", "no/such/dir/t.csv"], ["--out", "no such directory"]),
+        (["bench", "--view", "--browser-nice", "25"], ["--browser-nice", "0..19"]),
     ],
 )
 def test_bad_command_line_exits_2_with_one_line(args, words, tmp_path):
