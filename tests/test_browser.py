@@ -213,7 +213,8 @@ def test_the_screenshot_download_is_a_png_of_the_view(page, app):
     data = Path(download.path()).read_bytes()
     assert data[:8] == b"\x89PNG\r\n\x1a\n" and download.suggested_filename.endswith(".png")
     image = imread(io.BytesIO(data))
-    assert image.shape[:2] == (720, 1280)
+    canvas = page.evaluate("() => { const c = window.__viserMutable.canvas; return [c.clientHeight, c.clientWidth]; }")
+    assert image.shape[:2] == tuple(canvas), "the size of the view in the browser"
     assert len(np.unique((image[..., :3] * 31).astype(int).reshape(-1, 3), axis=0)) > 100, "a rendered view"
     assert (app.exports / download.suggested_filename).read_bytes() == data
 

@@ -180,10 +180,16 @@ class App:
             client.add_notification("Trajectory exported", f"Written to {path}", auto_close_seconds=5.0)
         return path
 
-    def screenshot(self, client: viser.ClientHandle, width: int = 1280, height: int = 720) -> tuple[Path, bytes]:
-        """A PNG of ``client``'s view from its browser's renderer, written under :attr:`exports`."""
+    def screenshot(
+        self, client: viser.ClientHandle, width: int | None = None, height: int | None = None
+    ) -> tuple[Path, bytes]:
+        """A PNG of ``client``'s view from its browser's renderer, written under
+        :attr:`exports`; by default the size of the view in that browser, px (1280 x 720
+        if it has not reported one)."""
         from matplotlib.image import imsave
 
+        view_w, view_h = _view_size(client)
+        width, height = width or view_w, height or view_h
         image = client.get_render(height=height, width=width, transport_format="png", timeout=RENDER_TIMEOUT_S)
         buf = io.BytesIO()
         imsave(buf, np.asarray(image), format="png")
@@ -208,6 +214,16 @@ class App:
         client.send_file_download(path.name, data, save_immediately=True)
         client.add_notification("Screenshot exported", f"Written to {path}", auto_close_seconds=5.0)
         return path
+
+
+def _view_size(client: viser.ClientHandle) -> tuple[int, int]:
+    """The width and height of ``client``'s 3D view, px, as its camera last reported them
+    (1280 x 720 before it has)."""
+    try:
+        w, h = int(client.camera.image_width), int(client.camera.image_height)
+    except (AssertionError, AttributeError):  # viser asserts that the camera has reported
+        return 1280, 720
+    return (w, h) if w > 0 and h > 0 else (1280, 720)
 
 
 def serve(
