@@ -11,7 +11,7 @@ Chromium through Playwright, as the browser tests do; both must be installed
   submitted, as a drag does) to the rebuilt potential surface being handed to the
   websocket, at the default surface resolution; moves 250 ms apart (a surface is
   rebuilt at most every 100 ms, so while dragging a move can wait up to that long more;
-  ``view_drag_surface_ms_*`` measures moves at a drag's 20 Hz).
+  ``view_drag_surface_ms_*`` measures moves sent at a drag's 20 Hz, on a fixed schedule).
 - ``view_surface_ms_*_no_client``: the same before any browser connects, so that
   headless Chromium's software rendering does not share the two cores.
 - ``view_snapshots_per_s``: snapshots the runner published per second (a frame is
@@ -72,7 +72,8 @@ def _percentile(values: list[float], q: float) -> float:
 
 def _moves(app: Any, count: int, spacing_s: float) -> list[float]:
     """Latency, ms, from each obstacle move (submitted as a drag submits it) to the
-    surface of the moved world being sent; the moves ``spacing_s`` apart."""
+    surface of the moved world being sent; each move ``spacing_s`` after the previous
+    one's surface was sent."""
     out = []
     oid = app.runner.snapshot.obstacle_ids[0]
     o = app.runner.snapshot.scene.obstacles[0]
@@ -85,6 +86,29 @@ def _moves(app: Any, count: int, spacing_s: float) -> list[float]:
             raise RuntimeError("the surface was not rebuilt within 10 s")
         out.append((sent - t0) * 1e3)
         time.sleep(max(0.0, spacing_s - (time.perf_counter() - t0)))
+    return out
+
+
+def _drag(app: Any, count: int, spacing_s: float) -> list[float]:
+    """As :func:`_moves`, but the moves on a fixed schedule ``spacing_s`` apart, as a
+    drag sends them whatever the surface is doing; each move's latency runs to the first
+    surface sent of its world or a later one (a rebuild takes the newest world)."""
+    oid = app.runner.snapshot.obstacle_ids[0]
+    o = app.runner.snapshot.scene.obstacles[0]
+    moves = []
+    start = time.perf_counter()
+    for k in range(count):
+        time.sleep(max(0.0, start + k * spacing_s - time.perf_counter()))
+        version = app.runner.call(lambda r: r.snapshot.world_version)  # after the moves before it
+        t0 = time.perf_counter()
+        app.runner.submit(rn.MoveObstacle(oid, o.x + 1.5 * (k % 2 == 0), o.y))
+        moves.append((version + 1, t0))
+    out = []
+    for version, t0 in moves:
+        sent = app.view.surface_sent(version, timeout=10.0)
+        if sent is None:
+            raise RuntimeError("the surface was not rebuilt within 10 s")
+        out.append((sent - t0) * 1e3)
     return out
 
 
@@ -197,7 +221,7 @@ def view_figures(
                 rate = app.runner.snapshot.rate
 
                 isolated = _moves(app, moves, 0.25)
-                dragging = _moves(app, moves, 0.05)
+                dragging = _drag(app, moves, 0.05)
                 browser.close()
         finally:
             app.stop()
@@ -223,9 +247,9 @@ def view_figures(
         "view_surface_ms_p95_no_client": {"value": _percentile(alone, 0.95), "unit": "ms",
                                           "conditions": {**surf, "browser": "none", "moves": moves, "spacing_ms": 250}},
         "view_drag_surface_ms_median": {"value": statistics.median(dragging), "unit": "ms",
-                                   "conditions": {**surf, "moves": moves, "spacing_ms": 50}},
+                                   "conditions": {**surf, "moves": moves, "spacing_ms": 50, "schedule": "fixed"}},
         "view_drag_surface_ms_p95": {"value": _percentile(dragging, 0.95), "unit": "ms",
-                                "conditions": {**surf, "moves": moves, "spacing_ms": 50}},
+                                "conditions": {**surf, "moves": moves, "spacing_ms": 50, "schedule": "fixed"}},
     }  # fmt: skip
 
 
