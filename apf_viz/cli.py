@@ -299,14 +299,32 @@ def bench(cmd: Bench) -> None:
 
 
 def clutter(cmd: Clutter) -> None:
-    if cmd.count < 0:
-        raise UsageError(f"--count: must be >= 0, got {cmd.count}")
+    if not 0 <= cmd.count <= 1000:
+        raise UsageError(f"--count: must be in 0..1000 (the 100 m world holds about 300), got {cmd.count}")
+    if cmd.seed < 0:
+        raise UsageError(f"--seed: must be >= 0, got {cmd.seed}")
     scene = scenes.random_clutter(cmd.seed, cmd.count)
     try:
         scenes.save(scene, cmd.out)
     except OSError as e:
         raise UsageError(f"--out {cmd.out}: cannot write: {e.strerror or e}") from None
     print(f"wrote {cmd.out}: {len(scene.obstacles)} obstacles, seed {cmd.seed}")
+
+
+def _check_host(host: str) -> None:
+    """Can a server listen on ``host``? (viser takes any failure to listen for a busy
+    port and tries the next one, forever, so ask first.)"""
+    import socket
+
+    try:
+        family, kind, proto, _, address = socket.getaddrinfo(host, 0, type=socket.SOCK_STREAM)[0]
+    except (socket.gaierror, UnicodeError) as e:
+        raise UsageError(f"--host {host}: unknown host ({getattr(e, 'strerror', None) or e})") from None
+    with socket.socket(family, kind, proto) as probe:
+        try:
+            probe.bind(address)
+        except OSError as e:
+            raise UsageError(f"--host {host}: cannot listen there ({e.strerror or e})") from None
 
 
 def serve(cmd: Serve) -> None:
@@ -318,6 +336,7 @@ def serve(cmd: Serve) -> None:
         raise UsageError(f"--exports {cmd.exports}: not a directory")
     if cmd.scene is not None:
         scenes.load(cmd.scene)  # a bad file: one line and exit 2, before the server starts
+    _check_host(cmd.host)
     from apf_viz.app.server import serve as serve_app
 
     try:

@@ -26,6 +26,10 @@ import numpy as np
 
 from apf_viz import fields
 
+MAX_ZHU_AGENTS = 100
+"""Most internal agents in one of Zhu et al.'s chains (each agent is a disc of the
+field; the paper's figures need 2)."""
+
 
 @dataclass(frozen=True)
 class PlannerParams:
@@ -73,6 +77,8 @@ class PlannerParams:
         for name in ("d_o", "d_l"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        if self.zhu_agents > MAX_ZHU_AGENTS:
+            raise ValueError(f"zhu_agents must be <= {MAX_ZHU_AGENTS}, got {self.zhu_agents!r}")
 
 
 @dataclass(frozen=True)

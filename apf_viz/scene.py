@@ -43,6 +43,11 @@ def scenes_dir() -> Path:
     raise FileNotFoundError(f"no shipped scenes next to {here}")
 
 
+MAX_COORDINATE_M = 1e6
+"""Largest distance from the origin of a bound, position or size in a scene file, m
+(far beyond any world this tool is for; a world of 1e308 m has no room for a grid)."""
+
+
 class SceneError(ValueError):
     """A scene that cannot be used: which file, which key, what is wrong."""
 
@@ -102,15 +107,27 @@ def _number(source: str, key: str, value: Any, *, integer: bool = False) -> floa
         raise SceneError(source, key, f"must be {kind}, got {type(value).__name__} {value!r}")
     if integer and not isinstance(value, int):
         raise SceneError(source, key, f"must be an integer, got {value!r}")
-    if not math.isfinite(value):
+    try:
+        finite = math.isfinite(value)
+    except OverflowError:  # an integer beyond any float
+        raise SceneError(source, key, f"is too large: an integer of {len(str(abs(value)))} digits") from None
+    if not finite:
         raise SceneError(source, key, f"must be finite, got {value!r}")
     return value if integer else float(value)
+
+
+def _length(source: str, key: str, value: Any) -> float:
+    """A coordinate or a size, m, within :data:`MAX_COORDINATE_M` of the origin."""
+    v = _number(source, key, value)
+    if abs(v) > MAX_COORDINATE_M:
+        raise SceneError(source, key, f"must be within +-{MAX_COORDINATE_M:,.0f} m, got {v!r}")
+    return v
 
 
 def _vector(source: str, key: str, value: Any, length: int) -> tuple[float, ...]:
     if not isinstance(value, list) or len(value) != length:
         raise SceneError(source, key, f"must be a list of {length} numbers, got {value!r}")
-    return tuple(_number(source, f"{key}[{i}]", v) for i, v in enumerate(value))
+    return tuple(_length(source, f"{key}[{i}]", v) for i, v in enumerate(value))
 
 
 def _table(source: str, key: str, value: Any, allowed: set[str], required: set[str]) -> dict:
@@ -158,7 +175,7 @@ def parse(data: dict, source: str = "<scene>") -> Scene:
     bounds = _vector(source, "world.bounds", world["bounds"], 4)
     if not (bounds[0] < bounds[1] and bounds[2] < bounds[3]):
         raise SceneError(source, "world.bounds", f"must be xmin < xmax, ymin < ymax, got {list(bounds)}")
-    altitude = _number(source, "world.altitude", world.get("altitude", 5.0))
+    altitude = _length(source, "world.altitude", world.get("altitude", 5.0))
     if altitude <= 0:
         raise SceneError(source, "world.altitude", f"must be > 0, got {altitude}")
 
@@ -170,7 +187,7 @@ def parse(data: dict, source: str = "<scene>") -> Scene:
         key = f"obstacles[{i}]"
         _table(source, key, o, {"position", "radius"}, {"position"})
         x, y = _vector(source, f"{key}.position", o["position"], 2)
-        radius = _number(source, f"{key}.radius", o.get("radius", 0.5))
+        radius = _length(source, f"{key}.radius", o.get("radius", 0.5))
         if radius < 0:
             raise SceneError(source, f"{key}.radius", f"must be >= 0, got {radius}")
         parsed.append(Obstacle(x, y, radius))
@@ -212,7 +229,7 @@ def parse(data: dict, source: str = "<scene>") -> Scene:
                 f"{list(points['start'])} is {gap:.2f} m from obstacles[{i}]: the vehicle"
                 f" (radius {body:.2f} m) would start touching it",
             )
-    tolerance = _number(source, "goal.tolerance", data["goal"].get("tolerance", 0.5))
+    tolerance = _length(source, "goal.tolerance", data["goal"].get("tolerance", 0.5))
     if tolerance <= 0:
         raise SceneError(source, "goal.tolerance", f"must be > 0, got {tolerance}")
 

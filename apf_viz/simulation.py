@@ -54,6 +54,13 @@ _CODES = list(Outcome)
 _CODE = {o: i for i, o in enumerate(_CODES)}
 
 
+MIN_DT_S = 1e-5
+"""Shortest physics step, s (100 kHz; the default is 1 kHz)."""
+MAX_TIME_S = 3600.0
+"""Longest simulated time, control or record period and stall or escape time, s: an
+hour's flight, at 1 kHz 3.6 million steps a vehicle."""
+
+
 @dataclass(frozen=True)
 class SimParams:
     """Time steps, limits and the stall logic of a simulation."""
@@ -95,8 +102,11 @@ class SimParams:
             value = getattr(self, f.name)
             if isinstance(value, bool) or not math.isfinite(value) or value < 0:
                 raise ValueError(f"{f.name} must be finite and >= 0, got {value!r}")
-        if self.dt <= 0:
-            raise ValueError(f"dt must be > 0, got {self.dt!r}")
+        if self.dt < MIN_DT_S:
+            raise ValueError(f"dt must be >= {MIN_DT_S} s, got {self.dt!r}")
+        for name in ("control_dt", "record_dt", "t_max", "stall_time", "escape_timeout"):
+            if getattr(self, name) > MAX_TIME_S:
+                raise ValueError(f"{name} must be <= {MAX_TIME_S:.0f} s, got {getattr(self, name)!r}")
         for name, unit in (("control_dt", self.dt), ("record_dt", self.control_dt)):
             ratio = getattr(self, name) / unit
             if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:

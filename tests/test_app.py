@@ -209,6 +209,29 @@ def test_reset_start_move_and_scene_load(fig7):
     assert runner.snapshot.t == 0.0 and len(runner.snapshot.primary.trail) == 1
 
 
+def test_a_scene_that_cannot_be_flown_is_reported_and_the_world_stays_as_it_was(fig7):
+    # Built in code, past the scene file's checks: the planner cannot be made.
+    unflyable = dataclasses.replace(
+        fig7, name="unflyable", planner="zhu", overrides={"planner": {"zhu_agents": 10**12}}
+    )
+    runner = rn.Runner(fig7)
+    runner.advance(2.0)
+    before = runner.snapshot
+    replies = Replies()
+    runner.submit(rn.LoadScene(unflyable, source="unflyable", reply=replies))
+    runner.advance(0.0)
+    assert [t for t, _ in replies.got] == ["Not applied"] and "zhu_agents" in replies.got[0][1]
+    after = runner.snapshot
+    assert after.scene == before.scene and after.source == before.source and after.loads == before.loads
+    assert after.planner == before.planner and after.world_version == before.world_version
+    assert after.primary.state == pytest.approx(before.primary.state)
+    runner.advance(1.0)  # it flies on, and Reset still works
+    assert runner.snapshot.t == pytest.approx(before.t + 1.0)
+    runner.submit(rn.Reset(reply=replies))
+    runner.advance(0.0)
+    assert runner.snapshot.t == 0.0 and len(replies.got) == 1
+
+
 def test_a_command_that_fails_is_reported_and_the_runner_goes_on(fig7):
     runner = rn.Runner(fig7, planner="zhu")
     runner.start()

@@ -193,6 +193,21 @@ def test_a_slider_change_reaches_the_runner(page, app):
     assert app.runner.call(lambda r: r.planner_edits["modified"]["k_r"]) == 1234.0
 
 
+def test_a_value_typed_beyond_a_sliders_range_applies_its_end_and_says_so_nowhere(page, app):
+    box = number_box(page, "K_r repulsion [N m^2]")
+    box.fill("-5")
+    box.press("Enter")
+    wait_for(lambda: app.runner.snapshot.params.k_r == 0.0, what="k_r = 0 (the slider's low end) in the runner")
+    speed = number_box(page, "Speed (x real time)")
+    speed.fill("1000")
+    speed.press("Enter")
+    wait_for(lambda: app.runner.snapshot.speed == 20.0, what="speed x20 (the slider's high end) in the runner")
+    page.wait_for_timeout(1000)  # a refusal would show by now
+    assert page.get_by_text("Not applied").count() == 0, "no refusal of what was applied"
+    wait_for(lambda: float(box.input_value()) == 0.0 and float(speed.input_value()) == 20.0,
+             what="the boxes showing what was applied")  # fmt: skip
+
+
 def test_the_trajectory_download_is_a_csv_with_the_documented_header(page, app):
     app.runner.submit(rn.Step(1.0))
     with page.expect_download(timeout=30_000) as info:

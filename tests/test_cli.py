@@ -104,12 +104,16 @@ def test_set_overrides_change_the_run():
         (["run", FIG[7], "--set", "k_r=-5"], ["k_r", ">= 0"]),
         (["run", FIG[7], "--set", "k_r"], ["k_r", "KEY=VALUE"]),
         (["run", FIG[7], "--set", "wing.span=3"], ["wing", "unknown table"]),
-        (["run", FIG[7], "--set", "sim.dt=0"], ["dt", "> 0"]),
+        (["run", FIG[7], "--set", "sim.dt=0"], ["dt", ">= 1e-05 s"]),
         (["run", FIG[7], "--planner", "khatib", "--set", "d_l=5"], ["d_l", "does not use"]),
         (["run", FIG[7], "--out", "x.txt"], ["x.txt", "unknown format"]),
         (["compare", FIG[7], "--figure", "x.jpg"], ["--figure", "x.jpg", "unknown format"]),
         (["compare", FIG[7], "--out", "no/such/dir/t.csv"], ["--out", "no such directory"]),
         (["bench", "--view", "--browser-nice", "25"], ["--browser-nice", "0..19"]),
+        (["clutter", "--out", "c.toml", "--seed", "-1"], ["--seed", ">= 0"]),
+        (["clutter", "--out", "c.toml", "--count", "100000"], ["--count", "0..1000"]),
+        (["serve", "--host", "nonexistent.invalid", "--port", "0"], ["--host nonexistent.invalid", "unknown host"]),
+        (["serve", "--host", "256.1.1.1", "--port", "0"], ["--host 256.1.1.1", "unknown host"]),
     ],
 )
 def test_bad_command_line_exits_2_with_one_line(args, words, tmp_path):

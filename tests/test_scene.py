@@ -139,6 +139,30 @@ BAD = {
     "bad sim value": (GOOD + "[sim]\ncontrol_dt = 0.0015\n", "sim.control_dt", "multiple"),
     "unknown table key": (GOOD + "[quadrotor]\nwings = 2\n", "quadrotor.wings", "unknown parameter"),
     "invalid TOML": (GOOD + "[[obstacles\n", "", "not valid TOML"),
+    # Values that parse but could not be flown: an integer beyond any float, a world or
+    # a step no float arithmetic or run length serves, a chain of agents without end.
+    "integer beyond any float": (
+        GOOD.replace("radius = 0.5", "radius = 1" + "0" * 400),
+        "obstacles[0].radius",
+        "too large",
+    ),
+    "integer count beyond any float": (
+        GOOD + "[sim]\nmax_escapes = 1" + "0" * 400 + "\n",
+        "sim.max_escapes",
+        "too large",
+    ),
+    "world too large": (
+        GOOD.replace("[0.0, 100.0, 0.0, 100.0]", "[-1e308, 1e308, 0.0, 100.0]"),
+        "world.bounds[0]",
+        "within",
+    ),
+    "physics step too short": (
+        GOOD + "[sim]\ndt = 1e-300\ncontrol_dt = 1e-300\nrecord_dt = 1e-300\n",
+        "sim.dt",
+        ">= 1e-05 s",
+    ),
+    "flight too long": (GOOD + "[sim]\nt_max = 1e9\n", "sim.t_max", "<= 3600 s"),
+    "too many agents": (GOOD + "[planner]\nzhu_agents = 9223372036854775807\n", "planner.zhu_agents", "<= 100"),
 }
 
 

@@ -144,6 +144,15 @@ class Panels:
     def _bind(self, submit: Callable[[rn.Command], None]) -> None:
         app = self.app
 
+        def bounded(slider: viser.GuiSliderHandle) -> float:
+            """The slider's value within its range: a number typed into its box can lie
+            outside, and the box then shows the nearest end, which is what is applied."""
+            value = slider.value
+            inside = min(max(value, slider.min), slider.max) if math.isfinite(value) else slider.max
+            if inside != value:
+                slider.value = inside
+            return inside
+
         def from_user(fn: Callable[[viser.GuiEvent], None]) -> Callable[[viser.GuiEvent], None]:
             def cb(event: viser.GuiEvent) -> None:
                 if event.client is not None:  # not a value set here from a snapshot
@@ -156,12 +165,14 @@ class Panels:
             value = self.transport.value
             submit({"Play": rn.Play(), "Pause": rn.Pause(), "Step": rn.Step(0.1), "Reset": rn.Reset()}[value])
 
-        self.speed.on_update(from_user(lambda e: submit(rn.SetSpeed(self.speed.value, reply=self.reply(e)))))
+        self.speed.on_update(from_user(lambda e: submit(rn.SetSpeed(bounded(self.speed), reply=self.reply(e)))))
         self.planner.on_update(from_user(lambda e: submit(rn.SetPlanner(self.planner.value, reply=self.reply(e)))))
         self.compare.on_update(from_user(lambda e: submit(rn.SetCompare(self.compare.value))))
         for key, slider in self.sliders.items():
-            slider.on_update(from_user(lambda e, k=key, s=slider: submit(rn.SetParam(k, s.value, reply=self.reply(e)))))
-        self.tilt.on_update(from_user(lambda e: submit(rn.SetParam("max_tilt_deg", self.tilt.value,
+            slider.on_update(
+                from_user(lambda e, k=key, s=slider: submit(rn.SetParam(k, bounded(s), reply=self.reply(e))))
+            )
+        self.tilt.on_update(from_user(lambda e: submit(rn.SetParam("max_tilt_deg", bounded(self.tilt),
                                                                     reply=self.reply(e)))))  # fmt: skip
 
         @self.mode.on_update
@@ -175,6 +186,19 @@ class Panels:
                 submit(rn.DeleteObstacle(app.view.selected, reply=self.reply(event)))
                 self.select(None)
 
+        def open_scene(scene: Scene, source: str, what: str, event) -> bool:
+            """Open ``scene`` in the runner now; a scene that cannot be flown is reported
+            (``what`` names it) and the world stays as it was."""
+            try:
+                app.runner.call(lambda r: r.load(scene, source))
+            except (ValueError, OverflowError, MemoryError, TimeoutError, RuntimeError) as e:
+                say = self.reply(event)
+                if say is not None:
+                    say("Scene not loaded", f"{what}: cannot be flown: {e}")
+                return False
+            self.select(None)
+            return True
+
         def load_picked(event) -> None:
             entry = self.scene_names[self.scene_pick.value]
             try:
@@ -182,8 +206,7 @@ class Panels:
             except SceneError as e:
                 self.reply(event)("Scene not loaded", str(e))
                 return
-            self.select(None)
-            submit(rn.LoadScene(scene, source=self.scene_pick.value))
+            open_scene(scene, self.scene_pick.value, str(entry if isinstance(entry, Path) else scene.name), event)
 
         self.scene_pick.on_update(from_user(load_picked))
         self.reload.on_click(load_picked)  # the picked scene as its file has it, edits undone
@@ -201,11 +224,11 @@ class Panels:
             except SceneError as e:
                 reply("Scene not loaded", str(e))
                 return
-            self.select(None)
             entry = f"{Path(file.name).stem} (uploaded)"
+            if not open_scene(scene, entry, file.name, event):
+                return
             self.scene_names[entry] = scene
             self.scene_pick.options = tuple(self.scene_names)
-            submit(rn.LoadScene(scene, source=entry))
             if event.client is not None:
                 event.client.add_notification("Scene loaded", f"{file.name}: {scene.name}", auto_close_seconds=4.0)
 
@@ -232,7 +255,9 @@ class Panels:
             box.on_update(lambda e, k=kind, b=box: opt.arrows.__setitem__(k, b.value))
 
         def setter(attr: str, handle, cast=float) -> None:
-            handle.on_update(lambda e: setattr(opt, attr, cast(handle.value)))
+            handle.on_update(
+                lambda e: setattr(opt, attr, cast(bounded(handle) if hasattr(handle, "max") else handle.value))
+            )
 
         setter("arrow_scale", self.arrow_scale)
         setter("vehicle_scale", self.vehicle_scale)

@@ -525,6 +525,18 @@ class Runner:
 
     # The world -----------------------------------------------------------------------
 
+    def load(self, scene: Scene, source: str = "") -> None:
+        """Open ``scene`` (on the runner's thread: through :class:`LoadScene` or
+        :meth:`call`), flown by its own planner if it names one; if it cannot be flown,
+        raise and leave the world as it was."""
+        saved = dict(self.__dict__)
+        try:
+            self._load(scene, scene.planner or self.planner, self.compare, source)
+        except BaseException:
+            self.__dict__.clear()  # _load only rebinds attributes: the old ones are the old world
+            self.__dict__.update(saved)
+            raise
+
     def _load(self, scene: Scene, planner: str, compare: bool, source: str = "") -> None:
         get_planner(planner)
         self._loads += 1
@@ -646,7 +658,7 @@ class Runner:
             case SetParam(key=key, value=value):
                 self._set_param(key, value)
             case LoadScene(scene=scene, source=source):
-                self._load(scene, scene.planner or self.planner, self.compare, source)
+                self.load(scene, source)
             case AddObstacle(x=x, y=y, radius=r):
                 obstacles = (*self.base.obstacles, Obstacle(float(x), float(y), float(r)))
                 self._edit(dataclasses.replace(self.base, obstacles=obstacles), [*self.obstacle_ids, self._next_id])
