@@ -580,6 +580,24 @@ def test_exports_are_written_under_the_exports_folder_with_generated_names(app):
     assert app.trajectory("csv")[0] != path, "a second export does not overwrite the first"
 
 
+def test_an_export_after_a_planner_switch_labels_each_stretch_with_the_planner_that_flew_it(app):
+    app.runner.advance(2.0)
+    app.runner.submit(rn.SetPlanner("virtual"))
+    app.runner.advance(0.0)
+    app.runner.submit(rn.MoveObstacle(0, 50.0, 25.0))  # an edit: a new segment, the same planner
+    app.runner.advance(2.0)
+    whole = app.runner.call(lambda r: r.results())[0].trajectory
+    path, data = app.trajectory("csv")
+    assert re.fullmatch(r"near_modified\+virtual_\d{8}-\d{6}\.csv", path.name)
+    flown = export.read_csv(data.decode())
+    assert set(flown) == {"modified", "virtual"}
+    assert flown["modified"][-1, 0] < 2.0 <= flown["virtual"][0, 0] and flown["virtual"][-1, 0] > 3.5
+    np.testing.assert_array_equal(np.concatenate([flown["modified"], flown["virtual"]]), whole)
+    _, trajectories, runs = export.read_json(app.trajectory("json")[1].decode())
+    assert [r["planner"] for r in runs] == ["modified", "virtual"]
+    assert runs[0]["summary"]["outcome"] == "running" and "k_a" in runs[1]["params"]["planner"]
+
+
 # `apf-viz serve` ------------------------------------------------------------------------
 
 

@@ -735,6 +735,26 @@ class Runner:
         """Every vehicle's flight since the start, in the planners' order."""
         return [self.result(tr) for tr in self._tracks]
 
+    def spans(self) -> list[RunResult]:
+        """Every vehicle's flight as :meth:`results` has it, but cut where its planner
+        was switched mid-flight: one result for each stretch flown under one planner,
+        in order, so that each is labelled with the planner that flew it."""
+        out = []
+        for tr in self._tracks:
+            parts = list(tr.segments)
+            if tr.live and self._sim is not None:
+                parts.append(_shifted(self._sim.results()[self._live.index(tr)], self._offset))
+            stretches: list[list[RunResult]] = []
+            for part in parts:
+                if stretches and stretches[-1][-1].vehicle.planner == part.vehicle.planner:
+                    stretches[-1].append(part)
+                elif part.steps > 0 or not stretches:
+                    stretches.append([part])
+            if not stretches:
+                out.append(_joined(tr.vehicle, []))
+            out.extend(_joined(group[-1].vehicle, group) for group in stretches)
+        return out
+
     def scene(self) -> Scene:
         """The current world as a scene file holds it: the chosen planner, with its
         parameters and the controller's as edited in the app.

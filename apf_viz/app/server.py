@@ -163,7 +163,9 @@ class App:
         """The current run(s) as CSV or JSON, written under :attr:`exports`; its path and bytes."""
 
         def read(r: Runner):
-            return r.results(), r.sim_params, r.scene(), ("compare" if r.compare else r.planner)
+            spans = r.spans()  # a planner switched mid-flight: each stretch under its own planner
+            flown = "+".join(dict.fromkeys(x.vehicle.planner for x in spans))
+            return spans, r.sim_params, r.scene(), ("compare" if r.compare else flown)
 
         results, sim, scene, who = self.runner.call(read)
         results = [dataclasses.replace(x, vehicle=dataclasses.replace(x.vehicle, scene=scene)) for x in results]
