@@ -229,6 +229,14 @@ def _check_output(option: str, path: Path | None, suffixes: tuple[str, ...]) -> 
         raise UsageError(f"{option} {path}: no such directory {str(path.parent)!r}")
     if path.is_dir():
         raise UsageError(f"{option} {path}: is a directory")
+    existed = path.exists()
+    try:  # can it be written? (opened to append, nothing written; made and removed if new)
+        with path.open("a"):
+            pass
+    except OSError as e:
+        raise UsageError(f"{option} {path}: cannot write: {e.strerror or e}") from None
+    if not existed:
+        path.unlink(missing_ok=True)
 
 
 def _write(path: Path, results: list[RunResult], sim: SimParams) -> None:

@@ -109,6 +109,7 @@ def test_set_overrides_change_the_run():
         (["run", FIG[7], "--out", "x.txt"], ["x.txt", "unknown format"]),
         (["compare", FIG[7], "--figure", "x.jpg"], ["--figure", "x.jpg", "unknown format"]),
         (["compare", FIG[7], "--out", "no/such/dir/t.csv"], ["--out", "no such directory"]),
+        (["run", FIG[7], "--out", "/proc/t.csv"], ["--out /proc/t.csv", "cannot write"]),  # refused before the run
         (["bench", "--view", "--browser-nice", "25"], ["--browser-nice", "0..19"]),
         (["clutter", "--out", "c.toml", "--seed", "-1"], ["--seed", ">= 0"]),
         (["clutter", "--out", "c.toml", "--count", "100000"], ["--count", "0..1000"]),
