@@ -724,12 +724,16 @@ class Runner:
 
     # Reading -------------------------------------------------------------------------
 
-    def result(self, tr: _Track) -> RunResult:
-        """``tr``'s flight since the start as one :class:`RunResult`."""
+    def _parts(self, tr: _Track) -> list[RunResult]:
+        """``tr``'s flight in its segments (between edits), the one flying now included."""
         parts = list(tr.segments)
         if tr.live and self._sim is not None:
             parts.append(_shifted(self._sim.results()[self._live.index(tr)], self._offset))
-        return _joined(tr.vehicle, parts)
+        return parts
+
+    def result(self, tr: _Track) -> RunResult:
+        """``tr``'s flight since the start as one :class:`RunResult`."""
+        return _joined(tr.vehicle, self._parts(tr))
 
     def results(self) -> list[RunResult]:
         """Every vehicle's flight since the start, in the planners' order."""
@@ -741,11 +745,8 @@ class Runner:
         in order, so that each is labelled with the planner that flew it."""
         out = []
         for tr in self._tracks:
-            parts = list(tr.segments)
-            if tr.live and self._sim is not None:
-                parts.append(_shifted(self._sim.results()[self._live.index(tr)], self._offset))
             stretches: list[list[RunResult]] = []
-            for part in parts:
+            for part in self._parts(tr):
                 if stretches and stretches[-1][-1].vehicle.planner == part.vehicle.planner:
                     stretches[-1].append(part)
                 elif part.steps > 0 or not stretches:
