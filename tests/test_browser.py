@@ -275,7 +275,8 @@ def test_clients_connected_at_once_see_the_same_world(browser, app, page):
             return [o.position.x, o.position.y, z.position.x, z.position.y, v.position.x, v.position.y]; }"""
         expected = [70.0, 40.0, 45.0, 33.0, *app.runner.snapshot.primary.state[0:2]]
         for p in (page, second):
-            p.wait_for_function(f"({read})()?.[2] === 45", timeout=20_000)
+            # A node just made can show at the origin for a frame before its position lands.
+            p.wait_for_function(f"({read})()?.[0] === 70 && ({read})()?.[2] === 45", timeout=20_000)
             np.testing.assert_allclose(p.evaluate(read), expected, atol=1e-4)
         assert len(app.server.get_clients()) == 2
     finally:
