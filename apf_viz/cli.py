@@ -319,22 +319,6 @@ def clutter(cmd: Clutter) -> None:
     print(f"wrote {cmd.out}: {len(scene.obstacles)} obstacles, seed {cmd.seed}")
 
 
-def _check_host(host: str) -> None:
-    """Can a server listen on ``host``? (viser takes any failure to listen for a busy
-    port and tries the next one, forever, so ask first.)"""
-    import socket
-
-    try:
-        family, kind, proto, _, address = socket.getaddrinfo(host, 0, type=socket.SOCK_STREAM)[0]
-    except (socket.gaierror, UnicodeError) as e:
-        raise UsageError(f"--host {host}: unknown host ({getattr(e, 'strerror', None) or e})") from None
-    with socket.socket(family, kind, proto) as probe:
-        try:
-            probe.bind(address)
-        except OSError as e:
-            raise UsageError(f"--host {host}: cannot listen there ({e.strerror or e})") from None
-
-
 def serve(cmd: Serve) -> None:
     if cmd.planner is not None and cmd.planner not in PLANNERS:
         raise UsageError(f"--planner: unknown planner {cmd.planner!r} (choose from {', '.join(PLANNERS)})")
@@ -344,7 +328,6 @@ def serve(cmd: Serve) -> None:
         raise UsageError(f"--exports {cmd.exports}: not a directory")
     if cmd.scene is not None:
         scenes.load(cmd.scene)  # a bad file: one line and exit 2, before the server starts
-    _check_host(cmd.host)
     from apf_viz.app.server import serve as serve_app
 
     try:

@@ -254,18 +254,19 @@ class Panels:
         for kind, box in self.arrow_boxes.items():
             box.on_update(lambda e, k=kind, b=box: opt.arrows.__setitem__(k, b.value))
 
-        def setter(attr: str, handle, cast=float) -> None:
-            handle.on_update(
-                lambda e: setattr(opt, attr, cast(bounded(handle) if hasattr(handle, "max") else handle.value))
-            )
+        def setter(attr: str, slider: viser.GuiSliderHandle, cast=float) -> None:
+            slider.on_update(lambda e: setattr(opt, attr, cast(bounded(slider))))
+
+        def toggle(attr: str, box: viser.GuiCheckboxHandle) -> None:
+            box.on_update(lambda e: setattr(opt, attr, bool(box.value)))
 
         setter("arrow_scale", self.arrow_scale)
         setter("vehicle_scale", self.vehicle_scale)
-        setter("surface", self.surface, bool)
+        toggle("surface", self.surface)
         setter("surface_depth", self.depth)
         setter("surface_resolution", self.resolution, int)
-        setter("sensing", self.sensing, bool)
-        setter("trails", self.trails, bool)
+        toggle("sensing", self.sensing)
+        toggle("trails", self.trails)
 
         @app.server.scene.on_click()
         def _(event) -> None:

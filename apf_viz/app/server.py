@@ -66,6 +66,7 @@ class App:
         self.fps = fps
         source = scene_path.stem if scene_path else ""
         self.runner = Runner(scene, planner=planner, compare=compare, source=source, playing=False)
+        check_host(host)
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.server.gui.configure_theme(control_width="large", dark_mode=False)
         self.view = SceneView(self.server, self.runner.submit, options, on_obstacle_click=self._obstacle_clicked)
@@ -216,6 +217,22 @@ class App:
         client.send_file_download(path.name, data, save_immediately=True)
         client.add_notification("Screenshot exported", f"Written to {path}", auto_close_seconds=5.0)
         return path
+
+
+def check_host(host: str) -> None:
+    """Raise OSError unless a server can listen on ``host`` (viser takes any failure to
+    listen for a busy port and tries the next one, for ever)."""
+    import socket
+
+    try:
+        family, kind, proto, _, address = socket.getaddrinfo(host, 0, type=socket.SOCK_STREAM)[0]
+    except (socket.gaierror, UnicodeError) as e:
+        raise OSError(f"unknown host ({getattr(e, 'strerror', None) or e})") from None
+    with socket.socket(family, kind, proto) as probe:
+        try:
+            probe.bind(address)
+        except OSError as e:
+            raise OSError(f"cannot listen there ({e.strerror or e})") from None
 
 
 def _view_size(client: viser.ClientHandle) -> tuple[int, int]:
