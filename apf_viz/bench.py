@@ -20,6 +20,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -30,6 +31,34 @@ from apf_viz.simulation import SimParams, Simulation, make_vehicle, simulate
 
 Figure = dict[str, Any]
 """``{"value": float, "unit": str, "conditions": dict}``."""
+
+
+@dataclass(frozen=True)
+class Sizes:
+    """How big each benchmark case is: :data:`FULL` for the figures, :data:`TINY` for a
+    smoke run (``apf-viz bench --tiny``) that checks every figure runs, whose numbers
+    mean nothing."""
+
+    t_max: float | None
+    """Simulated time of the flights, s (``None``: to their ends)."""
+    batch: int
+    """Vehicles in the batch figures."""
+    batch_periods: int
+    """Control periods timed in the batch figures."""
+    grid: int
+    """Points along each side of the large surface figures."""
+    small_grid: int
+    """Points along each side of the small surface figure."""
+    surface_calls: int
+    """Least number of timed calls of a surface figure."""
+
+
+FULL = Sizes(t_max=None, batch=1024, batch_periods=100, grid=256, small_grid=128, surface_calls=20)
+TINY = Sizes(t_max=2.0, batch=16, batch_periods=5, grid=32, small_grid=16, surface_calls=3)
+
+
+def _sim(size: Sizes) -> SimParams:
+    return SimParams() if size.t_max is None else SimParams(t_max=size.t_max)
 
 
 def _timings(fn: Callable[[], Any], repeat: int) -> tuple[list[float], list[float]]:
@@ -45,13 +74,13 @@ def _timings(fn: Callable[[], Any], repeat: int) -> tuple[list[float], list[floa
 
 
 def _fig7() -> scenes.Scene:
-    return scenes.load(scenes.scenes_dir() / "paper_fig7.toml")
+    return scenes.load("paper_fig7")
 
 
-def single_rtf(repeat: int = 3) -> Figure:
-    """Simulated seconds per wall-clock second of ``apf-viz run
-    scenes/paper_fig7.toml --planner virtual`` (the simulation part)."""
-    sim = SimParams()
+def single_rtf(repeat: int = 3, size: Sizes = FULL) -> Figure:
+    """Simulated seconds per wall-clock second of ``apf-viz run paper_fig7 --planner
+    virtual`` (the simulation part)."""
+    sim = _sim(size)
     vehicle = make_vehicle(_fig7(), "virtual")
     result = simulate([vehicle], sim)[0]
     walls, cpus = _timings(lambda: simulate([vehicle], sim), repeat)
@@ -74,51 +103,52 @@ def single_rtf(repeat: int = 3) -> Figure:
     }
 
 
-def _run_command(env: Mapping[str, str] | None = None) -> tuple[float, float]:
-    """``apf-viz run scenes/paper_fig7.toml --planner virtual --json`` in a new process:
-    simulated time, s, and wall time, s."""
-    args = [sys.executable, "-m", "apf_viz", "run", str(scenes.scenes_dir() / "paper_fig7.toml"),
-            "--planner", "virtual", "--json"]  # fmt: skip
+def _run_command(size: Sizes, env: Mapping[str, str] | None = None) -> tuple[float, float]:
+    """``apf-viz run paper_fig7 --planner virtual --json`` in a new process: simulated
+    time, s, and wall time, s."""
+    args = [sys.executable, "-m", "apf_viz", "run", "paper_fig7", "--planner", "virtual", "--json"]
+    if size.t_max is not None:
+        args += ["--set", f"sim.t_max={size.t_max}"]
     t0 = time.perf_counter()
     out = subprocess.run(args, capture_output=True, text=True, check=True, env=env).stdout
     return json.loads(out)["time_s"], time.perf_counter() - t0
 
 
-def command_rtf(repeat: int = 3) -> Figure:
-    """The ratio for the whole command as a user runs it, ``apf-viz run
-    scenes/paper_fig7.toml --planner virtual --json``: a new process, imports, scene
-    file and all (the compiled physics loaded from numba's cache)."""
-    simulated, _ = _run_command()
-    walls = [_run_command()[1] for _ in range(repeat)]
+def command_rtf(repeat: int = 3, size: Sizes = FULL) -> Figure:
+    """The ratio for the whole command as a user runs it, ``apf-viz run paper_fig7
+    --planner virtual --json``: a new process, imports, scene file and all (the
+    compiled physics loaded from numba's cache)."""
+    simulated, _ = _run_command(size)
+    walls = [_run_command(size)[1] for _ in range(repeat)]
     return {
         "value": simulated / min(walls),
         "unit": "simulated s / wall s",
-        "conditions": {"command": "apf-viz run scenes/paper_fig7.toml --planner virtual", "vehicles": 1,
+        "conditions": {"command": "apf-viz run paper_fig7 --planner virtual", "vehicles": 1,
                        "obstacles": 2, "physics_dt_s": 0.001, "simulated_s": simulated, "wall_s": min(walls),
                        "spread": [simulated / max(walls), simulated / min(walls)]},
     }  # fmt: skip
 
 
-def cold_run_s(repeat: int = 3) -> Figure:
-    """Wall time of ``apf-viz run scenes/paper_fig7.toml`` from a cold start: a new
-    process whose numba cache is an empty folder, so the physics is compiled afresh."""
+def cold_run_s(repeat: int = 3, size: Sizes = FULL) -> Figure:
+    """Wall time of ``apf-viz run paper_fig7`` from a cold start: a new process whose
+    numba cache is an empty folder, so the physics is compiled afresh."""
     walls, simulated = [], 0.0
     for _ in range(repeat):
         with tempfile.TemporaryDirectory(prefix="apf-viz-numba-") as cache:
-            simulated, wall = _run_command({**os.environ, "NUMBA_CACHE_DIR": cache})
+            simulated, wall = _run_command(size, {**os.environ, "NUMBA_CACHE_DIR": cache})
         walls.append(wall)
     return {
         "value": min(walls),
         "unit": "s",
-        "conditions": {"command": "apf-viz run scenes/paper_fig7.toml --planner virtual", "vehicles": 1,
+        "conditions": {"command": "apf-viz run paper_fig7 --planner virtual", "vehicles": 1,
                        "obstacles": 2, "physics_dt_s": 0.001, "simulated_s": simulated, "numba_cache": "empty",
                        "spread": [min(walls), max(walls)]},
     }  # fmt: skip
 
 
-def compare_rtf(repeat: int = 3) -> Figure:
+def compare_rtf(repeat: int = 3, size: Sizes = FULL) -> Figure:
     """The same with every planner flying paper_fig7 at once (compare mode)."""
-    sim = SimParams()
+    sim = _sim(size)
     vehicles = [make_vehicle(_fig7(), p) for p in PLANNERS]
     results = simulate(vehicles, sim)
     simulated = max(r.time_s for r in results)
@@ -140,13 +170,7 @@ def compare_rtf(repeat: int = 3) -> Figure:
     }
 
 
-BATCH = 1024
-"""Vehicles in the batch figures."""
-BATCH_PERIODS = 100
-"""Control periods timed in the batch figures (0.5 s simulated, 500 physics steps)."""
-
-
-def _batch(vehicles: list, repeat: int, conditions: dict[str, Any]) -> Figure:
+def _batch(vehicles: list, repeat: int, size: Sizes, conditions: dict[str, Any]) -> Figure:
     """Vehicle-steps per wall-clock second of :meth:`Simulation.step` on ``vehicles``:
     a vehicle-step is one vehicle advanced one physics step, sensing, planner, control
     and stall test included (each control period counts its running vehicles times its
@@ -158,7 +182,7 @@ def _batch(vehicles: list, repeat: int, conditions: dict[str, Any]) -> Figure:
         sim.step()  # untimed: compiles the physics on a first use
         steps = 0
         t0 = time.perf_counter()
-        for _ in range(BATCH_PERIODS):
+        for _ in range(size.batch_periods):
             steps += len(sim._w.ids) * sim_params.substeps
             sim.step()
         rates.append(steps / (time.perf_counter() - t0))
@@ -170,37 +194,39 @@ def _batch(vehicles: list, repeat: int, conditions: dict[str, Any]) -> Figure:
             **conditions,
             "physics_dt_s": sim_params.dt,
             "control_dt_s": sim_params.control_dt,
-            "timed_physics_steps": BATCH_PERIODS * sim_params.substeps,
+            "timed_physics_steps": size.batch_periods * sim_params.substeps,
             "vehicle_step": "one vehicle advanced one physics step, sensing, planner, control and stall test included",
             "spread": [min(rates), max(rates)],
         },
     }
 
 
-def batch_vehicle_steps_per_s(repeat: int = 3) -> Figure:
+def batch_vehicle_steps_per_s(repeat: int = 3, size: Sizes = FULL) -> Figure:
     """1024 vehicles on paper_fig7, 256 with each planner, starts spread 10 m either
     side of the scene's."""
     scene = _fig7()
-    starts = np.linspace(-10.0, 10.0, BATCH // len(PLANNERS))
+    starts = np.linspace(-10.0, 10.0, size.batch // len(PLANNERS))
     vehicles = [
         make_vehicle(dataclasses.replace(scene, start=(scene.start[0] + dx, scene.start[1])), p)
         for dx in starts
         for p in PLANNERS
     ]
-    return _batch(vehicles, repeat, {"scene": "paper_fig7", "planners": list(PLANNERS), "obstacles": 2})
+    return _batch(vehicles, repeat, size, {"scene": "paper_fig7", "planners": list(PLANNERS), "obstacles": 2})
 
 
-def batch_clutter_vehicle_steps_per_s(repeat: int = 3) -> Figure:
+def batch_clutter_vehicle_steps_per_s(repeat: int = 3, size: Sizes = FULL) -> Figure:
     """1024 vehicles: 256 random clutter scenes of 15 obstacles (seeds 0-255), each
     flown by every planner; obstacle and virtual-obstacle lists padded to the longest."""
-    clutter = [scenes.random_clutter(seed, 15) for seed in range(BATCH // len(PLANNERS))]
+    count = size.batch // len(PLANNERS)
+    clutter = [scenes.random_clutter(seed, 15) for seed in range(count)]
     vehicles = [make_vehicle(s, p) for s in clutter for p in PLANNERS]
     discs = Simulation(vehicles).model.disc_radii.shape[1]
-    return _batch(vehicles, repeat, {"scenes": "random_clutter seeds 0-255", "planners": list(PLANNERS),
-                                     "obstacles": 15, "discs_padded": discs})  # fmt: skip
+    conditions = {"scenes": f"random_clutter seeds 0-{count - 1}", "planners": list(PLANNERS), "obstacles": 15,
+                  "discs_padded": discs}  # fmt: skip
+    return _batch(vehicles, repeat, size, conditions)
 
 
-def _surface(scene: scenes.Scene, planner: str, n: int, repeat: int) -> Figure:
+def _surface(scene: scenes.Scene, planner: str, n: int, repeat: int, size: Sizes) -> Figure:
     """Median wall time of :func:`potential_grid` on an ``n`` x ``n`` grid over the
     scene's bounds, every obstacle known."""
     spec = get_planner(planner)
@@ -208,7 +234,7 @@ def _surface(scene: scenes.Scene, planner: str, n: int, repeat: int) -> Figure:
     xmin, xmax, ymin, ymax = scene.bounds
     xs, ys = np.linspace(xmin, xmax, n), np.linspace(ymin, ymax, n)
     potential_grid(model, xs, ys)
-    times, _ = _timings(lambda: potential_grid(model, xs, ys), max(20, 10 * repeat))
+    times, _ = _timings(lambda: potential_grid(model, xs, ys), max(size.surface_calls, 10 * repeat))
     return {
         "value": 1e3 * float(np.median(times)),
         "unit": "ms (median)",
@@ -226,22 +252,25 @@ def _surface(scene: scenes.Scene, planner: str, n: int, repeat: int) -> Figure:
     }
 
 
-def surface_ms(repeat: int = 3) -> Figure:
+def surface_ms(repeat: int = 3, size: Sizes = FULL) -> Figure:
     """The potential on a 256 x 256 grid, 50 obstacles (modified planner: 50 discs)."""
-    return _surface(scenes.random_clutter(7, 50), "modified", 256, repeat)
+    return _surface(scenes.random_clutter(7, 50), "modified", size.grid, repeat, size)
 
 
-def surface_ms_virtual(repeat: int = 3) -> Figure:
+def surface_ms_virtual(repeat: int = 3, size: Sizes = FULL) -> Figure:
     """The same with the virtual planner: the 50 obstacles and their virtual discs."""
-    return _surface(scenes.random_clutter(7, 50), "virtual", 256, repeat)
+    return _surface(scenes.random_clutter(7, 50), "virtual", size.grid, repeat, size)
 
 
-def surface_ms_small(repeat: int = 3) -> Figure:
+def surface_ms_small(repeat: int = 3, size: Sizes = FULL) -> Figure:
     """The potential on a 128 x 128 grid over paper_fig7 (two obstacles, virtual planner)."""
-    return _surface(_fig7(), "virtual", 128, repeat)
+    return _surface(_fig7(), "virtual", size.small_grid, repeat, size)
 
 
-FIGURES: dict[str, Callable[[int], Figure]] = {
+Measure = Callable[[int, Sizes], Figure]
+"""A figure's function: ``measure(repeat, size)``."""
+
+FIGURES: dict[str, Measure] = {
     "single_rtf": single_rtf,
     "command_rtf": command_rtf,
     "cold_run_s": cold_run_s,
@@ -252,7 +281,7 @@ FIGURES: dict[str, Callable[[int], Figure]] = {
     "surface_ms_small": surface_ms_small,
     "surface_ms_virtual": surface_ms_virtual,
 }
-"""Every figure of ``apf-viz bench`` by name: a function of ``repeat`` giving a :data:`Figure`."""
+"""Every figure of ``apf-viz bench`` by name: a :data:`Measure` giving a :data:`Figure`."""
 
 
 def machine() -> dict[str, Any]:
@@ -279,7 +308,7 @@ def _condition(v: Any) -> str:
     return str(v)
 
 
-def report(figures: Mapping[str, Figure], json_output: bool = False) -> None:
+def report(figures: Mapping[str, Figure], json_output: bool = False, size: Sizes = FULL) -> None:
     """Print ``figures``: one line each (value, unit, conditions), or one JSON object
     with each value by name, the figures in full under ``details`` and the machine."""
     where = machine()
@@ -287,21 +316,27 @@ def report(figures: Mapping[str, Figure], json_output: bool = False) -> None:
         doc: dict[str, Any] = {k: v["value"] for k, v in figures.items()}
         doc["details"] = dict(figures)
         doc["machine"] = where
+        doc["tiny"] = size == TINY
         print(json.dumps(doc))
         return
     print(
         f"apf-viz benchmarks on {where['cores']} cores ({where['machine']}, Python {where['python']},"
         f" numpy {where['numpy']}; load average {where['load_average_1min']})"
     )
+    if size == TINY:
+        print("  (tiny cases: a smoke run, these figures mean nothing)")
     for name, f in figures.items():
         cond = ", ".join(f"{k}={_condition(v)}" for k, v in f["conditions"].items())
         print(f"  {name:<34} {_value(f['value']):>12} {f['unit']}   [{cond}]")
 
 
 def main(
-    json_output: bool = False, repeat: int = 3, figures: Mapping[str, Callable[[int], Figure]] | None = None
+    json_output: bool = False,
+    repeat: int = 3,
+    figures: Mapping[str, Measure] | None = None,
+    size: Sizes = FULL,
 ) -> dict[str, Figure]:
-    """Measure ``figures`` (default :data:`FIGURES`), print them, return them."""
-    measured = {name: fn(repeat) for name, fn in (FIGURES if figures is None else figures).items()}
-    report(measured, json_output)
+    """Measure ``figures`` (default :data:`FIGURES`) at ``size``, print them, return them."""
+    measured = {name: fn(repeat, size) for name, fn in (FIGURES if figures is None else figures).items()}
+    report(measured, json_output, size)
     return measured

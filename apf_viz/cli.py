@@ -1,26 +1,35 @@
-"""The command line: ``apf-viz [serve] | run | compare | bench | clutter``.
+"""The command line: ``apf-viz [serve] | run | compare | scenes | bench | clutter``.
 
 Every command exits 0 after a simulation whatever its outcome, and 2 for bad input (a
 bad scene file, an unknown planner or parameter) with one line on stderr that names
-the file or option, the key and the problem.
+the file or option, the key and the problem. A scene argument is a path if that file
+exists, else the name of a shipped scene (``apf-viz scenes`` lists them). Repeated
+flags accumulate: ``--set k_r=950 --set sim.t_max=60`` applies both, in order.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import sys
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated
 
 import tyro
 
-from apf_viz import export
+from apf_viz import export, params
 from apf_viz import scene as scenes
-from apf_viz.planners import PLANNERS, get_planner
-from apf_viz.simulation import RunResult, SimParams, Vehicle, make_vehicle, sim_params, simulate
+from apf_viz.checks import ParamError
+from apf_viz.params import SimParams
+from apf_viz.planners import PLANNERS, UnknownPlanner, choose_planner, get_planner
+from apf_viz.simulation import RunResult, Vehicle, make_vehicle, sim_params, simulate
+
+SceneArg = Annotated[str, tyro.conf.Positional, tyro.conf.arg(metavar="SCENE")]
+"""A scene file, or a shipped scene's name (``paper_fig7``)."""
+Sets = Annotated[tuple[tuple[str, ...], ...], tyro.conf.UseAppendAction, tyro.conf.arg(metavar="KEY=VALUE")]
+"""``--set`` given any number of times, each with one or more ``KEY=VALUE`` pairs."""
 
 
 class UsageError(ValueError):
@@ -31,12 +40,12 @@ class UsageError(ValueError):
 class Run:
     """Fly one planner on a scene; print a summary; optionally write the trajectory."""
 
-    scene: Annotated[Path, tyro.conf.Positional, tyro.conf.arg(metavar="SCENE")]
-    """Scene file (TOML)."""
+    scene: SceneArg
+    """Scene file (TOML), or a shipped scene's name (apf-viz scenes lists them)."""
     planner: Annotated[str | None, tyro.conf.arg(metavar="NAME")] = None
     """khatib, modified, zhu or virtual (default: the scene's [planner] name, else virtual)."""
-    set: Annotated[tuple[str, ...], tyro.conf.arg(metavar="KEY=VALUE")] = ()
-    """Parameter overrides, any number: a planner gain (k_r=900) or TABLE.KEY with TABLE one of planner, quadrotor,
+    set: Sets = ()
+    """Parameter overrides, repeatable: a planner gain (k_r=900) or TABLE.KEY with TABLE one of planner, quadrotor,
     controller, sim (sim.dt=0.0005)."""
     out: Annotated[Path | None, tyro.conf.arg(metavar="FILE")] = None
     """Write the trajectory here: .csv (header row with units) or .json (with scene and parameters)."""
@@ -48,16 +57,26 @@ class Run:
 class Compare:
     """Fly every planner on a scene at once; print a table; optionally draw a figure."""
 
-    scene: Annotated[Path, tyro.conf.Positional, tyro.conf.arg(metavar="SCENE")]
-    """Scene file (TOML)."""
-    set: Annotated[tuple[str, ...], tyro.conf.arg(metavar="KEY=VALUE")] = ()
-    """Parameter overrides, any number, applied to every planner that uses the key."""
+    scene: SceneArg
+    """Scene file (TOML), or a shipped scene's name."""
+    planner: Annotated[tuple[str, ...], tyro.conf.UseAppendAction, tyro.conf.arg(metavar="NAME")] = ()
+    """Fly only these planners, repeatable (default: every planner)."""
+    set: Sets = ()
+    """Parameter overrides, repeatable, applied to every planner that uses the key."""
     out: Annotated[Path | None, tyro.conf.arg(metavar="FILE")] = None
     """Write every planner's trajectory here (.csv or .json)."""
     figure: Annotated[Path | None, tyro.conf.arg(metavar="FILE.png")] = None
     """Draw a top-down figure of the paths (PNG), as in the paper's Figs. 7-9."""
     json: bool = False
     """Print a JSON list of summaries."""
+
+
+@dataclass(frozen=True)
+class Scenes:
+    """List the shipped scenes: name, title and the outcomes each states."""
+
+    json: bool = False
+    """Print them as a JSON list of {"name", "title", "outcomes"}."""
 
 
 @dataclass(frozen=True)
@@ -70,6 +89,9 @@ class Bench:
     """Timed repetitions of each figure (the best is reported)."""
     view: bool = False
     """Also the browser app's figures: frames/s, surface latency, bytes/s (needs Chromium and playwright)."""
+    tiny: bool = False
+    """Tiny cases (2 s flights, 16 vehicles, 32x32 grids): a smoke run that checks every figure runs; its
+    numbers mean nothing."""
     browser_nice: int = 10
     """With --view: the nice value (0-19) the browser's session runs at; 0 leaves it as
     started. Headless Chromium renders WebGL in software on the server's own cores."""
@@ -91,8 +113,8 @@ class Clutter:
 class Serve:
     """Serve the browser app (what `apf-viz` with no arguments does)."""
 
-    scene: Annotated[Path | None, tyro.conf.Positional, tyro.conf.arg(metavar="SCENE")] = None
-    """Scene file (TOML) to open (default: scenes/paper_fig7.toml)."""
+    scene: Annotated[str | None, tyro.conf.Positional, tyro.conf.arg(metavar="SCENE")] = None
+    """Scene file (TOML) or shipped scene's name to open (default: paper_fig7)."""
     host: str = "127.0.0.1"
     """Address to listen on: 127.0.0.1 is this machine only; 0.0.0.0 is every interface."""
     port: int = 8080
@@ -108,43 +130,56 @@ class Serve:
 Command = (
     Annotated[Run, tyro.conf.subcommand("run")]
     | Annotated[Compare, tyro.conf.subcommand("compare")]
+    | Annotated[Scenes, tyro.conf.subcommand("scenes")]
     | Annotated[Bench, tyro.conf.subcommand("bench")]
     | Annotated[Clutter, tyro.conf.subcommand("clutter")]
     | Annotated[Serve, tyro.conf.subcommand("serve")]
 )
 
 
-def parse_sets(items: tuple[str, ...]) -> dict[str, dict[str, float | int]]:
-    """``KEY=VALUE`` overrides by table; bare keys are planner parameters."""
+def parse_sets(items: Iterable[str]) -> dict[str, dict[str, float | int]]:
+    """``KEY=VALUE`` overrides by table, in order (a key given twice keeps the last);
+    bare keys are planner parameters. Each value is read by :func:`apf_viz.params.parse`
+    and each table checked as a whole, so a bad key, value or combination is refused
+    here, before anything flies."""
     out: dict[str, dict[str, float | int]] = {}
     for item in items:
         key, eq, text = item.partition("=")
         if not eq or not key:
-            raise UsageError(f"--set {item}: expected KEY=VALUE")
+            raise UsageError(f"--set {_short(item)}: expected KEY=VALUE")
         table, dot, name = key.rpartition(".")
         table = table if dot else "planner"
-        if table not in scenes.PARAMETER_TABLES:
-            raise UsageError(
-                f"--set {item}: unknown table {table!r} (choose from {', '.join(scenes.PARAMETER_TABLES)})"
-            )
-        types = {f.name: f.type for f in dataclasses.fields(scenes.PARAMETER_TABLES[table])}
-        if name not in types:
-            raise UsageError(f"--set {item}: unknown {table} parameter {name!r} (known: {', '.join(types)})")
         try:
-            value: float | int = int(text) if types[name] == "int" else float(text)
-        except ValueError:
-            kind = "an integer" if types[name] == "int" else "a number"
-            raise UsageError(f"--set {item}: {name} must be {kind}, got {text!r}") from None
-        if isinstance(value, float) and math.isnan(value):
-            raise UsageError(f"--set {item}: {name} must be a number, got nan")
-        out.setdefault(table, {})[name] = value
+            cls = params.table_of(table)
+        except ParamError as e:
+            raise UsageError(f"--set {_short(item)}: unknown table {_short(table)!r} ({e.problem})") from None
+        try:
+            params.kind_of(cls, name)
+        except ParamError as e:
+            known = e.problem.removeprefix("unknown parameter ")
+            raise UsageError(f"--set {_short(item)}: unknown {table} parameter {_short(name)!r} {known}") from None
+        try:
+            out.setdefault(table, {})[name] = params.parse(cls, name, text)
+        except ParamError as e:
+            raise UsageError(f"--set {_short(item)}: {e}") from None
     for table, values in out.items():  # ranges, and constraints between fields
         try:
-            dataclasses.replace(scenes.PARAMETER_TABLES[table](), **values)
-        except ValueError as e:
-            given = " ".join(f"{'' if table == 'planner' else table + '.'}{k}={v}" for k, v in values.items())
+            params.override(params.table_of(table)(), values)
+        except ParamError as e:
+            prefix = "" if table == "planner" else f"{table}."
+            given = " ".join(f"{prefix}{k}={v}" for k, v in values.items())
             raise UsageError(f"--set {given}: {e}") from None
     return out
+
+
+def _short(text: str, limit: int = 60) -> str:
+    """``text`` cut to ``limit`` characters: an error line stays short."""
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _flat(sets: Iterable[Iterable[str]]) -> list[str]:
+    """The pairs of every ``--set``, in the order given."""
+    return [pair for group in sets for pair in group]
 
 
 def _vehicle(scene: scenes.Scene, planner: str, sets: dict[str, dict], *, strict: bool) -> Vehicle:
@@ -158,15 +193,22 @@ def _vehicle(scene: scenes.Scene, planner: str, sets: dict[str, dict], *, strict
             del planner_sets[key]
     try:
         return make_vehicle(scene, planner, {**sets, "planner": planner_sets})
-    except ValueError as e:
+    except ParamError as e:
         raise UsageError(f"--set: {e}") from None
 
 
 def _sim(scene: scenes.Scene, sets: dict[str, dict]) -> SimParams:
     try:
         return sim_params(scene, sets.get("sim"))
-    except ValueError as e:
+    except ParamError as e:
         raise UsageError(f"--set sim: {e}") from None
+
+
+def _planner(name: str | None, scene: scenes.Scene) -> str:
+    try:
+        return choose_planner(name, scene.planner).name
+    except UnknownPlanner as e:
+        raise UsageError(f"--planner: {e}") from None
 
 
 def _describe(r: RunResult) -> str:
@@ -248,10 +290,8 @@ def _write(path: Path, results: list[RunResult], sim: SimParams) -> None:
 
 def run(cmd: Run) -> None:
     scene = scenes.load(cmd.scene)
-    planner = cmd.planner or scene.planner or "virtual"
-    if planner not in PLANNERS:
-        raise UsageError(f"--planner: unknown planner {planner!r} (choose from {', '.join(PLANNERS)})")
-    sets = parse_sets(cmd.set)
+    planner = _planner(cmd.planner, scene)
+    sets = parse_sets(_flat(cmd.set))
     vehicle = _vehicle(scene, planner, sets, strict=True)
     sim = _sim(scene, sets)
     _check_output("--out", cmd.out, export.TRAJECTORY_FORMATS)
@@ -266,11 +306,12 @@ def run(cmd: Run) -> None:
 
 def compare(cmd: Compare) -> None:
     scene = scenes.load(cmd.scene)
-    sets = parse_sets(cmd.set)
+    names = list(dict.fromkeys(_planner(name, scene) for name in cmd.planner)) or list(PLANNERS)
+    sets = parse_sets(_flat(cmd.set))
     for key in sets.get("planner", {}):
-        if not any(key in p.uses for p in PLANNERS.values()):
-            raise UsageError(f"--set {key}: no planner uses {key}")
-    vehicles = [_vehicle(scene, name, sets, strict=False) for name in PLANNERS]
+        if not any(key in PLANNERS[name].uses for name in names):
+            raise UsageError(f"--set {key}: no planner flown uses {key}")
+    vehicles = [_vehicle(scene, name, sets, strict=False) for name in names]
     sim = _sim(scene, sets)
     _check_output("--out", cmd.out, export.TRAJECTORY_FORMATS)
     _check_output("--figure", cmd.figure, (".png",))
@@ -288,6 +329,21 @@ def compare(cmd: Compare) -> None:
         print_table(results)
 
 
+def list_scenes(cmd: Scenes) -> None:
+    rows = []
+    for name, path in scenes.shipped().items():
+        scene = scenes.load(path)
+        rows.append({"name": name, "title": scene.name, "outcomes": scenes.stated_outcomes(scene)})
+    if cmd.json:
+        print(json.dumps(rows))
+        return
+    width = max(len(r["name"]) for r in rows)
+    for r in rows:
+        print(f"{r['name']:<{width}}  {r['title']}")
+        stated = ", ".join(f"{p}={o}" for p, o in r["outcomes"].items())
+        print(f"{'':<{width}}  {stated}")
+
+
 def bench(cmd: Bench) -> None:
     from apf_viz import bench as benchmarks
 
@@ -303,7 +359,7 @@ def bench(cmd: Bench) -> None:
         except (ImportError, RuntimeError) as e:
             raise UsageError(f"--view: {e}") from None
         return
-    benchmarks.main(json_output=cmd.json, repeat=cmd.repeat)
+    benchmarks.main(json_output=cmd.json, repeat=cmd.repeat, size=benchmarks.TINY if cmd.tiny else benchmarks.FULL)
 
 
 def clutter(cmd: Clutter) -> None:
@@ -321,13 +377,12 @@ def clutter(cmd: Clutter) -> None:
 
 def serve(cmd: Serve) -> None:
     if cmd.planner is not None and cmd.planner not in PLANNERS:
-        raise UsageError(f"--planner: unknown planner {cmd.planner!r} (choose from {', '.join(PLANNERS)})")
+        raise UsageError(f"--planner: {UnknownPlanner(cmd.planner)}")
     if not 0 <= cmd.port <= 65535:
         raise UsageError(f"--port: must be in 0..65535, got {cmd.port}")
     if cmd.exports.exists() and not cmd.exports.is_dir():
         raise UsageError(f"--exports {cmd.exports}: not a directory")
-    if cmd.scene is not None:
-        scenes.load(cmd.scene)  # a bad file: one line and exit 2, before the server starts
+    scenes.load(cmd.scene or scenes.DEFAULT_SCENE)  # a bad file: one line and exit 2, before the server starts
     from apf_viz.app.server import serve as serve_app
 
     try:
@@ -343,12 +398,15 @@ def main(argv: list[str] | None = None) -> None:
     if not argv:
         argv = ["serve"]
     cmd = tyro.cli(Command, args=argv, prog="apf-viz", config=(tyro.conf.FlagCreatePairsOff,))
-    handlers = {Run: run, Compare: compare, Bench: bench, Clutter: clutter, Serve: serve}
+    handlers = {Run: run, Compare: compare, Scenes: list_scenes, Bench: bench, Clutter: clutter, Serve: serve}
     try:
         handlers[type(cmd)](cmd)
     except (scenes.SceneError, UsageError) as e:
         print(f"apf-viz: error: {e}", file=sys.stderr)
         raise SystemExit(2) from None
+    except BrokenPipeError:  # the reader went away (`apf-viz scenes | head`)
+        sys.stderr.close()
+        raise SystemExit(0) from None
 
 
 if __name__ == "__main__":

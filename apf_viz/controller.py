@@ -10,12 +10,12 @@ limits. Frames and state layout are those of :mod:`apf_viz.quadrotor`.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from apf_viz.quadrotor import Fleet
+from apf_viz.checks import ParamError, check_numbers
+from apf_viz.quadrotor import Fleet, S
 
 
 @dataclass(frozen=True)
@@ -39,11 +39,9 @@ class ControllerParams:
     """Yaw damping, 1/s."""
 
     def __post_init__(self) -> None:
-        for name, value in vars(self).items():
-            if not math.isfinite(value) or value < 0:
-                raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+        check_numbers(self)
         if not 0 < self.max_tilt_deg < 80:
-            raise ValueError(f"max_tilt_deg must be in (0, 80), got {self.max_tilt_deg!r}")
+            raise ParamError("max_tilt_deg", f"must be in (0, 80), got {self.max_tilt_deg!r}")
 
 
 @dataclass(frozen=True)
@@ -95,14 +93,14 @@ def control(
     """
     g = fleet.gravity
     a_xy = force / fleet.mass[:, None]
-    a_v = g + gains.kp_z * (altitude - state[:, 2]) - gains.kd_z * state[:, 5]
+    a_v = g + gains.kp_z * (altitude - state[:, S.Z]) - gains.kd_z * state[:, S.VZ]
     a_v = np.minimum(np.maximum(a_v, 0.3 * g), 1.8 * g)  # np.clip, without its wrapper's cost
     ax, ay = a_xy[:, 0], a_xy[:, 1]
     a_norm = np.sqrt(ax**2 + ay**2)
     a_max = a_v * gains.tan_tilt
     a_xy = a_xy * (np.minimum(1.0, a_max / np.maximum(a_norm, 1e-12)))[:, None]
 
-    roll, pitch, yaw = state[:, 6], state[:, 7], state[:, 8]
+    roll, pitch, yaw = state[:, S.ROLL], state[:, S.PITCH], state[:, S.YAW]
     cy, sy = np.cos(yaw), np.sin(yaw)
     ax = cy * a_xy[:, 0] + sy * a_xy[:, 1]
     ay = -sy * a_xy[:, 0] + cy * a_xy[:, 1]
@@ -114,9 +112,9 @@ def control(
     inertia = fleet.inertia
     u = np.empty((len(state), 4))
     u[:, 0] = fleet.mass * a_v / tilt_cos
-    u[:, 1] = inertia[:, 0] * (gains.kp_att * (roll_d - roll) - gains.kd_att * state[:, 9])
-    u[:, 2] = inertia[:, 1] * (gains.kp_att * (pitch_d - pitch) - gains.kd_att * state[:, 10])
-    u[:, 3] = inertia[:, 2] * (gains.kp_yaw * yaw_err - gains.kd_yaw * state[:, 11])
+    u[:, 1] = inertia[:, 0] * (gains.kp_att * (roll_d - roll) - gains.kd_att * state[:, S.P])
+    u[:, 2] = inertia[:, 1] * (gains.kp_att * (pitch_d - pitch) - gains.kd_att * state[:, S.Q])
+    u[:, 3] = inertia[:, 2] * (gains.kp_yaw * yaw_err - gains.kd_yaw * state[:, S.R])
     w2 = np.einsum("nij,nj->ni", fleet.mixer_inv, u)
     w2 = np.minimum(np.maximum(w2, (fleet.speed_min**2)[:, None]), (fleet.speed_max**2)[:, None])
     return np.sqrt(w2)

@@ -1,7 +1,7 @@
 """Trajectories to CSV and JSON (and back), and top-down figures of runs.
 
 CSV: one header row, ``planner`` then every column of
-:data:`apf_viz.simulation.COLUMNS` as ``name [unit]``; one row per recorded sample,
+:data:`apf_viz.trajectory.COLUMNS` as ``name [unit]``; one row per recorded sample,
 floats written with the shortest text that reads back to the same number.
 
 JSON: one object, ``{"apf_viz": version, "scene": <the scene's TOML tables>,
@@ -23,10 +23,13 @@ from typing import Any
 
 import numpy as np
 
-from apf_viz import __version__
+from apf_viz import params
 from apf_viz import scene as scenes
+from apf_viz._version import __version__
+from apf_viz.params import SimParams
 from apf_viz.planners import PLANNERS, get_planner
-from apf_viz.simulation import COLUMNS, RunResult, SimParams
+from apf_viz.simulation import RunResult
+from apf_viz.trajectory import COLUMNS
 
 HEADER: tuple[str, ...] = ("planner", *(f"{name} [{unit}]" for name, unit in COLUMNS))
 """The CSV header row."""
@@ -101,7 +104,7 @@ def read_json(text: str) -> tuple[scenes.Scene, dict[str, np.ndarray], list[dict
     """Scene, trajectories by planner and run records from :func:`trajectory_json` text."""
     doc = json.loads(text)
     data = dict(doc["scene"])
-    for table in scenes.PARAMETER_TABLES:  # the only numbers that can be "inf"
+    for table in params.TABLES:  # the only numbers that can be "inf"
         if isinstance(data.get(table), dict):
             data[table] = {k: (v if k == "name" else _unfinite(v)) for k, v in data[table].items()}
     scene = scenes.parse(data, "<json scene>")
@@ -166,9 +169,8 @@ def figure(results: Sequence[RunResult], path: str | Path | None = None, *, dpi:
         ax.add_patch(Circle((x, y), max(rad, 0.3), color="0.2", zorder=3))
     for r in results:
         spec = PLANNERS[r.vehicle.planner]
-        t = r.trajectory
         label = f"{spec.name}: {r.outcome.value.replace('_', ' ')} ({r.time_s:.1f} s)"
-        ax.plot(t[:, 1], t[:, 2], color=_rgb(spec.color), linewidth=1.6, label=label, zorder=4)
+        ax.plot(r["x"], r["y"], color=_rgb(spec.color), linewidth=1.6, label=label, zorder=4)
         if r.outcome.value != "goal":
             ax.plot(*r.final_position[:2], marker="x", markersize=9, mew=2, color=_rgb(spec.color), zorder=5)
     ax.plot(*scene.start, marker="o", markersize=8, color="black", zorder=6, linestyle="none", label="start")

@@ -25,6 +25,7 @@ import numba
 import numpy as np
 
 from apf_viz import fields
+from apf_viz.checks import ParamError, check_numbers
 
 MAX_ZHU_AGENTS = 100
 """Most internal agents in one of Zhu et al.'s chains (each agent is a disc of the
@@ -65,20 +66,12 @@ class PlannerParams:
     ``2 zhu_agents zhu_agent_radius``."""
 
     def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            if f.type == "int":
-                if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-                    raise ValueError(f"{f.name} must be a non-negative integer, got {value!r}")
-            elif not isinstance(value, (int, float)) or isinstance(value, bool):
-                raise ValueError(f"{f.name} must be a number, got {value!r}")
-            elif math.isnan(value) or value < 0 or (math.isinf(value) and f.name != "d_l"):
-                raise ValueError(f"{f.name} must be finite and >= 0, got {value!r}")
+        check_numbers(self, may_be_inf=("d_l",))
         for name in ("d_o", "d_l"):
             if getattr(self, name) <= 0:
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+                raise ParamError(name, f"must be > 0, got {getattr(self, name)!r}")
         if self.zhu_agents > MAX_ZHU_AGENTS:
-            raise ValueError(f"zhu_agents must be <= {MAX_ZHU_AGENTS}, got {self.zhu_agents!r}")
+            raise ParamError("zhu_agents", f"must be <= {MAX_ZHU_AGENTS}, got {self.zhu_agents!r}")
 
 
 @dataclass(frozen=True)
@@ -226,11 +219,33 @@ PLANNERS: dict[str, Planner] = {
 """Every planner by name, in the order the paper introduces them."""
 
 
+DEFAULT_PLANNER = "virtual"
+"""The planner flown where neither the user nor the scene names one: the paper's method."""
+
+
+class UnknownPlanner(ValueError):
+    """A planner name that is not one of :data:`PLANNERS`."""
+
+    def __init__(self, name: object):
+        self.name = name
+        super().__init__(f"unknown planner {str(name)[:40]!r} (choose from {', '.join(PLANNERS)})")
+
+
 def get_planner(name: str) -> Planner:
+    """The planner called ``name``; :class:`UnknownPlanner` if there is none."""
     try:
         return PLANNERS[name]
-    except KeyError:
-        raise ValueError(f"unknown planner {name!r} (choose from {', '.join(PLANNERS)})") from None
+    except (KeyError, TypeError):
+        raise UnknownPlanner(name) from None
+
+
+def choose_planner(requested: str | None, scene_planner: str | None = None) -> Planner:
+    """The planner to fly: the one ``requested`` (by the user), else the scene's own
+    (``[planner] name``), else :data:`DEFAULT_PLANNER`. An empty name is not a request
+    for the default: it is unknown."""
+    if requested is not None:
+        return get_planner(requested)
+    return get_planner(scene_planner if scene_planner is not None else DEFAULT_PLANNER)
 
 
 @dataclass(frozen=True)

@@ -12,8 +12,8 @@ rigid-body model with the four rotor speeds as inputs serves, notes section 2):
   ``w_i`` (rad/s) gives thrust ``b w_i^2`` along body z and reaction torque
   ``+-k w_i^2`` about it.
 
-Per vehicle the state is 12 numbers (:data:`POS`, :data:`VEL`, :data:`EULER`,
-:data:`RATES` index it)::
+Per vehicle the state is 12 numbers, named by :class:`S` (``state[:, S.ROLL]``,
+``state[:, S.XY]``)::
 
     x, y, z [m]   vx, vy, vz [m/s]   roll, pitch, yaw [rad]   p, q, r [rad/s]
 
@@ -28,11 +28,29 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-POS = slice(0, 3)
-VEL = slice(3, 6)
-EULER = slice(6, 9)
-RATES = slice(9, 12)
-STATE_SIZE = 12
+from apf_viz.checks import ParamError, check_numbers
+
+
+class S:
+    """The columns of a state row, by name: every read and write of a state uses these."""
+
+    X, Y, Z = 0, 1, 2
+    """Position, m."""
+    VX, VY, VZ = 3, 4, 5
+    """Velocity, m/s."""
+    ROLL, PITCH, YAW = 6, 7, 8
+    """Z-Y-X Euler angles, rad."""
+    P, Q, R = 9, 10, 11
+    """Body angular rates, rad/s."""
+    POS = slice(0, 3)
+    XY = slice(0, 2)
+    """The horizontal position, the plane the planner works in."""
+    VEL = slice(3, 6)
+    VXY = slice(3, 5)
+    EULER = slice(6, 9)
+    RATES = slice(9, 12)
+    SIZE = 12
+    NAMES = ("x", "y", "z", "vx", "vy", "vz", "roll", "pitch", "yaw", "p", "q", "r")
 
 
 @dataclass(frozen=True)
@@ -63,26 +81,18 @@ class QuadrotorParams:
     """Highest rotor speed, rad/s (1.5 times hover: thrust up to 2.3 M g)."""
 
     def __post_init__(self) -> None:
-        for name, value in vars(self).items():
-            if not math.isfinite(value):
-                raise ValueError(f"{name} must be finite, got {value!r}")
-        for name in (
-            "mass",
-            "jx",
-            "jy",
-            "jz",
-            "arm_length",
-            "rotor_radius",
-            "air_density",
-            "thrust_coefficient",
-            "gravity",
-        ):
+        check_numbers(self)
+        for name in ("mass", "jx", "jy", "jz", "arm_length", "rotor_radius", "air_density", "thrust_coefficient",
+                     "gravity"):  # fmt: skip
             if getattr(self, name) <= 0:
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
-        if not 0 <= self.rotor_speed_min < self.hover_speed < self.rotor_speed_max:
-            raise ValueError(
-                f"rotor speeds must satisfy 0 <= rotor_speed_min < hover ({self.hover_speed:.0f} rad/s)"
-                f" < rotor_speed_max, got {self.rotor_speed_min!r} and {self.rotor_speed_max!r}"
+                raise ParamError(name, f"must be > 0, got {getattr(self, name)!r}")
+        if not self.rotor_speed_min < self.hover_speed < self.rotor_speed_max:
+            low = self.rotor_speed_min >= self.hover_speed
+            raise ParamError(
+                "rotor_speed_min" if low else "rotor_speed_max",
+                f"must be {'below' if low else 'above'} the hover speed ({self.hover_speed:.0f} rad/s): rotor speeds"
+                f" must satisfy rotor_speed_min < hover < rotor_speed_max, got {self.rotor_speed_min!r} and"
+                f" {self.rotor_speed_max!r}",
             )
 
     @property
@@ -165,9 +175,9 @@ class Fleet:
 def hover_state(position: np.ndarray, yaw: np.ndarray | float = 0.0) -> np.ndarray:
     """States ``(N, 12)`` at rest at ``position`` ``(N, 3)``, m, level, with ``yaw`` rad."""
     position = np.atleast_2d(np.asarray(position, dtype=float))
-    state = np.zeros((len(position), STATE_SIZE))
-    state[:, POS] = position
-    state[:, 8] = yaw
+    state = np.zeros((len(position), S.SIZE))
+    state[:, S.POS] = position
+    state[:, S.YAW] = yaw
     return state
 
 
@@ -204,6 +214,8 @@ def _integrate(state, u, mass, inertia, gravity, dt, n):
         tx, ty, tz = u[i, 1], u[i, 2], u[i, 3]
         jx, jy, jz = inertia[i, 0], inertia[i, 1], inertia[i, 2]
         g = gravity[i]
+        # The columns of S (numba compiles no class attributes): position, velocity,
+        # Euler angles, body rates.
         x, y, z = state[i, 0], state[i, 1], state[i, 2]
         vx, vy, vz = state[i, 3], state[i, 4], state[i, 5]
         roll, pitch, yaw = state[i, 6], state[i, 7], state[i, 8]

@@ -1,15 +1,22 @@
-"""Scene files: load, validate, save.
+"""Scene files: load, validate, save; the shipped scenes by name.
 
 A scene is a TOML file; the schema (README, "Scene files") is a contract other tools
 write to. Loading checks every key and value and raises :class:`SceneError`, which
 names the file, the key and the problem. ``load(save(scene)) == scene``.
+
+The scenes shipped with the package (the top-level ``scenes/`` folder, carried inside
+the wheel as ``apf_viz/scenes``) are found by name from any folder: :func:`load`
+takes a path, or the name of a shipped scene (``"paper_fig7"``) where no such file
+exists; :func:`shipped` lists them.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import importlib.resources
 import json
 import math
+import re
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -18,29 +25,47 @@ from typing import Any
 
 import numpy as np
 
-from apf_viz.controller import ControllerParams
-from apf_viz.planners import PLANNERS, PlannerParams
+from apf_viz import params
+from apf_viz.checks import ParamError, shown, too_large
+from apf_viz.planners import PLANNERS
 from apf_viz.quadrotor import QuadrotorParams
-from apf_viz.simulation import SimParams
 
-PARAMETER_TABLES: dict[str, type] = {
-    "planner": PlannerParams,
-    "quadrotor": QuadrotorParams,
-    "controller": ControllerParams,
-    "sim": SimParams,
-}
-"""The optional tables that override parameters, by the names of these dataclasses'
-fields."""
+DEFAULT_SCENE = "paper_fig7"
+"""The shipped scene the app opens when none is named."""
 
 
 def scenes_dir() -> Path:
-    """The folder of the shipped scenes: ``scenes/`` of the source tree (an editable
-    install), else the copy inside the installed package."""
-    here = Path(__file__).resolve().parent
-    for candidate in (here.parent / "scenes", here / "scenes"):
-        if (candidate / "paper_fig7.toml").is_file():
+    """The folder of the shipped scenes: the copy the installed package carries
+    (``apf_viz/scenes`` in a wheel), else ``scenes/`` of the source tree (an editable
+    install, where the package is the source folder)."""
+    packaged = Path(str(importlib.resources.files("apf_viz").joinpath("scenes")))
+    source = Path(__file__).resolve().parent.parent / "scenes"
+    for candidate in (packaged, source):
+        if (candidate / f"{DEFAULT_SCENE}.toml").is_file():
             return candidate
-    raise FileNotFoundError(f"no shipped scenes next to {here}")
+    raise FileNotFoundError(f"no shipped scenes in {packaged} or {source}")
+
+
+def shipped() -> dict[str, Path]:
+    """The shipped scenes' files by name (the file's stem), sorted by name."""
+    return {p.stem: p for p in sorted(scenes_dir().glob("*.toml"))}
+
+
+def find(ref: str | Path) -> Path:
+    """The scene file ``ref`` names: a path if that file (or anything) exists there,
+    else the shipped scene of that name (``"paper_fig7"``, or ``"paper_fig7.toml"``).
+    A name that is neither is a :class:`SceneError`."""
+    path = Path(ref)
+    if path.exists():
+        return path
+    text = str(ref)
+    name = text.removesuffix(".toml")
+    if "/" not in text and "\\" not in text:
+        found = shipped().get(name)
+        if found is not None:
+            return found
+        raise SceneError(text, "", f"no such file, nor a shipped scene of that name (shipped: {', '.join(shipped())})")
+    return path  # a path that does not exist: load says so
 
 
 MAX_COORDINATE_M = 1e6
@@ -96,24 +121,31 @@ class Scene:
         return np.array([[o.x, o.y, o.radius] for o in self.obstacles], dtype=float).reshape(-1, 3)
 
     def params(self, table: str) -> Any:
-        """The parameters of ``table`` (a key of :data:`PARAMETER_TABLES`): the
+        """The parameters of ``table`` (a key of :data:`apf_viz.params.TABLES`): the
         defaults with this scene's overrides applied."""
-        return PARAMETER_TABLES[table](**dict(self.overrides.get(table, {})))
+        return params.override(params.table_of(table)(), self.overrides.get(table, {}))
 
 
-def _number(source: str, key: str, value: Any, *, integer: bool = False) -> float | int:
+def stated_outcomes(scene: Scene) -> dict[str, str]:
+    """The outcomes a scene's description states, by planner, from its line
+    ``Expected outcomes: khatib=goal, modified=local_minimum, ...`` (empty if it has none)."""
+    match = re.search(r"Expected outcomes:(.*)", scene.description)
+    if match is None:
+        return {}
+    pairs = (pair.strip().partition("=") for pair in match.group(1).strip().rstrip(".").split(","))
+    return {name.strip(): outcome.strip() for name, _, outcome in pairs if name.strip()}
+
+
+def _number(source: str, key: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        kind = "an integer" if integer else "a number"
-        raise SceneError(source, key, f"must be {kind}, got {type(value).__name__} {value!r}")
-    if integer and not isinstance(value, int):
-        raise SceneError(source, key, f"must be an integer, got {value!r}")
+        raise SceneError(source, key, f"must be a number, got {type(value).__name__} {shown(value)}")
     try:
         finite = math.isfinite(value)
     except OverflowError:  # an integer beyond any float
-        raise SceneError(source, key, f"is too large: an integer of {len(str(abs(value)))} digits") from None
+        raise SceneError(source, key, too_large(int(value))) from None
     if not finite:
         raise SceneError(source, key, f"must be finite, got {value!r}")
-    return value if integer else float(value)
+    return float(value)
 
 
 def _length(source: str, key: str, value: Any) -> float:
@@ -126,7 +158,7 @@ def _length(source: str, key: str, value: Any) -> float:
 
 def _vector(source: str, key: str, value: Any, length: int) -> tuple[float, ...]:
     if not isinstance(value, list) or len(value) != length:
-        raise SceneError(source, key, f"must be a list of {length} numbers, got {value!r}")
+        raise SceneError(source, key, f"must be a list of {length} numbers, got {shown(value)}")
     return tuple(_length(source, f"{key}[{i}]", v) for i, v in enumerate(value))
 
 
@@ -142,34 +174,26 @@ def _table(source: str, key: str, value: Any, allowed: set[str], required: set[s
 
 
 def _overrides(source: str, table: str, values: dict) -> dict[str, float | int]:
-    cls = PARAMETER_TABLES[table]
-    types = {f.name: f.type for f in dataclasses.fields(cls)}
-    out: dict[str, float | int] = {}
-    for k, v in values.items():
-        if k not in types:
-            raise SceneError(source, f"{table}.{k}", f"unknown parameter (known: {', '.join(types)})")
-        if k == "d_l" and v == math.inf:  # TOML's inf: an attraction that never saturates
-            out[k] = v
-        else:
-            out[k] = _number(source, f"{table}.{k}", v, integer=types[k] == "int")
+    """The overrides of the parameter table ``table`` as :func:`apf_viz.params.override`
+    takes them, checked against that table."""
+    cls = params.table_of(table)
     try:
-        dataclasses.replace(cls(), **out)
-    except ValueError as e:
-        bad = next((k for k in out if str(e).startswith(k)), next(iter(out), ""))
-        raise SceneError(source, f"{table}.{bad}", str(e).removeprefix(f"{bad} ")) from None
-    return out
+        checked = params.override(cls(), values)
+    except ParamError as e:
+        raise SceneError(source, f"{table}.{e.key}", e.problem) from None
+    return {k: getattr(checked, k) for k in values}
 
 
 def parse(data: dict, source: str = "<scene>") -> Scene:
     """A :class:`Scene` from the parsed TOML ``data``; ``source`` names it in errors."""
-    top = {"name", "description", "world", "start", "goal", "obstacles", *PARAMETER_TABLES}
+    top = {"name", "description", "world", "start", "goal", "obstacles", *params.TABLES}
     _table(source, "", data, top, {"name", "world", "start", "goal"})
     name = data["name"]
     if not isinstance(name, str) or not name.strip():
-        raise SceneError(source, "name", f"must be a non-empty string, got {name!r}")
+        raise SceneError(source, "name", f"must be a non-empty string, got {shown(name)}")
     description = data.get("description", "")
     if not isinstance(description, str):
-        raise SceneError(source, "description", f"must be a string, got {description!r}")
+        raise SceneError(source, "description", f"must be a string, got {shown(description)}")
 
     world = _table(source, "world", data["world"], {"bounds", "altitude"}, {"bounds"})
     bounds = _vector(source, "world.bounds", world["bounds"], 4)
@@ -205,7 +229,7 @@ def parse(data: dict, source: str = "<scene>") -> Scene:
         points[part] = p
     overrides: dict[str, dict] = {}
     planner = None
-    for table in PARAMETER_TABLES:
+    for table in params.TABLES:
         if table not in data:
             continue
         if not isinstance(data[table], dict):
@@ -215,11 +239,11 @@ def parse(data: dict, source: str = "<scene>") -> Scene:
             planner = values.pop("name")
             if not isinstance(planner, str) or planner not in PLANNERS:
                 choices = ", ".join(PLANNERS)
-                raise SceneError(source, "planner.name", f"unknown planner {planner!r} (choose from {choices})")
+                raise SceneError(source, "planner.name", f"unknown planner {shown(planner)} (choose from {choices})")
         if values:
             overrides[table] = _overrides(source, table, values)
 
-    body = dataclasses.replace(QuadrotorParams(), **overrides.get("quadrotor", {})).body_radius
+    body = params.override(QuadrotorParams(), overrides.get("quadrotor", {})).body_radius
     for i, o in enumerate(parsed):
         gap = math.hypot(points["start"][0] - o.x, points["start"][1] - o.y) - o.radius
         if 0 <= gap < body:
@@ -236,10 +260,10 @@ def parse(data: dict, source: str = "<scene>") -> Scene:
     return Scene(
         name=name,
         description=description,
-        bounds=bounds,
+        bounds=(bounds[0], bounds[1], bounds[2], bounds[3]),
         altitude=altitude,
-        start=points["start"],
-        goal=points["goal"],
+        start=(points["start"][0], points["start"][1]),
+        goal=(points["goal"][0], points["goal"][1]),
         goal_tolerance=tolerance,
         obstacles=tuple(parsed),
         planner=planner,
@@ -256,13 +280,15 @@ def loads(text: str, source: str = "<scene>") -> Scene:
     return parse(data, source)
 
 
-def load(path: str | Path) -> Scene:
-    """A :class:`Scene` from the TOML file at ``path``."""
+def load(ref: str | Path) -> Scene:
+    """A :class:`Scene` from the TOML file ``ref``: a path, or a shipped scene's name
+    (:func:`find`)."""
+    path = find(ref)
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as e:
-        raise SceneError(str(path), "", f"cannot read: {getattr(e, 'strerror', None) or e}") from None
-    return loads(text, str(path))
+        raise SceneError(str(ref), "", f"cannot read: {getattr(e, 'strerror', None) or e}") from None
+    return loads(text, str(ref))
 
 
 def to_dict(scene: Scene) -> dict:
@@ -277,7 +303,7 @@ def to_dict(scene: Scene) -> dict:
         data["obstacles"] = [{"position": [o.x, o.y], "radius": o.radius} for o in scene.obstacles]
     planner: dict[str, Any] = {"name": scene.planner} if scene.planner else {}
     planner.update(scene.overrides.get("planner", {}))
-    for table in PARAMETER_TABLES:
+    for table in params.TABLES:
         values = planner if table == "planner" else dict(scene.overrides.get(table, {}))
         if values:
             data[table] = values

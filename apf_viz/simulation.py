@@ -21,17 +21,29 @@ import enum
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from apf_viz import fields, quadrotor
+from apf_viz import fields, quadrotor, trajectory
+from apf_viz import scene as scenes
 from apf_viz.controller import ControllerParams, Gains, control
-from apf_viz.planners import FieldEval, FieldModel, PlannerParams, build_model, evaluate, get_planner, stack_models
-from apf_viz.quadrotor import Fleet, QuadrotorParams
-
-if TYPE_CHECKING:
-    from apf_viz.scene import Scene
+from apf_viz.params import SimParams, override
+from apf_viz.planners import (
+    PLANNERS,
+    FieldEval,
+    FieldModel,
+    PlannerParams,
+    build_model,
+    choose_planner,
+    evaluate,
+    get_planner,
+    stack_models,
+)
+from apf_viz.quadrotor import Fleet, QuadrotorParams, S
+from apf_viz.scene import Scene
+from apf_viz.trajectory import COLUMNS, Col
 
 
 class Outcome(enum.Enum):
@@ -54,80 +66,6 @@ _CODES = list(Outcome)
 _CODE = {o: i for i, o in enumerate(_CODES)}
 
 
-MIN_DT_S = 1e-5
-"""Shortest physics step, s (100 kHz; the default is 1 kHz)."""
-MAX_TIME_S = 3600.0
-"""Longest simulated time, control or record period and stall or escape time, s: an
-hour's flight, at 1 kHz 3.6 million steps a vehicle."""
-
-
-@dataclass(frozen=True)
-class SimParams:
-    """Time steps, limits and the stall logic of a simulation."""
-
-    dt: float = 0.001
-    """Physics step, s (1 kHz)."""
-    control_dt: float = 0.005
-    """Period of sensing, planner and controller, s; a whole number of physics steps."""
-    record_dt: float = 0.05
-    """Period of the recorded trajectory, s; a whole number of control periods."""
-    t_max: float = 240.0
-    """Simulated time after which a run ends in ``timeout``, s."""
-    stall_radius: float = 3.0
-    """A vehicle that stays within this distance of a point, m, ..."""
-    stall_time: float = 5.0
-    """... for at least this long, s, ..."""
-    stall_force: float = 1.0
-    """... with the net force it flies, averaged over that time, below this, N, has
-    stalled: its mean velocity is below ``2 stall_radius / stall_time`` and nothing
-    pushes it on. The radius is wide enough to hold the limit cycle a vehicle can fall
-    into where the modified repulsion jumps at ``d_o``."""
-    escape_force: float = 2.0
-    """Push along the falling direction to leave a saddle, N."""
-    escape_distance: float = 2.0
-    """The push lasts until the vehicle is this far from the saddle, m, ..."""
-    escape_timeout: float = 10.0
-    """... or for at most this long, s."""
-    max_escapes: int = 3
-    """Saddle escapes allowed near one place (within ``2 stall_radius +
-    escape_distance`` of the last); a vehicle stalled there again after them has
-    stopped in a ``local_minimum``."""
-    altitude_band: float = 2.0
-    """Largest departure from the flight altitude before ``diverged``, m."""
-    flip_tilt_deg: float = 80.0
-    """Tilt beyond which the vehicle has flipped (``diverged``), deg."""
-
-    def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, bool) or not math.isfinite(value) or value < 0:
-                raise ValueError(f"{f.name} must be finite and >= 0, got {value!r}")
-        if self.dt < MIN_DT_S:
-            raise ValueError(f"dt must be >= {MIN_DT_S} s, got {self.dt!r}")
-        for name in ("control_dt", "record_dt", "t_max", "stall_time", "escape_timeout"):
-            if getattr(self, name) > MAX_TIME_S:
-                raise ValueError(f"{name} must be <= {MAX_TIME_S:.0f} s, got {getattr(self, name)!r}")
-        for name, unit in (("control_dt", self.dt), ("record_dt", self.control_dt)):
-            ratio = getattr(self, name) / unit
-            if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
-                raise ValueError(f"{name} must be a whole multiple (>= 1) of {unit!r} s, got {getattr(self, name)!r}")
-
-    @property
-    def substeps(self) -> int:
-        """Physics steps per control period."""
-        return round(self.control_dt / self.dt)
-
-    @property
-    def record_every(self) -> int:
-        """Control periods per recorded sample."""
-        return round(self.record_dt / self.control_dt)
-
-    @property
-    def stall_samples(self) -> int:
-        """Control periods a stall must last."""
-        return round(self.stall_time / self.control_dt)
-
-
 @dataclass(frozen=True)
 class Vehicle:
     """One vehicle to fly: a scene, a planner and every parameter."""
@@ -139,55 +77,32 @@ class Vehicle:
     controller: ControllerParams = ControllerParams()
 
 
-DEFAULT_PLANNER = "virtual"
-
-
 def make_vehicle(
     scene: Scene, planner: str | None = None, overrides: Mapping[str, Mapping[str, Any]] | None = None
 ) -> Vehicle:
     """The vehicle that flies ``scene`` with ``planner`` (default: the scene's, else
-    ``virtual``): that planner's defaults, then the scene's overrides, then
-    ``overrides`` (by table: ``planner``, ``quadrotor``, ``controller``). Planner
-    parameters apply only where the planner uses them (:attr:`Planner.uses`), so one
-    scene's ``[planner]`` table serves every planner in a comparison."""
+    :data:`~apf_viz.planners.DEFAULT_PLANNER`): that planner's defaults, then the scene's
+    overrides, then ``overrides`` (by table: ``planner``, ``quadrotor``, ``controller``),
+    each applied by :func:`apf_viz.params.override`. Planner parameters apply only where
+    the planner uses them (:attr:`Planner.uses`), so one scene's ``[planner]`` table
+    serves every planner in a comparison. Raises :class:`~apf_viz.checks.ParamError`."""
     overrides = overrides or {}
-    spec = get_planner(planner or scene.planner or DEFAULT_PLANNER)
+    spec = choose_planner(planner, scene.planner)
     mine = {
         k: v
         for source in (scene.overrides.get("planner", {}), overrides.get("planner", {}))
         for k, v in source.items()
         if k in spec.uses
     }
-    params = dataclasses.replace(spec.defaults, **mine)
-    quad = dataclasses.replace(scene.params("quadrotor"), **dict(overrides.get("quadrotor", {})))
-    ctrl = dataclasses.replace(scene.params("controller"), **dict(overrides.get("controller", {})))
+    params = override(spec.defaults, mine)
+    quad = override(scene.params("quadrotor"), overrides.get("quadrotor", {}))
+    ctrl = override(scene.params("controller"), overrides.get("controller", {}))
     return Vehicle(scene, spec.name, params, quad, ctrl)
 
 
 def sim_params(scene: Scene, overrides: Mapping[str, Any] | None = None) -> SimParams:
     """The scene's ``[sim]`` table over the defaults, then ``overrides``."""
-    return dataclasses.replace(scene.params("sim"), **dict(overrides or {}))
-
-
-COLUMNS: tuple[tuple[str, str], ...] = (
-    ("t", "s"),
-    ("x", "m"), ("y", "m"), ("z", "m"),
-    ("vx", "m/s"), ("vy", "m/s"), ("vz", "m/s"),
-    ("roll", "deg"), ("pitch", "deg"), ("yaw", "deg"),
-    ("p", "rad/s"), ("q", "rad/s"), ("r", "rad/s"),
-    ("w1", "rad/s"), ("w2", "rad/s"), ("w3", "rad/s"), ("w4", "rad/s"),
-    ("F_att_x", "N"), ("F_att_y", "N"),
-    ("F_rep_x", "N"), ("F_rep_y", "N"),
-    ("F_virtual_x", "N"), ("F_virtual_y", "N"),
-    ("F_damp_x", "N"), ("F_damp_y", "N"),
-    ("F_x", "N"), ("F_y", "N"),
-    ("potential", "J"),
-    ("clearance", "m"),
-)  # fmt: skip
-"""Columns of a recorded trajectory: name and unit. ``F_rep`` sums the real obstacles'
-repulsion, ``F_virtual`` the virtual obstacles'; ``F`` is the resultant the controller
-flies (with an escape push, if one is under way); ``clearance`` is the distance from the
-vehicle's body to the nearest obstacle's surface."""
+    return override(scene.params("sim"), overrides or {})
 
 
 @dataclass(frozen=True)
@@ -223,8 +138,21 @@ class RunResult:
     final_position: tuple[float, float, float]
     """x, y, z at the end, m."""
     trajectory: np.ndarray
-    """Recorded samples, ``(T, len(COLUMNS))``."""
+    """Recorded samples, ``(T, len(COLUMNS))``; read a column by name with
+    ``result["F_x"]`` or :meth:`columns`."""
     events: tuple[Event, ...] = ()
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        """The trajectory's column ``name`` (a :data:`~apf_viz.trajectory.COLUMNS` name:
+        ``(T,)``) or group of columns (a :data:`~apf_viz.trajectory.GROUPS` name, such as
+        ``"xy"`` or ``"F_att"``: ``(T, k)``), as a read-only view."""
+        column = self.trajectory[:, trajectory.index(name)]
+        column.flags.writeable = False
+        return column
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """Every column of the trajectory by name, ``(T,)`` each, in the CSV's order."""
+        return {c.name: self[c.name] for c in Col}
 
     def summary(self) -> dict[str, Any]:
         """The figures as a JSON-ready dict; a non-finite figure (no obstacles, so no
@@ -297,8 +225,9 @@ class Simulation:
         state: np.ndarray | None = None,
         known: np.ndarray | None = None,
     ):
-        """``state`` ``(N, 12)`` starts the vehicles elsewhere than hovering at their
-        scenes' starts, and ``known`` ``(N, M)`` marks obstacles as already sensed
+        """``state`` ``(N, 12)`` (columns :class:`~apf_viz.quadrotor.S`) starts the
+        vehicles elsewhere than hovering at their scenes' starts, and ``known``
+        ``(N, M)`` marks obstacles as already sensed
         (column ``j`` is obstacle ``j`` of the vehicle's scene): together they resume a
         flight in a world that was edited mid-flight. Time restarts at 0 s."""
         if not vehicles:
@@ -318,14 +247,15 @@ class Simulation:
             state = quadrotor.hover_state(start)
         else:
             state = np.array(state, dtype=float)
-            if state.shape != (n, 12):
-                raise ValueError(f"state must have shape ({n}, 12), got {state.shape}")
-            start = state[:, 0:3]
-        sensed = np.zeros(model.obstacle_valid.shape, dtype=bool)
+            if state.shape != (n, S.SIZE):
+                raise ValueError(f"state must have shape ({n}, {S.SIZE}), got {state.shape}")
+            start = state[:, S.POS]
+        m = model.obstacle_valid.shape[1]
+        sensed = np.zeros((n, m), dtype=bool)
         if known is not None:
             known = np.asarray(known, dtype=bool)
-            if known.ndim != 2 or known.shape[0] != n or known.shape[1] > sensed.shape[1]:
-                raise ValueError(f"known must have shape ({n}, <= {sensed.shape[1]}), got {known.shape}")
+            if known.ndim != 2 or known.shape[0] != n or known.shape[1] > m:
+                raise ValueError(f"known must have shape ({n}, <= {m}), got {known.shape}")
             sensed[:, : known.shape[1]] = known
             sensed &= model.obstacle_valid
         self._tick = 0
@@ -408,7 +338,7 @@ class Simulation:
         """One control period for every running vehicle."""
         w, p = self._w, self.params
         state = w.state
-        xy, vel_xy = state[:, 0:2].copy(), state[:, 3:5]
+        xy, vel_xy = state[:, S.XY].copy(), state[:, S.VXY]
 
         # Where each vehicle stands: offsets to every disc (the field reuses them) and
         # the distances to the real obstacles' surfaces.
@@ -416,7 +346,7 @@ class Simulation:
         m = w.known.shape[1]
         surface = np.where(w.model.obstacle_valid, offset[1][:, :m] - w.model.obstacle_radii, np.inf)
         clearance = surface.min(axis=1, initial=np.inf) - w.fleet.body_radius
-        tilt_cos = np.cos(state[:, 6]) * np.cos(state[:, 7])
+        tilt_cos = np.cos(state[:, S.ROLL]) * np.cos(state[:, S.PITCH])
         np.minimum(w.min_clearance, clearance, out=w.min_clearance)
         np.minimum(w.min_tilt_cos, tilt_cos, out=w.min_tilt_cos)
 
@@ -446,7 +376,7 @@ class Simulation:
                 return
             rotors, xy = rotors[~ended], xy[~ended]
         quadrotor.step(w.state, rotors, w.fleet, p.dt, p.substeps)
-        moved = w.state[:, 0:2] - xy
+        moved = w.state[:, S.XY] - xy
         w.path_length += np.hypot(moved[:, 0], moved[:, 1])
         self._tick += 1
 
@@ -470,7 +400,7 @@ class Simulation:
         bad = (
             ~np.isfinite(w.state).all(axis=1)
             | (tilt_cos < math.cos(math.radians(p.flip_tilt_deg)))
-            | (np.abs(w.state[:, 2] - w.altitude) > p.altitude_band)
+            | (np.abs(w.state[:, S.Z] - w.altitude) > p.altitude_band)
         )
         code[bad] = _CODE[Outcome.DIVERGED]
 
@@ -491,7 +421,7 @@ class Simulation:
             mean_force = np.hypot(w.force_sum[:, 0], w.force_sum[:, 1]) / w.count
             stalled = candidates & (code == 0) & ~pushing & (mean_force < p.stall_force)
             for row in np.flatnonzero(stalled):
-                if self._classify_stall(w, row, xy[row], w.xy_sum[row] / w.count[row]):
+                if self._classify_stall(w, int(row), xy[row], w.xy_sum[row] / w.count[row]):
                     code[row] = _CODE[Outcome.LOCAL_MINIMUM]
         self.outcome[w.ids] = code
         return code != 0
@@ -568,18 +498,19 @@ class Simulation:
     ) -> None:
         s = w.state
         rows = np.empty((len(w.ids), len(COLUMNS)))
-        rows[:, 0] = self.t
-        rows[:, 1:7] = s[:, 0:6]
-        rows[:, 7:10] = np.degrees(s[:, 6:9])
-        rows[:, 10:13] = s[:, 9:12]
-        rows[:, 13:17] = rotors
-        rows[:, 17:19] = ev.attraction
-        rows[:, 19:21] = ev.repulsion_sum
-        rows[:, 21:23] = ev.virtual_sum
-        rows[:, 23:25] = ev.damping
-        rows[:, 25:27] = force
-        rows[:, 27] = ev.potential
-        rows[:, 28] = clearance
+        rows[:, Col.t] = self.t
+        rows[:, trajectory.POSITION] = s[:, S.POS]
+        rows[:, trajectory.VELOCITY] = s[:, S.VEL]
+        rows[:, trajectory.EULER] = np.degrees(s[:, S.EULER])
+        rows[:, trajectory.RATES] = s[:, S.RATES]
+        rows[:, trajectory.ROTORS] = rotors
+        rows[:, trajectory.F_ATT] = ev.attraction
+        rows[:, trajectory.F_REP] = ev.repulsion_sum
+        rows[:, trajectory.F_VIRTUAL] = ev.virtual_sum
+        rows[:, trajectory.F_DAMP] = ev.damping
+        rows[:, trajectory.F] = force
+        rows[:, Col.potential] = ev.potential
+        rows[:, Col.clearance] = clearance
         if self._tick % self.params.record_every == 0:
             self._records.append((w.ids.copy(), rows))
         else:  # an end between samples: keep the last row of the vehicles that ended
@@ -630,7 +561,7 @@ class Simulation:
                     path_length_m=float(path_length[i]),
                     min_clearance_m=float(min_clearance[i]),
                     max_tilt_deg=float(tilt[i]),
-                    final_position=tuple(float(x) for x in state[i, 0:3]),
+                    final_position=(float(state[i, S.X]), float(state[i, S.Y]), float(state[i, S.Z])),
                     trajectory=np.array(per_vehicle[i]).reshape(-1, len(COLUMNS)),
                     events=tuple(self.events[i]),
                 )
@@ -653,3 +584,40 @@ def _restart_window(w: _Working, row: int, xy: np.ndarray) -> None:
 def simulate(vehicles: Sequence[Vehicle], params: SimParams = SimParams()) -> list[RunResult]:
     """Fly ``vehicles`` together to their ends."""
     return Simulation(vehicles, params).run()
+
+
+def fly(
+    scene: Scene | str | Path,
+    planner: str | None = None,
+    *,
+    overrides: Mapping[str, Mapping[str, Any]] | None = None,
+) -> RunResult:
+    """Fly one planner on ``scene`` (a :class:`Scene`, a scene file or a shipped scene's
+    name) to the end, as ``apf-viz run`` does: ``planner`` (default: the scene's, else
+    the default planner) with the scene's parameters, then ``overrides`` by table
+    (``{"planner": {"k_r": 950}, "sim": {"t_max": 60}}``)."""
+    (result,) = compare(scene, [planner] if planner is not None else None, overrides=overrides).values()
+    return result
+
+
+def compare(
+    scene: Scene | str | Path,
+    planners: Sequence[str] | None = None,
+    *,
+    overrides: Mapping[str, Mapping[str, Any]] | None = None,
+) -> dict[str, RunResult]:
+    """Fly several planners on ``scene`` at once (one batch), as ``apf-viz compare``
+    does: ``planners`` (default: every planner of :data:`~apf_viz.planners.PLANNERS`),
+    with the scene's parameters, then ``overrides`` by table; a planner override applies
+    to the planners that use its key. The results by planner, in the order asked for."""
+    if not isinstance(scene, Scene):
+        scene = scenes.load(scene)
+    overrides = dict(overrides or {})
+    names = list(planners) if planners is not None else list(PLANNERS)
+    vehicles = []
+    for name in names:
+        spec = get_planner(name)
+        mine = {k: v for k, v in overrides.get("planner", {}).items() if k in spec.uses}
+        vehicles.append(make_vehicle(scene, name, {**overrides, "planner": mine}))
+    results = simulate(vehicles, sim_params(scene, overrides.get("sim")))
+    return {r.vehicle.planner: r for r in results}

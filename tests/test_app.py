@@ -22,10 +22,14 @@ import pytest
 
 from apf_viz import export
 from apf_viz import scene as sc
-from apf_viz.app import runner as rn
+from apf_viz.app import commands as cmd
 from apf_viz.app import surface as surfaces
+from apf_viz.app.runner import Runner
 from apf_viz.planners import PLANNERS, evaluate
-from apf_viz.simulation import Outcome, SimParams, make_vehicle, simulate
+from apf_viz.quadrotor import S
+from apf_viz.params import SimParams
+from apf_viz.simulation import Outcome, make_vehicle, simulate
+from apf_viz.trajectory import Col
 
 ROOT = Path(__file__).resolve().parent.parent
 FIG7 = ROOT / "scenes" / "paper_fig7.toml"
@@ -57,7 +61,7 @@ class Replies:
 
 def test_the_runner_flies_the_same_trajectory_as_the_headless_core(fig7):
     """No edits: the app's flight is `apf-viz run`'s, bit for bit, to the end."""
-    runner = rn.Runner(fig7, planner="virtual")
+    runner = Runner(fig7, planner="virtual")
     while runner.snapshot.primary.outcome is Outcome.RUNNING:
         runner.advance(10.0)
     (app_result,) = runner.results()
@@ -69,7 +73,7 @@ def test_the_runner_flies_the_same_trajectory_as_the_headless_core(fig7):
 
 
 def test_snapshots_are_immutable_and_carry_the_force_breakdown(fig7):
-    runner = rn.Runner(fig7)
+    runner = Runner(fig7)
     runner.advance(20.0)
     snap = runner.snapshot
     v = snap.primary
@@ -77,8 +81,8 @@ def test_snapshots_are_immutable_and_carry_the_force_breakdown(fig7):
     assert len(v.trail) == 201  # the start and one point every 0.1 s
     assert v.known.all(), "by 20 s the pair is sensed"
     assert len(v.discs) == 1 and v.discs[0] == pytest.approx([50.0, 50.0, 7.0])
-    np.testing.assert_allclose(v.total, v.attraction + v.repulsion.sum(axis=0) + v.virtual - 2.0 * v.state[3:5])
-    for array in (v.state, v.attraction, v.repulsion, v.virtual, v.total, v.known, v.discs, v.trail, snap.history):
+    np.testing.assert_allclose(v.total, v.attraction + v.repulsion.sum(axis=0) + v.virtual - 2.0 * v.state[S.VXY])
+    for array in (v.state, v.attraction, v.repulsion, v.virtual, v.total, v.known, v.discs, v.trail, snap.history.t):
         with pytest.raises(ValueError):
             array[0] = 0
     with pytest.raises(dataclasses.FrozenInstanceError):
@@ -88,12 +92,12 @@ def test_snapshots_are_immutable_and_carry_the_force_breakdown(fig7):
 
 
 def test_an_obstacle_added_moved_and_deleted_mid_flight_changes_the_force_at_once():
-    runner = rn.Runner(near_obstacle_scene(), planner="modified")
+    runner = Runner(near_obstacle_scene(), planner="modified")
     runner.advance(0.1)
     before = runner.snapshot
     assert before.primary.known[0] and np.allclose(before.primary.repulsion, 0.0)
 
-    runner.submit(rn.MoveObstacle(0, 50.0, 20.0))
+    runner.submit(cmd.MoveObstacle(0, 50.0, 20.0))
     runner.advance(0.0)
     moved = runner.snapshot
     assert moved.scene.obstacles[0] == sc.Obstacle(50.0, 20.0, 2.0)
@@ -101,7 +105,7 @@ def test_an_obstacle_added_moved_and_deleted_mid_flight_changes_the_force_at_onc
     assert moved.primary.repulsion[0, 1] < -1.0, "the obstacle now repels the vehicle back (-y)"
     np.testing.assert_allclose(moved.primary.state, before.primary.state)  # the vehicle flew on from where it was
 
-    runner.submit(rn.AddObstacle(40.0, 12.0, 1.0))
+    runner.submit(cmd.AddObstacle(40.0, 12.0, 1.0))
     runner.advance(0.0)
     added = runner.snapshot
     assert added.obstacle_ids == (0, 1) and len(added.primary.repulsion) == 2
@@ -109,21 +113,21 @@ def test_an_obstacle_added_moved_and_deleted_mid_flight_changes_the_force_at_onc
     runner.advance(0.01)
     assert runner.snapshot.primary.known[1] and runner.snapshot.primary.repulsion[1, 0] > 0
 
-    runner.submit(rn.DeleteObstacle(0))
+    runner.submit(cmd.DeleteObstacle(0))
     runner.advance(0.0)
     assert runner.snapshot.obstacle_ids == (1,) and runner.snapshot.scene.obstacles == (sc.Obstacle(40.0, 12.0, 1.0),)
     assert runner.snapshot.primary.known.tolist() == [True]
 
 
 def test_a_rejected_edit_is_reported_and_changes_nothing(fig7):
-    runner = rn.Runner(fig7)
+    runner = Runner(fig7)
     runner.advance(1.0)
     before = runner.snapshot
     replies = Replies()
-    runner.submit(rn.AddObstacle(50.0, 10.0, 1.0, reply=replies))  # on the vehicle's start
-    runner.submit(rn.MoveGoal(500.0, 50.0, reply=replies))  # out of bounds
-    runner.submit(rn.SetParam("k_r", -5.0, reply=replies))
-    runner.submit(rn.DeleteObstacle(99, reply=replies))
+    runner.submit(cmd.AddObstacle(50.0, 10.0, 1.0, reply=replies))  # on the vehicle's start
+    runner.submit(cmd.MoveGoal(500.0, 50.0, reply=replies))  # out of bounds
+    runner.submit(cmd.SetParam("k_r", -5.0, reply=replies))
+    runner.submit(cmd.DeleteObstacle(99, reply=replies))
     runner.advance(0.0)
     after = runner.snapshot
     assert [t for t, _ in replies.got] == ["Not applied"] * 4
@@ -135,13 +139,13 @@ def test_a_rejected_edit_is_reported_and_changes_nothing(fig7):
 
 def test_dragging_an_obstacle_destroys_a_local_minimum_and_the_vehicle_flies_on(fig7):
     """The paper's Fig. 7 traps the modified APF; moving one obstacle away frees it."""
-    runner = rn.Runner(fig7, planner="modified")
+    runner = Runner(fig7, planner="modified")
     while runner.snapshot.primary.outcome is Outcome.RUNNING:
         runner.advance(5.0)
     stuck = runner.snapshot
     assert stuck.primary.outcome is Outcome.LOCAL_MINIMUM
     assert stuck.primary.message.startswith("Stuck in a local minimum at (50.0,")
-    runner.submit(rn.MoveObstacle(0, 25.0, 50.0))
+    runner.submit(cmd.MoveObstacle(0, 25.0, 50.0))
     runner.advance(0.0)
     assert runner.snapshot.primary.outcome is Outcome.RUNNING
     while runner.snapshot.primary.outcome is Outcome.RUNNING:
@@ -150,31 +154,31 @@ def test_dragging_an_obstacle_destroys_a_local_minimum_and_the_vehicle_flies_on(
     assert done.primary.outcome is Outcome.GOAL and done.t > stuck.t
     (result,) = runner.results()
     assert result.outcome is Outcome.GOAL
-    t = result.trajectory[:, 0]
+    t = result["t"]
     assert np.all(np.diff(t) >= 0) and t[-1] == pytest.approx(result.time_s)
     assert [e.kind for e in result.events][-1] == "local_minimum"
 
 
 def test_a_gain_change_reaches_the_field(fig7):
-    runner = rn.Runner(fig7, planner="modified")
+    runner = Runner(fig7, planner="modified")
     runner.advance(15.0)
     f = runner.snapshot.primary.repulsion.copy()
-    runner.submit(rn.SetParam("k_r", 1800.0))
+    runner.submit(cmd.SetParam("k_r", 1800.0))
     runner.advance(0.0)
     snap = runner.snapshot
     assert snap.params.k_r == 1800.0
     np.testing.assert_allclose(snap.primary.repulsion, 2 * f)  # K_r / rho: linear in K_r
     assert snap.scene.overrides["planner"]["k_r"] == 1800.0  # and the scene download holds it
-    runner.submit(rn.SetParam("max_tilt_deg", 20.0))
+    runner.submit(cmd.SetParam("max_tilt_deg", 20.0))
     runner.advance(0.0)
     assert runner.snapshot.controller.max_tilt_deg == 20.0
 
 
 def test_switching_the_planner_mid_flight_keeps_the_vehicle_where_it_is(fig7):
-    runner = rn.Runner(fig7, planner="modified")
+    runner = Runner(fig7, planner="modified")
     runner.advance(10.0)
     before = runner.snapshot
-    runner.submit(rn.SetPlanner("virtual"))
+    runner.submit(cmd.SetPlanner("virtual"))
     runner.advance(0.0)
     after = runner.snapshot
     assert after.planner == "virtual" and after.primary.planner == "virtual"
@@ -183,7 +187,7 @@ def test_switching_the_planner_mid_flight_keeps_the_vehicle_where_it_is(fig7):
 
 
 def test_compare_mode_flies_every_planner_as_the_command_line_does(fig7):
-    runner = rn.Runner(fig7, compare=True)
+    runner = Runner(fig7, compare=True)
     assert [v.planner for v in runner.snapshot.vehicles] == list(PLANNERS)
     assert [v.color for v in runner.snapshot.vehicles] == [p.color for p in PLANNERS.values()]
     while any(v.outcome is Outcome.RUNNING for v in runner.snapshot.vehicles):
@@ -193,18 +197,18 @@ def test_compare_mode_flies_every_planner_as_the_command_line_does(fig7):
 
 
 def test_reset_start_move_and_scene_load(fig7):
-    runner = rn.Runner(fig7)
+    runner = Runner(fig7)
     runner.advance(3.0)
-    runner.submit(rn.MoveStart(40.0, 10.0))
+    runner.submit(cmd.MoveStart(40.0, 10.0))
     runner.advance(0.0)
     snap = runner.snapshot
-    assert snap.t == 0.0 and snap.primary.state[:2] == pytest.approx([40.0, 10.0])
-    runner.submit(rn.LoadScene(sc.load(ROOT / "scenes" / "paper_fig9.toml"), source="paper_fig9"))
+    assert snap.t == 0.0 and snap.primary.xy == pytest.approx([40.0, 10.0])
+    runner.submit(cmd.LoadScene(sc.load(ROOT / "scenes" / "paper_fig9.toml"), source="paper_fig9"))
     runner.advance(0.0)
     snap = runner.snapshot
     assert snap.scene.name.startswith("Paper Fig. 9") and snap.source == "paper_fig9" and snap.loads == 2
     runner.advance(2.0)
-    runner.submit(rn.Reset())
+    runner.submit(cmd.Reset())
     runner.advance(0.0)
     assert runner.snapshot.t == 0.0 and len(runner.snapshot.primary.trail) == 1
 
@@ -214,11 +218,11 @@ def test_a_scene_that_cannot_be_flown_is_reported_and_the_world_stays_as_it_was(
     unflyable = dataclasses.replace(
         fig7, name="unflyable", planner="zhu", overrides={"planner": {"zhu_agents": 10**12}}
     )
-    runner = rn.Runner(fig7)
+    runner = Runner(fig7)
     runner.advance(2.0)
     before = runner.snapshot
     replies = Replies()
-    runner.submit(rn.LoadScene(unflyable, source="unflyable", reply=replies))
+    runner.submit(cmd.LoadScene(unflyable, source="unflyable", reply=replies))
     runner.advance(0.0)
     assert [t for t, _ in replies.got] == ["Not applied"] and "zhu_agents" in replies.got[0][1]
     after = runner.snapshot
@@ -227,43 +231,43 @@ def test_a_scene_that_cannot_be_flown_is_reported_and_the_world_stays_as_it_was(
     assert after.primary.state == pytest.approx(before.primary.state)
     runner.advance(1.0)  # it flies on, and Reset still works
     assert runner.snapshot.t == pytest.approx(before.t + 1.0)
-    runner.submit(rn.Reset(reply=replies))
+    runner.submit(cmd.Reset(reply=replies))
     runner.advance(0.0)
     assert runner.snapshot.t == 0.0 and len(replies.got) == 1
 
 
 def test_a_command_that_fails_is_reported_and_the_runner_goes_on(fig7):
-    runner = rn.Runner(fig7, planner="zhu")
+    runner = Runner(fig7, planner="zhu")
     runner.start()
     try:
         replies = Replies()
-        runner.submit(rn.SetParam("zhu_agents", math.inf, reply=replies))  # int(inf): OverflowError
-        assert runner.call(lambda r: r.planner_edits["zhu"]) == {}
+        runner.submit(cmd.SetParam("zhu_agents", math.inf, reply=replies))  # int(inf): OverflowError
+        assert runner.call(lambda r: r.world.planner_edits["zhu"]) == {}
         assert replies.got and replies.got[0][0] == "Not applied"
-        runner.submit(rn.SetParam("zhu_agents", 3.0))
-        assert runner.call(lambda r: r.planner_edits["zhu"]) == {"zhu_agents": 3}
+        runner.submit(cmd.SetParam("zhu_agents", 3.0))
+        assert runner.call(lambda r: r.world.planner_edits["zhu"]) == {"zhu_agents": 3}
     finally:
         runner.stop()
 
 
 def test_the_flight_waits_for_a_viewer_unless_told_otherwise(fig7):
-    runner = rn.Runner(fig7, playing=False)
+    runner = Runner(fig7, playing=False)
     runner.advance(1.0)
     assert runner.snapshot.playing is False
-    runner.submit(rn.Play(unless_touched=True))  # the first browser connects
+    runner.submit(cmd.Play(unless_touched=True))  # the first browser connects
     runner.advance(0.0)
     assert runner.snapshot.playing is True
-    runner.submit(rn.Pause())
-    runner.submit(rn.Play(unless_touched=True))  # a second browser connects: the user's pause holds
+    runner.submit(cmd.Pause())
+    runner.submit(cmd.Play(unless_touched=True))  # a second browser connects: the user's pause holds
     runner.advance(0.0)
     assert runner.snapshot.playing is False
 
 
 def test_switching_the_planner_after_the_flight_ended_flies_the_new_one_from_the_start():
-    runner = rn.Runner(sc.load(ROOT / "scenes" / "paper_fig9.toml"), planner="virtual")
+    runner = Runner(sc.load(ROOT / "scenes" / "paper_fig9.toml"), planner="virtual")
     while runner.snapshot.primary.outcome is Outcome.RUNNING:
         runner.advance(10.0)
-    runner.submit(rn.SetPlanner("khatib"))
+    runner.submit(cmd.SetPlanner("khatib"))
     runner.advance(0.0)
     snap = runner.snapshot
     assert snap.t == 0.0 and snap.primary.planner == "khatib" and snap.primary.outcome is Outcome.RUNNING
@@ -271,29 +275,29 @@ def test_switching_the_planner_after_the_flight_ended_flies_the_new_one_from_the
 
 
 def test_obstacle_ids_are_never_reused_so_a_stale_edit_misses(fig7):
-    runner = rn.Runner(fig7)
+    runner = Runner(fig7)
     first = runner.snapshot.obstacle_ids
-    runner.submit(rn.LoadScene(sc.load(ROOT / "scenes" / "paper_fig9.toml")))
+    runner.submit(cmd.LoadScene(sc.load(ROOT / "scenes" / "paper_fig9.toml")))
     replies = Replies()
-    runner.submit(rn.MoveObstacle(first[1], 20.0, 20.0, reply=replies))  # queued before the load took effect
+    runner.submit(cmd.MoveObstacle(first[1], 20.0, 20.0, reply=replies))  # queued before the load took effect
     runner.advance(0.0)
     assert set(runner.snapshot.obstacle_ids).isdisjoint(first) and replies.got
     assert runner.snapshot.scene.obstacles == sc.load(ROOT / "scenes" / "paper_fig9.toml").obstacles
 
 
 def test_the_runner_thread_plays_pauses_and_answers_calls(fig7):
-    runner = rn.Runner(fig7, speed=5.0)
+    runner = Runner(fig7, speed=5.0)
     runner.start()
     try:
         deadline = time.monotonic() + 20
         while runner.snapshot.t < 1.0 and time.monotonic() < deadline:
             time.sleep(0.05)
         assert runner.snapshot.t >= 1.0, "playing: time advances"
-        runner.submit(rn.Pause())
+        runner.submit(cmd.Pause())
         t = runner.call(lambda r: r.t)
         time.sleep(0.3)
         assert runner.call(lambda r: r.t) == t, "paused: time stands still"
-        runner.submit(rn.Step(0.5))
+        runner.submit(cmd.Step(0.5))
         assert runner.call(lambda r: r.t) == pytest.approx(t + 0.5)
         with pytest.raises(ZeroDivisionError):
             runner.call(lambda r: 1 / 0)
@@ -302,11 +306,11 @@ def test_the_runner_thread_plays_pauses_and_answers_calls(fig7):
 
 
 def test_the_scene_download_reloads_as_the_world_it_shows(fig7):
-    runner = rn.Runner(fig7, planner="khatib")
-    runner.submit(rn.AddObstacle(30.0, 60.0, 2.5))
-    runner.submit(rn.MoveObstacle(1, 58.0, 51.0))
-    runner.submit(rn.SetParam("eta", 16000.0))
-    runner.submit(rn.SetParam("k_r", 700.0))  # khatib does not use k_r: not in its file
+    runner = Runner(fig7, planner="khatib")
+    runner.submit(cmd.AddObstacle(30.0, 60.0, 2.5))
+    runner.submit(cmd.MoveObstacle(1, 58.0, 51.0))
+    runner.submit(cmd.SetParam("eta", 16000.0))
+    runner.submit(cmd.SetParam("k_r", 700.0))  # khatib does not use k_r: not in its file
     runner.advance(0.0)
     text = sc.dumps(runner.scene())
     back = sc.loads(text, "download.toml")
@@ -316,21 +320,21 @@ def test_the_scene_download_reloads_as_the_world_it_shows(fig7):
 
 
 def test_a_compare_mode_download_keeps_each_planners_own_edits(fig7):
-    runner = rn.Runner(fig7, planner="zhu")
-    runner.submit(rn.SetParam("zhu_agents", 3.0))
-    runner.submit(rn.SetParam("k_r", 1500.0))  # zhu's alone: virtual, chosen below, keeps its own
-    runner.submit(rn.SetPlanner("virtual"))
-    runner.submit(rn.SetCompare(True))
-    runner.submit(rn.SetParam("robot_width", 12.0))
-    runner.submit(rn.SetParam("d_o", 7.0))  # in compare mode: every planner's
+    runner = Runner(fig7, planner="zhu")
+    runner.submit(cmd.SetParam("zhu_agents", 3.0))
+    runner.submit(cmd.SetParam("k_r", 1500.0))  # zhu's alone: virtual, chosen below, keeps its own
+    runner.submit(cmd.SetPlanner("virtual"))
+    runner.submit(cmd.SetCompare(True))
+    runner.submit(cmd.SetParam("robot_width", 12.0))
+    runner.submit(cmd.SetParam("d_o", 7.0))  # in compare mode: every planner's
     runner.advance(0.0)
     back = sc.loads(sc.dumps(runner.scene()), "download.toml")
     assert back.planner == "virtual"
     assert dict(back.overrides["planner"]) == {"zhu_agents": 3, "robot_width": 12.0, "d_o": 7.0}
-    again = rn.Runner(back, planner="virtual", compare=True)
+    again = Runner(back, planner="virtual", compare=True)
     for name, planner in PLANNERS.items():  # every planner flies the gains it flew before
-        flown = again.call(lambda r, name=name: r._vehicle(name).params)
-        edited = runner.call(lambda r, name=name: r._vehicle(name).params)
+        flown = again.call(lambda r, name=name: r.world.vehicle(name).params)
+        edited = runner.call(lambda r, name=name: r.world.vehicle(name).params)
         differ = {k for k in planner.uses if getattr(flown, k) != getattr(edited, k)}
         assert differ == ({"k_r"} if name == "zhu" else set()), name  # zhu's k_r: no place in the file
 
@@ -399,7 +403,7 @@ def app(tmp_path):
 
 def test_the_view_draws_the_snapshot(app):
     app.runner.advance(0.1)
-    app.runner.submit(rn.MoveObstacle(0, 50.0, 20.0))
+    app.runner.submit(cmd.MoveObstacle(0, 50.0, 20.0))
     app.runner.advance(0.0)
     snap = app.runner.snapshot
     app.draw(snap)
@@ -407,10 +411,10 @@ def test_the_view_draws_the_snapshot(app):
     (handle, geom, known) = view._obstacles[0]
     assert geom == (50.0, 20.0, 2.0) and known and tuple(handle.position) == pytest.approx((50.0, 20.0, 5.0))
     nodes = view._vehicles["modified"]
-    assert tuple(nodes.frame.position) == pytest.approx(tuple(snap.primary.state[0:3]), abs=1e-6)
+    assert tuple(nodes.frame.position) == pytest.approx(tuple(snap.primary.state[S.POS]), abs=1e-6)
     arrows = nodes.arrows["repulsion"]
     start, tip = arrows.points[0]
-    assert start == pytest.approx(snap.primary.state[0:3], abs=1e-4)
+    assert start == pytest.approx(snap.primary.state[S.POS], abs=1e-4)
     direction = (tip - start)[:2] / np.linalg.norm((tip - start)[:2])
     force = snap.primary.repulsion[0] / np.linalg.norm(snap.primary.repulsion[0])
     assert direction == pytest.approx(force, abs=1e-5)
@@ -426,16 +430,15 @@ def test_a_frame_drawn_from_an_older_snapshot_does_not_bring_its_surface_back(ap
     # runner has published (and asked for) a newer world's.
     view = app.view
     old = app.runner.snapshot
-    app.runner.submit(rn.MoveObstacle(0, 50.0, 20.0))
+    app.runner.submit(cmd.MoveObstacle(0, 50.0, 20.0))
     app.runner.advance(0.0)
     new = app.runner.snapshot
     assert new.world_version > old.world_version
     view.notify(new)
-    assert view.surface_sent(new.world_version, timeout=30.0) is not None
+    assert view.surfaces.sent(new.world_version, timeout=30.0) is not None
     drawn = view.surface
     view.notify(old)
-    with view.surface_built:
-        rebuilt = view.surface_built.wait(timeout=2.0)  # a rebuild would come within ~0.2 s
+    rebuilt = view.surfaces.wait(timeout=2.0)  # a rebuild would come within ~0.2 s
     assert not rebuilt and view.surface is drawn
 
 
@@ -523,6 +526,7 @@ def _unpack(value, buffers: list[bytes]):
     return value
 
 
+@pytest.mark.slow
 def test_clients_connected_at_once_and_one_joining_late_see_the_same_world(tmp_path):
     from apf_viz.app.server import App
 
@@ -535,9 +539,9 @@ def test_clients_connected_at_once_and_one_joining_late_see_the_same_world(tmp_p
         while app.runner.snapshot.t < 2.0:
             assert time.monotonic() < deadline, "the flight did not start"
             time.sleep(0.05)
-        app.runner.submit(rn.MoveObstacle(0, 30.0, 40.0))  # an edit while both watch
-        app.runner.submit(rn.AddObstacle(70.0, 70.0, 3.0))
-        app.runner.submit(rn.Pause())
+        app.runner.submit(cmd.MoveObstacle(0, 30.0, 40.0))  # an edit while both watch
+        app.runner.submit(cmd.AddObstacle(70.0, 70.0, 3.0))
+        app.runner.submit(cmd.Pause())
         snap = app.runner.call(lambda r: r.snapshot)
         clients.append(_WireClient(app.url))  # joins late: gets the world as it is now
         worlds = [c.settled() for c in clients]
@@ -548,7 +552,7 @@ def test_clients_connected_at_once_and_one_joining_late_see_the_same_world(tmp_p
         assert world[f"/obstacles/{added}"]["position"] == pytest.approx((70.0, 70.0, 5.0))
         assert world[f"/obstacles/{added}"]["radius"] == pytest.approx(3.0)
         for v in snap.vehicles:  # each planner's quadrotor where the runner last had it
-            assert world[f"/vehicles/{v.planner}"]["position"] == pytest.approx(tuple(v.state[0:3]), abs=1e-6)
+            assert world[f"/vehicles/{v.planner}"]["position"] == pytest.approx(tuple(v.state[S.POS]), abs=1e-6)
         assert world["/surface/mesh"]["type"] == "GlbMessage"
     finally:
         for c in clients:
@@ -569,31 +573,31 @@ def test_a_scene_with_any_valid_tilt_limit_opens(tmp_path):
 
 def test_exports_are_written_under_the_exports_folder_with_generated_names(app):
     app.runner.advance(2.0)
-    path, data = app.trajectory("csv")
-    assert path.parent == app.exports and re.fullmatch(r"near_modified_\d{8}-\d{6}\.csv", path.name)
+    path, data = app.exporter.trajectory("csv")
+    assert path.parent == app.exporter.folder and re.fullmatch(r"near_modified_\d{8}-\d{6}\.csv", path.name)
     assert data.decode().splitlines()[0] == ",".join(export.HEADER)
     traj = export.read_csv(data.decode())["modified"]
-    assert 2.0 - SimParams().record_dt <= traj[-1, 0] < 2.0  # samples every record_dt, up to now
-    path2, data2 = app.trajectory("json")
+    assert 2.0 - SimParams().record_dt <= traj[-1, Col.t] < 2.0  # samples every record_dt, up to now
+    path2, data2 = app.exporter.trajectory("json")
     scene, trajectories, runs = export.read_json(data2.decode())
     assert scene.name == "near" and runs[0]["planner"] == "modified" and path2.read_bytes() == data2
-    assert app.trajectory("csv")[0] != path, "a second export does not overwrite the first"
+    assert app.exporter.trajectory("csv")[0] != path, "a second export does not overwrite the first"
 
 
 def test_an_export_after_a_planner_switch_labels_each_stretch_with_the_planner_that_flew_it(app):
     app.runner.advance(2.0)
-    app.runner.submit(rn.SetPlanner("virtual"))
+    app.runner.submit(cmd.SetPlanner("virtual"))
     app.runner.advance(0.0)
-    app.runner.submit(rn.MoveObstacle(0, 50.0, 25.0))  # an edit: a new segment, the same planner
+    app.runner.submit(cmd.MoveObstacle(0, 50.0, 25.0))  # an edit: a new segment, the same planner
     app.runner.advance(2.0)
     whole = app.runner.call(lambda r: r.results())[0].trajectory
-    path, data = app.trajectory("csv")
+    path, data = app.exporter.trajectory("csv")
     assert re.fullmatch(r"near_modified\+virtual_\d{8}-\d{6}\.csv", path.name)
     flown = export.read_csv(data.decode())
     assert set(flown) == {"modified", "virtual"}
     assert flown["modified"][-1, 0] < 2.0 <= flown["virtual"][0, 0] and flown["virtual"][-1, 0] > 3.5
     np.testing.assert_array_equal(np.concatenate([flown["modified"], flown["virtual"]]), whole)
-    _, trajectories, runs = export.read_json(app.trajectory("json")[1].decode())
+    _, trajectories, runs = export.read_json(app.exporter.trajectory("json")[1].decode())
     assert [r["planner"] for r in runs] == ["modified", "virtual"]
     assert runs[0]["summary"]["outcome"] == "running" and "k_a" in runs[1]["params"]["planner"]
 
@@ -622,13 +626,12 @@ def _serve(*args: str, cwd: Path) -> tuple[subprocess.Popen, str]:
     raise AssertionError("the server printed no address within 60 s")
 
 
-@pytest.mark.parametrize("args", [(), ("serve", "scenes/paper_fig9.toml", "--port", "0")])
+@pytest.mark.slow
+@pytest.mark.parametrize("args", [(), ("serve", "paper_fig9", "--port", "0")])
 def test_serve_prints_its_local_address_serves_the_page_and_frees_the_port_on_ctrl_c(args, tmp_path):
-    if not args:
-        # With no arguments: port 8080, or the next free one if it is taken.
-        args_used: tuple[str, ...] = ()
-    else:
-        args_used = ("serve", str(ROOT / args[1]), *args[2:])
+    # With no arguments: port 8080, or the next free one if it is taken. A shipped
+    # scene is named from a folder that has no scenes/.
+    args_used: tuple[str, ...] = args
     proc, url = _serve(*args_used, cwd=tmp_path)
     try:
         host, port = re.match(r"http://([\d.]+):(\d+)", url).groups()
@@ -655,6 +658,7 @@ def iter_queue(q: queue.Queue):
             return
 
 
+@pytest.mark.slow
 def test_kill_stops_the_server_and_its_worker(tmp_path):
     proc, url = _serve("serve", "--port", "0", cwd=tmp_path)
     port = int(url.rsplit(":", 1)[1])
@@ -683,6 +687,7 @@ def test_serve_rejects_a_bad_scene_in_one_line(tmp_path):
     assert out.returncode == 2 and out.stderr.strip() == f"apf-viz: error: {bad}: goal: missing"
 
 
+@pytest.mark.slow
 def test_a_script_without_a_main_guard_can_open_the_app(tmp_path):
     """The surface worker is a spawned process; it must not run the user's script again."""
     script = tmp_path / "lab.py"
@@ -694,7 +699,7 @@ def test_a_script_without_a_main_guard_can_open_the_app(tmp_path):
         "deadline = time.monotonic() + 30\n"
         "while app.view.surface is None and time.monotonic() < deadline:\n"
         "    time.sleep(0.1)\n"
-        "print('surface', app.view.surface is not None, app.view._pool is not None)\n"
+        "print('surface', app.view.surface is not None, app.view.surfaces.in_worker)\n"
         "app.stop()\n"
     )
     out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120, cwd=tmp_path)
@@ -722,6 +727,6 @@ class _BrowserThatNeverRenders:
 
 def test_a_screenshot_the_browser_does_not_render_says_so_and_writes_nothing(app):
     client = _BrowserThatNeverRenders()
-    assert app.export_screenshot(client) is None
+    assert app.exporter.send_screenshot(client) is None
     assert client.notes and client.notes[0][0] == "Screenshot failed" and "did not render" in client.notes[0][1]
-    assert client.downloads == [] and not app.exports.exists()
+    assert client.downloads == [] and not app.exporter.folder.exists()

@@ -15,9 +15,11 @@ from matplotlib.image import imread
 
 from apf_viz import export
 from apf_viz import scene as sc
-from apf_viz.app import runner as rn
+from apf_viz.app import commands as cmd
 from apf_viz.app.server import App
 from apf_viz.planners import PLANNERS
+
+pytestmark = pytest.mark.browser
 
 ROOT = Path(__file__).resolve().parent.parent
 VIEWPORT = {"width": 1280, "height": 800}
@@ -44,8 +46,8 @@ def wait_for(predicate, timeout: float = 30.0, what: str = "condition"):
 @pytest.fixture
 def app(tmp_path):
     a = App(near_obstacle_scene(), port=0, exports=tmp_path / "exports", planner="modified").start()
-    a.runner.submit(rn.Pause())
-    a.runner.submit(rn.Step(0.1))  # the obstacle is sensed; the vehicle waits
+    a.runner.submit(cmd.Pause())
+    a.runner.submit(cmd.Step(0.1))  # the obstacle is sensed; the vehicle waits
     yield a
     a.stop()
 
@@ -190,7 +192,7 @@ def test_a_slider_change_reaches_the_runner(page, app):
     box.fill("1234")
     box.press("Enter")
     wait_for(lambda: app.runner.snapshot.params.k_r == 1234.0, what="k_r = 1234 in the runner")
-    assert app.runner.call(lambda r: r.planner_edits["modified"]["k_r"]) == 1234.0
+    assert app.runner.call(lambda r: r.world.planner_edits["modified"]["k_r"]) == 1234.0
 
 
 def test_a_value_typed_beyond_a_sliders_range_applies_its_end_and_says_so_nowhere(page, app):
@@ -209,14 +211,14 @@ def test_a_value_typed_beyond_a_sliders_range_applies_its_end_and_says_so_nowher
 
 
 def test_the_trajectory_download_is_a_csv_with_the_documented_header(page, app):
-    app.runner.submit(rn.Step(1.0))
+    app.runner.submit(cmd.Step(1.0))
     with page.expect_download(timeout=30_000) as info:
         page.get_by_role("button", name="Trajectory CSV").click()
     download = info.value
     text = Path(download.path()).read_text()
     assert text.splitlines()[0] == ",".join(export.HEADER)
     assert download.suggested_filename.startswith("near_modified_") and download.suggested_filename.endswith(".csv")
-    written = app.exports / download.suggested_filename
+    written = app.exporter.folder / download.suggested_filename
     assert written.read_text() == text, "the same file is written under exports/"
     assert len(export.read_csv(text)["modified"]) >= 20
 
@@ -231,7 +233,7 @@ def test_the_screenshot_download_is_a_png_of_the_view(page, app):
     canvas = page.evaluate("() => { const c = window.__viserMutable.canvas; return [c.clientHeight, c.clientWidth]; }")
     assert image.shape[:2] == tuple(canvas), "the size of the view in the browser"
     assert len(np.unique((image[..., :3] * 31).astype(int).reshape(-1, 3), axis=0)) > 100, "a rendered view"
-    assert (app.exports / download.suggested_filename).read_bytes() == data
+    assert (app.exporter.folder / download.suggested_filename).read_bytes() == data
 
 
 def test_compare_mode_shows_one_vehicle_per_planner(page, app):
@@ -267,13 +269,13 @@ def test_an_upload_of_a_good_scene_replaces_the_world(page, app):
 def test_clients_connected_at_once_see_the_same_world(browser, app, page):
     second = open_page(browser, app)
     try:
-        app.runner.submit(rn.AddObstacle(70.0, 40.0, 1.5))
-        app.runner.submit(rn.MoveObstacle(0, 45.0, 33.0))
+        app.runner.submit(cmd.AddObstacle(70.0, 40.0, 1.5))
+        app.runner.submit(cmd.MoveObstacle(0, 45.0, 33.0))
         read = """() => { const m = window.__viserMutable.nodeRefFromName;
             const o = m['/obstacles/1'], z = m['/obstacles/0'], v = m['/vehicles/modified'];
             if (!o || !z || !v) return null;
             return [o.position.x, o.position.y, z.position.x, z.position.y, v.position.x, v.position.y]; }"""
-        expected = [70.0, 40.0, 45.0, 33.0, *app.runner.snapshot.primary.state[0:2]]
+        expected = [70.0, 40.0, 45.0, 33.0, *app.runner.snapshot.primary.xy]
         for p in (page, second):
             # A node just made can show at the origin for a frame before its position lands.
             p.wait_for_function(f"({read})()?.[0] === 70 && ({read})()?.[2] === 45", timeout=20_000)
@@ -284,7 +286,7 @@ def test_clients_connected_at_once_see_the_same_world(browser, app, page):
 
 
 def test_the_scene_download_is_the_edited_world_as_toml(page, app):
-    app.runner.submit(rn.AddObstacle(20.0, 70.0, 3.0))
+    app.runner.submit(cmd.AddObstacle(20.0, 70.0, 3.0))
     with page.expect_download(timeout=30_000) as info:
         page.get_by_role("button", name="Download scene (TOML)").click()
     download = info.value
@@ -298,7 +300,7 @@ def test_an_uploaded_scene_joins_the_scene_list_and_reload_undoes_edits(page, ap
     page.locator("input[type=file]").set_input_files(str(ROOT / "scenes" / "paper_fig9.toml"))
     wait_for(lambda: app.runner.snapshot.source == "paper_fig9 (uploaded)", what="the uploaded scene")
     assert "paper_fig9 (uploaded)" in app.panels.scene_pick.options
-    app.runner.submit(rn.AddObstacle(20.0, 70.0, 1.0))
+    app.runner.submit(cmd.AddObstacle(20.0, 70.0, 1.0))
     wait_for(lambda: len(app.runner.snapshot.scene.obstacles) == 3, what="the added obstacle")
     page.get_by_role("button", name="Reload scene").click()
     wait_for(lambda: len(app.runner.snapshot.scene.obstacles) == 2, what="the reloaded scene")

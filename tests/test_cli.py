@@ -11,9 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from apf_viz import bench, export
+from apf_viz import bench, cli, export, trajectory
 from apf_viz import scene as sc
-from apf_viz.simulation import COLUMNS, SimParams, make_vehicle, simulate
+from apf_viz.params import SimParams
+from apf_viz.simulation import make_vehicle, simulate
+from apf_viz.trajectory import COLUMNS, Col
 
 ROOT = Path(__file__).resolve().parent.parent
 FIG = {i: str(ROOT / "scenes" / f"paper_fig{i}.toml") for i in (7, 8, 9)}
@@ -31,23 +33,32 @@ SUMMARY_KEYS = {
 
 
 def apf(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    """``apf-viz ARGS`` as a user runs it: a new process."""
     return subprocess.run([sys.executable, "-m", "apf_viz", *args], capture_output=True, text=True, cwd=cwd)
 
 
-def test_compare_reproduces_the_papers_table():
-    table = {
-        7: ["local_minimum", "local_minimum", "goal", "goal"],
-        8: ["local_minimum", "local_minimum", "local_minimum", "goal"],
-        9: ["goal", "goal", "goal", "goal"],
-    }
-    for i, outcomes in table.items():
-        proc = apf("compare", FIG[i], "--json")
-        assert proc.returncode == 0, proc.stderr
-        runs = json.loads(proc.stdout)
-        assert [r["planner"] for r in runs] == ["khatib", "modified", "zhu", "virtual"]
-        assert [r["outcome"] for r in runs] == outcomes, f"fig {i}"
-        for r in runs:
-            assert SUMMARY_KEYS <= r.keys()
+def apf_here(capsys, *args: str) -> tuple[int, str, str]:
+    """``apf-viz ARGS`` in this process (the same entry point, without a new interpreter):
+    exit status, stdout, stderr."""
+    try:
+        cli.main(list(args))
+        code = 0
+    except SystemExit as e:
+        code = e.code if isinstance(e.code, int) else 1
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_compare_prints_the_papers_fig7_as_published():
+    # The whole table (Figs. 7-9, and their variants) is flown in test_simulation; here
+    # the command prints one row of it.
+    proc = apf("compare", "paper_fig7", "--json")
+    assert proc.returncode == 0, proc.stderr
+    runs = json.loads(proc.stdout)
+    assert [r["planner"] for r in runs] == ["khatib", "modified", "zhu", "virtual"]
+    assert [r["outcome"] for r in runs] == ["local_minimum", "local_minimum", "goal", "goal"]
+    for r in runs:
+        assert SUMMARY_KEYS <= r.keys()
 
 
 def test_run_json_and_csv_export(tmp_path):
@@ -62,8 +73,8 @@ def test_run_json_and_csv_export(tmp_path):
     assert header == ["planner"] + [f"{n} [{u}]" for n, u in COLUMNS]
     assert header[:4] == ["planner", "t [s]", "x [m]", "y [m]"]
     data = export.read_csv(out.read_text())["virtual"]
-    assert data[-1, 1:3] == pytest.approx(summary["final_position"][:2], abs=1e-3)
-    assert np.hypot(*(data[-1, 1:3] - (50.0, 95.0))) <= 0.5
+    assert data[-1, trajectory.XY] == pytest.approx(summary["final_position"][:2], abs=1e-3)
+    assert np.hypot(*(data[-1, trajectory.XY] - (50.0, 95.0))) <= 0.5
 
 
 def test_run_text_summary_and_json_trajectory(tmp_path):
@@ -77,22 +88,44 @@ def test_run_text_summary_and_json_trajectory(tmp_path):
     assert trajectories["modified"].shape[1] == len(COLUMNS)
 
 
-def test_compare_figure_and_table(tmp_path):
+def test_compare_figure_and_table(tmp_path, capsys):
+    short = tmp_path / "short.toml"  # Fig. 9's pair, with the goal short of it: every planner gets there soon
+    short.write_text(FIG9_SHORT)
     fig = tmp_path / "fig.png"
-    proc = apf("compare", FIG[9], "--figure", str(fig))
-    assert proc.returncode == 0, proc.stderr
+    code, out, err = apf_here(capsys, "compare", str(short), "--figure", str(fig))
+    assert code == 0, err
     assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and fig.stat().st_size > 20_000
-    lines = proc.stdout.splitlines()
-    assert lines[0] == "Paper Fig. 9: two obstacles 18 m apart"
+    lines = out.splitlines()
+    assert lines[0] == "Short of Fig. 9"
     assert sum(line.split()[1] == "goal" for line in lines[3:]) == 4
 
 
-def test_set_overrides_change_the_run():
-    proc = apf("run", FIG[9], "--planner", "modified", "--set", "k_r=1400", "sim.t_max=80", "--json")
-    assert proc.returncode == 0, proc.stderr
-    assert json.loads(proc.stdout)["outcome"] == "local_minimum"
-    proc = apf("run", FIG[9], "--planner", "modified", "--set", "controller.max_tilt_deg=10", "--json")
-    assert json.loads(proc.stdout)["max_tilt_deg"] < 11
+FIG9_SHORT = """
+name = "Short of Fig. 9"
+[world]
+bounds = [0.0, 100.0, 0.0, 100.0]
+[start]
+position = [50.0, 10.0]
+[goal]
+position = [50.0, 30.0]
+[[obstacles]]
+position = [41.0, 50.0]
+[[obstacles]]
+position = [59.0, 50.0]
+"""
+
+
+def test_set_overrides_change_the_run_and_repeated_sets_add_up(capsys):
+    code, out, err = apf_here(capsys, "run", "paper_fig9", "--planner", "modified", "--set", "k_r=1400",
+                              "--set", "sim.t_max=80", "--json")  # fmt: skip
+    assert code == 0, err
+    summary = json.loads(out)
+    assert summary["outcome"] == "local_minimum", "k_r = 1400 closes the 18 m gap"
+    assert summary["time_s"] < 80
+    code, out, err = apf_here(capsys, "run", "paper_fig9", "--planner", "modified", "--set",
+                              "controller.max_tilt_deg=10", "sim.t_max=20", "--json")  # fmt: skip
+    assert code == 0, err
+    assert json.loads(out)["max_tilt_deg"] < 11 and json.loads(out)["time_s"] == 20.0
 
 
 @pytest.mark.parametrize(
@@ -117,14 +150,22 @@ def test_set_overrides_change_the_run():
         (["serve", "--host", "256.1.1.1", "--port", "0"], ["--host 256.1.1.1", "unknown host"]),
     ],
 )
-def test_bad_command_line_exits_2_with_one_line(args, words, tmp_path):
-    proc = apf(*args, cwd=tmp_path)
-    assert proc.returncode == 2
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
+def test_bad_command_line_exits_2_with_one_line(args, words, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    code, out, err = apf_here(capsys, *args)
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
     for w in words:
         assert w in lines[0]
-    assert proc.stdout == ""
+    assert out == ""
+
+
+def test_bad_command_lines_exit_2_in_one_line_from_a_new_process_too(tmp_path):
+    for args, word in [(["run", FIG[7], "--set", "k_r=-5"], ">= 0"), (["run", FIG[7], "--frobnicate"], "--help")]:
+        proc = apf(*args, cwd=tmp_path)
+        assert proc.returncode == 2 and word in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
+        assert proc.stdout == ""
 
 
 def test_clutter_writes_a_reproducible_scene(tmp_path):
@@ -136,18 +177,22 @@ def test_clutter_writes_a_reproducible_scene(tmp_path):
 
 
 def test_bench_prints_its_figures():
-    proc = apf("bench", "--json", "--repeat", "1")
+    # A smoke run on tiny cases: every figure runs and reports its conditions (the
+    # figures themselves are the benchmark's, at full size).
+    proc = apf("bench", "--json", "--repeat", "1", "--tiny")
     assert proc.returncode == 0, proc.stderr
     doc = json.loads(proc.stdout)
+    assert doc["tiny"] is True
     assert doc["single_rtf"] > 0 and doc["compare_rtf"] > 0
     assert doc["details"]["single_rtf"]["conditions"]["physics_dt_s"] == 0.001
     assert doc["machine"]["cores"] >= 1
     for key in ("command_rtf", "cold_run_s", "batch_vehicle_steps_per_s", "surface_ms", "surface_ms_small"):
         assert doc[key] > 0 and doc["details"][key]["unit"], key
-    assert doc["details"]["batch_vehicle_steps_per_s"]["conditions"]["vehicles"] == 1024
-    assert doc["details"]["surface_ms"]["conditions"]["grid"] == "256x256"
+    assert doc["details"]["batch_vehicle_steps_per_s"]["conditions"]["vehicles"] == bench.TINY.batch
+    assert doc["details"]["surface_ms"]["conditions"]["grid"] == f"{bench.TINY.grid}x{bench.TINY.grid}"
     assert doc["details"]["surface_ms"]["conditions"]["obstacles"] == 50
-    assert doc["details"]["surface_ms_small"]["conditions"]["grid"] == "128x128"
+    assert doc["details"]["surface_ms_small"]["conditions"]["grid"] == f"{bench.TINY.small_grid}x{bench.TINY.small_grid}"
+    assert (bench.FULL.batch, bench.FULL.grid, bench.FULL.small_grid) == (1024, 256, 128)  # the figures' sizes
 
 
 def test_bench_prints_each_figure_with_its_unit_and_conditions(capsys):

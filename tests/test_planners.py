@@ -86,10 +86,10 @@ def test_obstacles_count_only_once_sensed():
     seeing = make_vehicle(fig7, "modified")
     r_blind, r_seeing = simulate([blind, seeing])
     assert r_blind.outcome is Outcome.GOAL and r_seeing.outcome is Outcome.LOCAL_MINIMUM
-    assert np.all(r_blind.trajectory[:, 19:23] == 0)  # no repulsion, real or virtual, ever
+    assert np.all(r_blind["F_rep"] == 0) and np.all(r_blind["F_virtual"] == 0)  # no repulsion, real or virtual, ever
     # With the default range the repulsion starts only once the pair is within 25 m.
-    rep = np.hypot(r_seeing.trajectory[:, 19], r_seeing.trajectory[:, 20])
-    first = r_seeing.trajectory[np.flatnonzero(rep > 0)[0], 1:3]
+    rep = np.hypot(r_seeing["F_rep_x"], r_seeing["F_rep_y"])
+    first = r_seeing["xy"][np.flatnonzero(rep > 0)[0]]
     assert math.dist(first, (43.0, 50.0)) - 0.5 <= 25.0 + 0.1
     assert math.dist(first, (43.0, 50.0)) - 0.5 > 15.0 - 0.1  # and within d_o of it: active at once
 

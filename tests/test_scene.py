@@ -12,6 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from apf_viz import cli
 from apf_viz import scene as sc
 
 SCENES = sorted((Path(__file__).resolve().parent.parent / "scenes").glob("*.toml"))
@@ -180,17 +181,38 @@ def test_bad_scene_raises_an_error_naming_file_and_key(kind, tmp_path):
 
 @pytest.mark.parametrize("kind", ["negative radius", "unknown planner parameter", "invalid TOML", "start outside"])
 @pytest.mark.parametrize("command", ["run", "compare"])
-def test_bad_scene_file_exits_2_with_one_line(kind, command, tmp_path):
+def test_bad_scene_file_exits_2_with_one_line(kind, command, tmp_path, capsys):
     text, key, problem = BAD[kind]
     path = tmp_path / "bad.toml"
     path.write_text(text)
-    proc = subprocess.run([sys.executable, "-m", "apf_viz", command, str(path)], capture_output=True, text=True)
-    assert proc.returncode == 2
-    assert proc.stdout == ""
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1, proc.stderr
+    with pytest.raises(SystemExit) as exit_:
+        cli.main([command, str(path)])  # the command line's entry point, in this process
+    assert exit_.value.code == 2
+    out, err = capsys.readouterr()
+    assert out == ""
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
     assert str(path) in lines[0] and key in lines[0] and problem in lines[0]
-    assert "Traceback" not in proc.stderr
+    assert "Traceback" not in err
+
+
+def test_a_bad_scene_file_exits_2_with_one_line_from_a_new_process(tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text(BAD["negative radius"][0])
+    proc = subprocess.run([sys.executable, "-m", "apf_viz", "run", str(path)], capture_output=True, text=True)
+    assert proc.returncode == 2 and proc.stdout == "" and "Traceback" not in proc.stderr
+    assert proc.stderr.strip() == f"apf-viz: error: {path}: obstacles[0].radius: must be >= 0, got -1.0"
+
+
+def test_a_shipped_scene_is_found_by_name_and_a_file_first(tmp_path, monkeypatch):
+    assert sc.load("paper_fig7") == sc.load(next(p for p in SCENES if p.stem == "paper_fig7"))
+    assert sc.load("paper_fig7.toml") == sc.load("paper_fig7")
+    assert set(sc.shipped()) == {p.stem for p in SCENES}
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "paper_fig7").write_text(GOOD)  # a file of that name here wins
+    assert sc.load("paper_fig7").name == "t"
+    with pytest.raises(sc.SceneError, match="nor a shipped scene"):
+        sc.load("paper_fig77")
 
 
 def test_missing_file_exits_2(tmp_path):

@@ -12,8 +12,10 @@ import pytest
 
 from apf_viz import scene as sc
 from apf_viz.planners import PLANNERS
-from apf_viz.quadrotor import QuadrotorParams
-from apf_viz.simulation import COLUMNS, Outcome, SimParams, Simulation, make_vehicle, simulate
+from apf_viz.params import SimParams
+from apf_viz.quadrotor import QuadrotorParams, S
+from apf_viz.simulation import Outcome, Simulation, make_vehicle, simulate
+from apf_viz.trajectory import COLUMNS
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENES = sorted((ROOT / "scenes").glob("*.toml"))
@@ -71,7 +73,7 @@ def test_a_true_minimum_ends_the_run_and_a_saddle_does_not(shipped):
     assert escape.position[0] == pytest.approx(50.0, abs=1e-6) and 30 < escape.position[1] < 40
     # The push turns left of the goal direction (+y): towards -x.
     assert escape.direction[0] < -0.9
-    assert min(virtual.trajectory[:, 1]) < 43.0 - 3.0  # went round the left obstacle
+    assert min(virtual["x"]) < 43.0 - 3.0  # went round the left obstacle
 
 
 def test_every_symmetric_saddle_is_left_to_the_left(shipped):
@@ -182,7 +184,7 @@ def test_divergence_is_detected():
     assert r.outcome is Outcome.DIVERGED and r.final_position[2] < 5.0 - 2.0
     sim = Simulation([_straight_at(), _straight_at()])
     sim.step()
-    sim._w.state[1, 4] = np.nan  # a state gone non-finite (white box: nothing in the model does this)
+    sim._w.state[1, S.VY] = np.nan  # a state gone non-finite (white box: nothing in the model does this)
     sim.step()
     assert sim.outcomes() == [Outcome.RUNNING, Outcome.DIVERGED]
 
@@ -227,7 +229,7 @@ def test_simulation_steps_and_snapshots():
         sim.step()
     assert sim.t == pytest.approx(1.0)
     state = sim.snapshot_state()
-    assert state.shape == (4, 12) and np.all(state[:, 1] > 10.0)
+    assert state.shape == (4, S.SIZE) and np.all(state[:, S.Y] > 10.0)
     results = sim.run()
     assert all(r.outcome is Outcome.GOAL for r in results)
 

@@ -35,7 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from apf_viz import scene as scenes
-from apf_viz.app import runner as rn
+from apf_viz.app import commands as cmd
 
 CHROMIUM_ARGS = [
     "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader", "--disable-background-networking",
@@ -80,8 +80,8 @@ def _moves(app: Any, count: int, spacing_s: float) -> list[float]:
     for k in range(count):
         version = app.runner.snapshot.world_version
         t0 = time.perf_counter()
-        app.runner.submit(rn.MoveObstacle(oid, o.x + (1.5 if k % 2 == 0 else 0.0), o.y))
-        sent = app.view.surface_sent(version + 1, timeout=10.0)  # the move makes version + 1
+        app.runner.submit(cmd.MoveObstacle(oid, o.x + (1.5 if k % 2 == 0 else 0.0), o.y))
+        sent = app.view.surfaces.sent(version + 1, timeout=10.0)  # the move makes version + 1
         if sent is None:
             raise RuntimeError("the surface was not rebuilt within 10 s")
         out.append((sent - t0) * 1e3)
@@ -101,11 +101,11 @@ def _drag(app: Any, count: int, spacing_s: float) -> list[float]:
         time.sleep(max(0.0, start + k * spacing_s - time.perf_counter()))
         version = app.runner.call(lambda r: r.snapshot.world_version)  # after the moves before it
         t0 = time.perf_counter()
-        app.runner.submit(rn.MoveObstacle(oid, o.x + 1.5 * (k % 2 == 0), o.y))
+        app.runner.submit(cmd.MoveObstacle(oid, o.x + 1.5 * (k % 2 == 0), o.y))
         moves.append((version + 1, t0))
     out = []
     for version, t0 in moves:
-        sent = app.view.surface_sent(version, timeout=10.0)
+        sent = app.view.surfaces.sent(version, timeout=10.0)
         if sent is None:
             raise RuntimeError("the surface was not rebuilt within 10 s")
         out.append((sent - t0) * 1e3)
@@ -117,19 +117,22 @@ def _count_sent() -> dict[str, int]:
     web worker, out of reach of the page's network events): bytes and messages."""
     from websockets.asyncio.server import ServerConnection
 
-    counts = {"bytes": 0, "messages": 0}
-    if getattr(ServerConnection.send, "_apf_viz_counts", None) is None:
+    _TALLY.update(bytes=0, messages=0)
+    if not getattr(ServerConnection.send, "_apf_viz_counting", False):
         original = ServerConnection.send
 
         async def send(self, message, *args, **kwargs):
-            tally = send._apf_viz_counts
-            tally["bytes"] += len(message)
-            tally["messages"] += 1
+            _TALLY["bytes"] += len(message)
+            _TALLY["messages"] += 1
             return await original(self, message, *args, **kwargs)
 
+        setattr(send, "_apf_viz_counting", True)  # noqa: B010  # a function's attribute, set once
         ServerConnection.send = send
-    ServerConnection.send._apf_viz_counts = counts
-    return counts
+    return _TALLY
+
+
+_TALLY: dict[str, int] = {"bytes": 0, "messages": 0}
+"""What the server's websockets have sent since :func:`_count_sent` last started counting."""
 
 
 def _descendants(root: int) -> list[int]:
@@ -196,7 +199,7 @@ def view_figures(
     received = _count_sent()
     with tempfile.TemporaryDirectory() as tmp:
         app = App(scene, port=0, exports=Path(tmp), compare=True, fps=fps).start()
-        app.runner.submit(rn.Play())  # flying from the start, before any browser connects
+        app.runner.submit(cmd.Play())  # flying from the start, before any browser connects
         try:
             time.sleep(3.0)  # the surface worker starts
             alone = _moves(app, moves, 0.25)  # no client yet: the server's pipeline alone
@@ -229,7 +232,7 @@ def view_figures(
     browser = (f"headless Chromium, software WebGL, {viewport[0]}x{viewport[1]}, session nice {browser_nice or 0} "
                f"({reniced} processes reniced)")  # fmt: skip
     common = {"vehicles": 4, "obstacles": obstacles, "compare": True, "cores": os.cpu_count(), "browser": browser}
-    res = app.view.options.surface_resolution
+    res = app.state.options.surface_resolution
     surf = {**common, "grid": f"{res}x{res}", "planner": app.runner.snapshot.planner}
     return {
         "view_fps": {"value": fps_value, "unit": "frames/s",
@@ -259,8 +262,8 @@ def main(json_output: bool = False, repeat: int = 3, browser_nice: int = 10) -> 
 
     view: dict[str, Any] = {}
 
-    def figure(name: str):
-        def measure(_repeat: int) -> dict[str, Any]:
+    def figure(name: str) -> bench.Measure:
+        def measure(_repeat: int, _size: bench.Sizes) -> dict[str, Any]:
             if not view:
                 view.update(view_figures(browser_nice=browser_nice or None))
             return view[name]

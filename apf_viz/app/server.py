@@ -1,36 +1,37 @@
-"""The app: a viser server, the runner thread, the scene view, the GUI and exports.
+"""The app: starts viser, wires the parts, stops them; ``serve``.
 
-Three threads share the work. The runner steps the simulation and publishes
-snapshots; the frame loop (:meth:`App._frame_loop`) draws the newest one at
-``fps`` frames per second; the view's surface thread rebuilds the potential surface.
-viser's own threads deliver GUI events, which become runner commands.
+Three threads share the work. The runner (:mod:`apf_viz.app.runner`) steps the flight
+and publishes snapshots; the frame loop (:meth:`App._frame_loop`) draws the newest one
+at ``fps`` frames per second through the view (:mod:`apf_viz.app.view`) and the panels
+(:mod:`apf_viz.app.panels`); the surface service (:mod:`apf_viz.app.surface_service`)
+has the potential surface computed in a worker process. viser's own threads deliver
+GUI events, which become runner commands. Errors in these threads are logged with
+their tracebacks (``logging``, logger ``apf_viz``).
 """
 
 from __future__ import annotations
 
-import dataclasses
-import io
-import re
+import logging
 import signal
+import socket
 import threading
 import time
-from datetime import datetime
 from pathlib import Path
 
 import numpy as np
 import viser
 
-from apf_viz import export
 from apf_viz import scene as scenes
-from apf_viz.app.gui import Panels
-from apf_viz.app.runner import Play, Runner, Snapshot
-from apf_viz.app.view import SceneView, ViewOptions, reply_to
+from apf_viz.app.commands import Play
+from apf_viz.app.exports import Exporter
+from apf_viz.app.panels import Panels
+from apf_viz.app.runner import Runner
+from apf_viz.app.snapshot import Snapshot
+from apf_viz.app.view import SceneView
+from apf_viz.app.viewstate import ViewOptions, ViewState
 from apf_viz.scene import Scene
 
-DEFAULT_SCENE = "paper_fig7.toml"
-RENDER_TIMEOUT_S = 30.0
-"""How long a screenshot waits for the browser's renderer, s (headless software
-rendering takes up to about 13 s for its first frame)."""
+log = logging.getLogger(__name__)
 
 
 class App:
@@ -43,9 +44,10 @@ class App:
         port: port; 0 picks a free one (see :attr:`port`).
         exports: folder that exports are written to (made when first needed).
         fps: view frames per second at most (a frame is drawn only when the runner
-            has published something new; it publishes at up to 60 Hz).
-        planner: planner to fly (default: the scene's, else ``virtual``).
+            has published something new or the view's options changed).
+        planner: planner to fly (default: the scene's, else the default planner).
         compare: fly every planner at once.
+        options: what the view shows at first.
     """
 
     def __init__(
@@ -62,20 +64,40 @@ class App:
         options: ViewOptions | None = None,
     ):
         self.scene_path = scene_path
-        self.exports = Path(exports)
         self.fps = fps
         source = scene_path.stem if scene_path else ""
         self.runner = Runner(scene, planner=planner, compare=compare, source=source, playing=False)
         check_host(host)
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.server.gui.configure_theme(control_width="large", dark_mode=False)
-        self.view = SceneView(self.server, self.runner.submit, options, on_obstacle_click=self._obstacle_clicked)
-        self.panels = Panels(self)
+        self.state = ViewState(options)
+        """What the view shows and what is selected."""
+        self.exporter = Exporter(Path(exports), self.runner.call, lambda: self.runner.snapshot)
+        self.view = SceneView(
+            self.server,
+            self.runner.submit,
+            self.state,
+            on_obstacle_click=lambda oid, client: self.panels.obstacle_clicked(oid, client),
+        )
+        self.panels = Panels(
+            self.server.gui,
+            submit=self.runner.submit,
+            call=self.runner.call,
+            snapshot=lambda: self.runner.snapshot,
+            state=self.state,
+            surface=lambda: self.view.surface,
+            exporter=self.exporter,
+            scene_path=scene_path,
+        )
         self.runner.subscribe(self.view.notify)
         self._stop = threading.Event()
         self.frames_drawn = 0
         """Frames drawn since the start."""
         self._thread = threading.Thread(target=self._frame_loop, name="apf-viz-frames", daemon=True)
+
+        @self.server.scene.on_click()
+        def _(event) -> None:
+            self.panels.ground_clicked(np.asarray(event.ray_origin), np.asarray(event.ray_direction), event.client)
 
         @self.server.on_client_connect
         def _(client: viser.ClientHandle) -> None:
@@ -110,9 +132,6 @@ class App:
         self.view.close()
         self.server.stop()
 
-    def _obstacle_clicked(self, oid: int, client: viser.ClientHandle | None) -> None:
-        self.panels.obstacle_clicked(oid, client)
-
     # The frame loop ----------------------------------------------------------------------
 
     def draw(self, snap: Snapshot | None = None) -> None:
@@ -124,15 +143,16 @@ class App:
     def _frame_loop(self) -> None:
         period = 1.0 / self.fps
         next_at = time.perf_counter()
-        last_seq = -1
+        drawn = (-1, -1)  # the snapshot and the view state last drawn
         while not self._stop.is_set():
             snap = self.runner.snapshot
-            if snap.seq != last_seq or self.view.options_changed():
+            now = (snap.seq, self.state.version)
+            if now != drawn:
                 try:
                     self.draw(snap)
-                except Exception as e:  # a frame that fails must not end the loop
-                    print(f"apf-viz: frame not drawn: {type(e).__name__}: {e}")
-                last_seq = snap.seq
+                except Exception:  # a frame that fails must not end the loop
+                    log.exception("frame not drawn")
+                drawn = now
                 self.frames_drawn += 1
             next_at += period
             delay = next_at - time.perf_counter()
@@ -141,89 +161,10 @@ class App:
             else:
                 next_at = time.perf_counter()
 
-    # Exports -----------------------------------------------------------------------------
-
-    @staticmethod
-    def slug(scene: Scene) -> str:
-        """A file-name-safe short form of the scene's name."""
-        return re.sub(r"[^A-Za-z0-9]+", "_", scene.name).strip("_").lower()[:48] or "scene"
-
-    def export_name(self, scene: Scene, planner: str, suffix: str) -> Path:
-        """A new file under :attr:`exports`: scene, planner (or ``compare``), time."""
-        stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
-        base = f"{self.slug(scene)}_{planner}_{stamp}"
-        self.exports.mkdir(parents=True, exist_ok=True)
-        path = self.exports / f"{base}{suffix}"
-        k = 1
-        while path.exists():
-            path = self.exports / f"{base}-{k}{suffix}"
-            k += 1
-        return path
-
-    def trajectory(self, fmt: str) -> tuple[Path, bytes]:
-        """The current run(s) as CSV or JSON, written under :attr:`exports`; its path and bytes."""
-
-        def read(r: Runner):
-            spans = r.spans()  # a planner switched mid-flight: each stretch under its own planner
-            flown = "+".join(dict.fromkeys(x.vehicle.planner for x in spans))
-            return spans, r.sim_params, r.scene(), ("compare" if r.compare else flown)
-
-        results, sim, scene, who = self.runner.call(read)
-        results = [dataclasses.replace(x, vehicle=dataclasses.replace(x.vehicle, scene=scene)) for x in results]
-        text = export.trajectory_csv(results) if fmt == "csv" else export.trajectory_json(results, sim)
-        path = self.export_name(scene, who, f".{fmt}")
-        data = text.encode("utf-8")
-        path.write_bytes(data)
-        return path, data
-
-    def export_trajectory(self, fmt: str, client: viser.ClientHandle | None) -> Path:
-        path, data = self.trajectory(fmt)
-        if client is not None:
-            client.send_file_download(path.name, data, save_immediately=True)
-            client.add_notification("Trajectory exported", f"Written to {path}", auto_close_seconds=5.0)
-        return path
-
-    def screenshot(
-        self, client: viser.ClientHandle, width: int | None = None, height: int | None = None
-    ) -> tuple[Path, bytes]:
-        """A PNG of ``client``'s view from its browser's renderer, written under
-        :attr:`exports`; by default the size of the view in that browser, px (1280 x 720
-        if it has not reported one)."""
-        from matplotlib.image import imsave
-
-        view_w, view_h = _view_size(client)
-        width, height = width or view_w, height or view_h
-        image = client.get_render(height=height, width=width, transport_format="png", timeout=RENDER_TIMEOUT_S)
-        buf = io.BytesIO()
-        imsave(buf, np.asarray(image), format="png")
-        data = buf.getvalue()
-        snap = self.runner.snapshot
-        path = self.export_name(snap.scene, "compare" if snap.compare else snap.planner, ".png")
-        path.write_bytes(data)
-        return path, data
-
-    def export_screenshot(self, client: viser.ClientHandle | None) -> Path | None:
-        if client is None:
-            return None
-        try:
-            path, data = self.screenshot(client)
-        except TimeoutError:
-            reply_to(client)(
-                "Screenshot failed",
-                f"The browser did not render a frame within {RENDER_TIMEOUT_S:.0f} s "
-                "(a tab in the background does not render). Nothing was written.",
-            )
-            return None
-        client.send_file_download(path.name, data, save_immediately=True)
-        client.add_notification("Screenshot exported", f"Written to {path}", auto_close_seconds=5.0)
-        return path
-
 
 def check_host(host: str) -> None:
     """Raise OSError unless a server can listen on ``host`` (viser takes any failure to
     listen for a busy port and tries the next one, for ever)."""
-    import socket
-
     try:
         family, kind, proto, _, address = socket.getaddrinfo(host, 0, type=socket.SOCK_STREAM)[0]
     except (socket.gaierror, UnicodeError) as e:
@@ -235,27 +176,20 @@ def check_host(host: str) -> None:
             raise OSError(f"cannot listen there ({e.strerror or e})") from None
 
 
-def _view_size(client: viser.ClientHandle) -> tuple[int, int]:
-    """The width and height of ``client``'s 3D view, px, as its camera last reported them
-    (1280 x 720 before it has)."""
-    try:
-        w, h = int(client.camera.image_width), int(client.camera.image_height)
-    except (AssertionError, AttributeError):  # viser asserts that the camera has reported
-        return 1280, 720
-    return (w, h) if w > 0 and h > 0 else (1280, 720)
-
-
 def serve(
-    scene_path: Path | None = None,
+    scene_ref: str | Path | None = None,
     host: str = "127.0.0.1",
     port: int = 8080,
     exports: Path = Path("exports"),
     planner: str | None = None,
     compare: bool = False,
 ) -> None:
-    """Serve the app until Ctrl-C; prints the address."""
-    path = scene_path or scenes.scenes_dir() / DEFAULT_SCENE
+    """Serve the app until Ctrl-C; prints the address. ``scene_ref`` is a scene file or
+    a shipped scene's name (default: :data:`apf_viz.scene.DEFAULT_SCENE`)."""
+    path = scenes.find(scene_ref if scene_ref is not None else scenes.DEFAULT_SCENE)
     scene = scenes.load(path)
+    if not logging.getLogger("apf_viz").handlers and not logging.getLogger().handlers:
+        logging.basicConfig(format="apf-viz: %(name)s: %(message)s")
     # Ctrl-C and `kill` only raise a flag. A handler that raised KeyboardInterrupt could land
     # anywhere, even before the `try` below, and make the exit status a signal's; one that set
     # a threading.Event could deadlock on the event's own lock.

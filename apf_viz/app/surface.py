@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
-from scipy.spatial import cKDTree
+from scipy.spatial import KDTree
 
 from apf_viz.planners import FieldModel, build_model, get_planner, potential_grid
 from apf_viz.scene import Scene
@@ -83,7 +83,7 @@ def _merged(points: np.ndarray, radius: float) -> np.ndarray:
     another replaced by its mean position."""
     if len(points) < 2:
         return points.reshape(-1, 2)
-    pairs = cKDTree(points).query_pairs(radius, output_type="ndarray")
+    pairs = KDTree(points).query_pairs(radius, output_type="ndarray")
     graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(points), len(points)))
     n, label = connected_components(graph, directed=False)
     counts = np.bincount(label, minlength=n)

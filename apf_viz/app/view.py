@@ -1,34 +1,32 @@
 """The scene view: turns runner snapshots into viser scene handles.
 
 :class:`SceneView` creates and owns every handle of the 3D world and exposes one call,
-:meth:`SceneView.update`, that brings them to a :class:`~apf_viz.app.runner.Snapshot`.
+:meth:`SceneView.update`, that brings them to a :class:`~apf_viz.app.snapshot.Snapshot`.
 It only sends what changed since the last call: vehicle poses, arrows and trails every
 frame; obstacles, markers and the surface when the world changes. The surface is
-rebuilt on its own thread, at most every ``surface_period`` s, so dragging stays live.
+computed by the :class:`~apf_viz.app.surface_service.SurfaceService` off the frame
+thread, so dragging stays live; the view only puts the result on the scene.
 """
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import math
-import multiprocessing
-import signal
-import sys
 import threading
-import time
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import trimesh
 import viser
 
 from apf_viz.app import surface as surfaces
-from apf_viz.app.runner import Command, MoveGoal, MoveObstacle, MoveStart, Snapshot
-from apf_viz.quadrotor import QuadrotorParams
+from apf_viz.app.commands import Command, MoveGoal, MoveObstacle, MoveStart, reply_to
+from apf_viz.app.snapshot import Snapshot, VehicleView
+from apf_viz.app.surface_service import SurfaceService
+from apf_viz.app.viewstate import ViewOptions, ViewState
+from apf_viz.quadrotor import QuadrotorParams, S
 from apf_viz.scene import Scene
 
 ARROW_COLORS: dict[str, tuple[int, int, int]] = {
@@ -61,11 +59,14 @@ def quadrotor_mesh(params: QuadrotorParams, color: tuple[int, int, int]) -> trim
         disc = trimesh.creation.cylinder(radius=r, height=0.01, sections=24)
         disc.apply_translation((x, y, 0.04))
         parts.append(disc)
-    mesh = trimesh.util.concatenate(parts)
-    rgba = np.array([*color, 255], dtype=np.uint8)
-    mesh.visual.face_colors = np.tile(rgba, (len(mesh.faces), 1))
-    mesh.visual.face_colors[-24 * 4 * 4 :] = (40, 40, 40, 255)  # the rotor discs dark
-    return mesh
+    vertices, faces, offset = [], [], 0
+    for part in parts:  # one mesh of the parts (trimesh.util.concatenate, without its loose typing)
+        vertices.append(part.vertices)
+        faces.append(part.faces + offset)
+        offset += len(part.vertices)
+    colors = np.tile(np.array([*color, 255], dtype=np.uint8), (sum(len(f) for f in faces), 1))
+    colors[-sum(len(f) for f in faces[-4:]) :] = (40, 40, 40, 255)  # the rotor discs dark
+    return trimesh.Trimesh(np.concatenate(vertices), np.concatenate(faces), face_colors=colors, process=False)
 
 
 def wxyz_from_euler(roll: float, pitch: float, yaw: float) -> np.ndarray:
@@ -110,26 +111,6 @@ def _force_arrows(origin: np.ndarray, forces: np.ndarray, scale: float, cap: flo
 
 
 @dataclass
-class ViewOptions:
-    """What the view shows; the GUI changes these (read every frame)."""
-
-    arrows: dict[str, bool] = field(default_factory=lambda: dict.fromkeys(ARROW_COLORS, True))
-    arrow_scale: float = 2.0
-    """Arrow length per newton, m/N."""
-    arrow_cap: float = 20.0
-    """Longest arrow, m."""
-    vehicle_scale: float = 6.0
-    """The quadrotor is drawn this many times its size (it is 1 m across in a 100 m world)."""
-    surface: bool = True
-    surface_depth: float = 20.0
-    """Height span of the potential surface, m (drawn below the ground)."""
-    surface_resolution: int = 101
-    """Grid points along each side of the bounds."""
-    sensing: bool = True
-    trails: bool = True
-
-
-@dataclass
 class _VehicleNodes:
     frame: viser.FrameHandle
     body: viser.GlbHandle
@@ -145,7 +126,7 @@ class _VehicleNodes:
     shown: dict[str, object] = field(default_factory=dict)
     """The last value given to each cheap property (a frame sends only changes)."""
 
-    def set(self, handle, prop: str, value, key: str | None = None) -> None:
+    def set(self, handle: Any, prop: str, value: Any, key: str | None = None) -> None:
         """``handle.prop = value`` unless that was the last value given."""
         key = key or f"{id(handle)}.{prop}"
         if self.shown.get(key, object()) != value:
@@ -159,98 +140,76 @@ class SceneView:
     Args:
         server: the viser server.
         submit: where edits made by dragging go (the runner's ``submit``).
-        options: what to show.
+        state: what to show, and the selection.
         on_obstacle_click: called with an obstacle's id when it is clicked (the GUI
             decides: select it, or delete it in delete mode).
         surface_worker: compute the potential surface in a worker process (else on
-            the view's surface thread, in this process).
+            the surface service's thread, in this process).
     """
 
     def __init__(
         self,
         server: viser.ViserServer,
         submit: Callable[[Command], None],
-        options: ViewOptions | None = None,
+        state: ViewState | None = None,
         on_obstacle_click: Callable[[int, viser.ClientHandle | None], None] | None = None,
         surface_worker: bool = True,
     ):
         self.server = server
         self.scene = server.scene
         self.submit = submit
-        self.options = options or ViewOptions()
+        self.state = state or ViewState()
         self.on_obstacle_click = on_obstacle_click
-        self.selected: int | None = None
         self._obstacles: dict[int, tuple[viser.CylinderHandle, tuple[float, float, float], bool]] = {}
         self._vehicles: dict[str, _VehicleNodes] = {}
         self._world: tuple | None = None
         self._bounds: tuple[float, float, float, float] | None = None
         self._last: Snapshot | None = None
         self._surface: surfaces.Surface | None = None
-        self._surface_key: tuple | None = None
         self._surface_handles: list = []
-        self._surface_wanted = threading.Event()
         self._surface_lock = threading.Lock()
-        self.surface_built = threading.Condition(self._surface_lock)
-        """Notified each time a surface has been sent."""
-        self._surface_times: list[tuple[int, float]] = []
-        """(world version, when sent) of each rebuild, perf_counter s."""
+        """Held while the surface's handles are replaced or shown."""
         self._surface_snap: Snapshot | None = None
-        self._drawn_options = ""
-        self._surface_shown = self.options.surface
-        self._closed = False
+        """The newest snapshot whose surface was asked for."""
+        self._surface_shown = self.state.options.surface
         self.scene.set_up_direction("+z")
         self._start = self.scene.add_icosphere("/markers/start", radius=1.2, color=(52, 152, 219))
         self._goal = self.scene.add_icosphere("/markers/goal", radius=1.2, color=(46, 204, 64))
         self._drag_marker(self._start, "start")
         self._drag_marker(self._goal, "goal")
-        self._pool: ProcessPoolExecutor | None = None
-        if surface_worker:
-            # A process of its own: the surface's numpy work never holds the server's GIL.
-            spawn = multiprocessing.get_context("spawn")
-            self._pool = ProcessPoolExecutor(max_workers=1, mp_context=spawn)
-            with _interrupts_ignored(), _main_not_reimported():
-                self._pool.submit(int)  # start it now, not at the first rebuild
-        self._surface_thread = threading.Thread(target=self._surface_loop, name="apf-viz-surface", daemon=True)
-        self._surface_thread.start()
-
-    def options_changed(self) -> bool:
-        """Have the options changed since the last :meth:`update`?"""
-        return repr(self.options) != self._drawn_options
+        self.surfaces = SurfaceService(self._show_surface, worker=surface_worker)
+        """Computes the surfaces this view shows."""
 
     def close(self) -> None:
-        """Stop the surface thread (it finishes a rebuild under way first)."""
-        self._closed = True
-        self._surface_wanted.set()
-        if self._surface_thread.is_alive():
-            self._surface_thread.join(timeout=10)
-        if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
+        """Stop the surface service (it finishes a surface under way first)."""
+        self.surfaces.close()
 
     # One frame -------------------------------------------------------------------------
 
     def update(self, snap: Snapshot) -> None:
         """Bring every handle to ``snap``."""
-        self._drawn_options = repr(self.options)
+        opt = self.state.options
+        selected = self.state.selected
         with self.server.atomic():
             scene = snap.scene
             if scene.bounds != self._bounds:
                 self._draw_bounds(scene)
-            world = (scene.obstacles, snap.obstacle_ids, scene.start, scene.goal, self.selected)
+            world = (scene.obstacles, snap.obstacle_ids, scene.start, scene.goal, selected)
             known = snap.primary.known
             if world != self._world or self._last is None or not np.array_equal(known, self._last.primary.known):
-                self._draw_world(snap)
+                self._draw_world(snap, selected)
                 self._world = world
             if {v.planner for v in snap.vehicles} != set(self._vehicles):
                 self._drop_vehicles()
             for v in snap.vehicles:
-                self._draw_vehicle(v, snap)
+                self._draw_vehicle(v, opt)
             self._last = snap
         self.notify(snap)
-        if self.options.surface != self._surface_shown:
+        if opt.surface != self._surface_shown:
             with self._surface_lock:
                 for h in self._surface_handles:
-                    h.visible = self.options.surface
-                self._surface_shown = self.options.surface
+                    h.visible = opt.surface
+                self._surface_shown = opt.surface
 
     def notify(self, snap: Snapshot) -> None:
         """Ask for the surface of ``snap`` if its world (or the surface options) differ
@@ -258,17 +217,17 @@ class SceneView:
         publishes, so a rebuild does not wait for the next frame. A snapshot older than
         the one last asked for (a frame drawn while the runner published) stands for
         the newer one: the surface never goes back to an older world."""
-        if not self.options.surface:
+        opt = self.state.options
+        if not opt.surface:
             return
         with self._surface_lock:
             if self._surface_snap is not None and snap.seq < self._surface_snap.seq:
                 snap = self._surface_snap
-            key = (snap.world_version, snap.planner, self.options.surface_resolution, self.options.surface_depth)
-            if key == self._surface_key:
-                return
-            self._surface_key = key
             self._surface_snap = snap
-        self._surface_wanted.set()
+        key = (snap.world_version, snap.planner, opt.surface_resolution, opt.surface_depth)
+        args = (snap.scene, snap.planner, {"planner": dataclasses.asdict(snap.params)}, opt.surface_resolution,
+                opt.surface_depth)  # fmt: skip
+        self.surfaces.request(key, snap.world_version, args)
 
     def _draw_bounds(self, scene: Scene) -> None:
         xmin, xmax, ymin, ymax = scene.bounds
@@ -283,7 +242,7 @@ class SceneView:
         self.scene.add_line_segments("/bounds", segs, colors=(60, 60, 60), thickness=3.0, thickness_units="screen")
         self._bounds = scene.bounds
 
-    def _draw_world(self, snap: Snapshot) -> None:
+    def _draw_world(self, snap: Snapshot, selected: int | None) -> None:
         scene = snap.scene
         known = snap.primary.known
         ids = set(snap.obstacle_ids)
@@ -291,7 +250,7 @@ class SceneView:
             if oid not in ids:
                 self._obstacles.pop(oid)[0].remove()
         for i, (oid, o) in enumerate(zip(snap.obstacle_ids, scene.obstacles, strict=True)):
-            color = SELECTED_COLOR if oid == self.selected else OBSTACLE_COLOR if known[i] else UNKNOWN_COLOR
+            color = SELECTED_COLOR if oid == selected else OBSTACLE_COLOR if known[i] else UNKNOWN_COLOR
             geom = (o.x, o.y, o.radius)
             have = self._obstacles.get(oid)
             if have is not None and have[1][2] == o.radius:
@@ -322,14 +281,14 @@ class SceneView:
         @handle.on_drag
         async def _(event) -> None:  # async: phases arrive in order
             camera = np.asarray(event.client.camera.position, dtype=float)
-            point = np.asarray(event.start_position, dtype=float) if event.phase == "start" else None
             if event.phase == "start":
+                point = np.asarray(event.start_position, dtype=float)
                 grab["offset"] = np.asarray(handle.position[:2]) - point[:2]
-                grab["z"] = point[2]
+                grab["z"] = point[2:3]
                 return
             if "offset" not in grab:
                 return
-            hit = ground_point(camera, np.asarray(event.end_position) - camera, grab["z"])
+            hit = ground_point(camera, np.asarray(event.end_position) - camera, float(grab["z"][0]))
             end = event.phase == "end"
             if hit is not None:  # a rejected position is reported once, on release
                 x, y = hit[:2] + grab["offset"]
@@ -345,11 +304,11 @@ class SceneView:
             camera = np.asarray(event.client.camera.position, dtype=float)
             if event.phase == "start":
                 grab["offset"] = np.asarray(handle.position[:2]) - np.asarray(event.start_position[:2])
-                grab["z"] = event.start_position[2]
+                grab["z"] = np.asarray(event.start_position[2:3], dtype=float)
                 return
             if "offset" not in grab:
                 return
-            hit = ground_point(camera, np.asarray(event.end_position) - camera, grab["z"])
+            hit = ground_point(camera, np.asarray(event.end_position) - camera, float(grab["z"][0]))
             if hit is None:
                 return
             xmin, xmax, ymin, ymax = self._bounds or (-math.inf, math.inf, -math.inf, math.inf)
@@ -377,8 +336,7 @@ class SceneView:
                     h.remove()
         self._vehicles.clear()
 
-    def _draw_vehicle(self, v, snap: Snapshot) -> None:
-        opt = self.options
+    def _draw_vehicle(self, v: VehicleView, opt: ViewOptions) -> None:
         name = f"/vehicles/{v.planner}"
         nodes = self._vehicles.get(v.planner)
         if nodes is None:
@@ -391,14 +349,14 @@ class SceneView:
             nodes = _VehicleNodes(frame, body, marker, sensing, v.sensing_range)
             self._vehicles[v.planner] = nodes
         key = (v.state.tobytes(), v.total.tobytes(), v.repulsion.tobytes(), len(v.trail), v.discs.tobytes(),
-               v.sensing_range, self._drawn_options, id(self._surface))  # fmt: skip
+               v.sensing_range, opt, id(self._surface))  # fmt: skip
         if key == nodes.shown.get("frame"):
             return  # a vehicle that has ended: nothing to send
         nodes.shown["frame"] = key
         s = v.state
-        pos = (float(s[0]), float(s[1]), float(s[2]))
+        pos = (float(s[S.X]), float(s[S.Y]), float(s[S.Z]))
         nodes.frame.position = pos
-        nodes.frame.wxyz = wxyz_from_euler(float(s[6]), float(s[7]), float(s[8]))
+        nodes.frame.wxyz = wxyz_from_euler(float(s[S.ROLL]), float(s[S.PITCH]), float(s[S.YAW]))
         nodes.set(nodes.body, "scale", opt.vehicle_scale)
         nodes.sensing.position = (pos[0], pos[1], 0.05)
         nodes.set(nodes.sensing, "visible", opt.sensing)
@@ -412,12 +370,11 @@ class SceneView:
             nodes.set(nodes.marker, "visible", True)
         else:
             nodes.set(nodes.marker, "visible", False)
-        self._draw_arrows(v, nodes, np.array(pos))
-        self._draw_trail(v, nodes)
+        self._draw_arrows(v, nodes, np.array(pos), opt)
+        self._draw_trail(v, nodes, opt)
         self._draw_discs(v, nodes)
 
-    def _draw_arrows(self, v, nodes: _VehicleNodes, origin: np.ndarray) -> None:
-        opt = self.options
+    def _draw_arrows(self, v: VehicleView, nodes: _VehicleNodes, origin: np.ndarray, opt: ViewOptions) -> None:
         rep = v.repulsion[np.hypot(v.repulsion[:, 0], v.repulsion[:, 1]) > 1e-9]
         wanted = {
             "attraction": v.attraction.reshape(1, 2),
@@ -427,7 +384,7 @@ class SceneView:
         }
         for kind, forces in wanted.items():
             handle = nodes.arrows.get(kind)
-            show = opt.arrows.get(kind, True) and len(forces) > 0
+            show = kind in opt.arrows and len(forces) > 0
             if not show:
                 if handle is not None:
                     nodes.set(handle, "visible", False)
@@ -447,7 +404,7 @@ class SceneView:
                 handle.points = points
                 nodes.set(handle, "visible", True)
 
-    def _draw_trail(self, v, nodes: _VehicleNodes) -> None:
+    def _draw_trail(self, v: VehicleView, nodes: _VehicleNodes, opt: ViewOptions) -> None:
         trail = v.trail
         n = len(trail)
         if n < nodes.trail_len:  # a reset: the trail starts again
@@ -468,12 +425,12 @@ class SceneView:
                     )
                     nodes.trails.append(trail_handle)
             nodes.trail_len = n
-        if nodes.shown.get("trails") != (self.options.trails, len(nodes.trails)):
+        if nodes.shown.get("trails") != (opt.trails, len(nodes.trails)):
             for h in nodes.trails:
-                h.visible = self.options.trails
-            nodes.shown["trails"] = (self.options.trails, len(nodes.trails))
+                h.visible = opt.trails
+            nodes.shown["trails"] = (opt.trails, len(nodes.trails))
 
-    def _draw_discs(self, v, nodes: _VehicleNodes) -> None:
+    def _draw_discs(self, v: VehicleView, nodes: _VehicleNodes) -> None:
         key = v.discs.tobytes()
         if key == nodes.disc_key:
             return
@@ -500,56 +457,8 @@ class SceneView:
         """The surface last drawn."""
         return self._surface
 
-    def surface_sent(self, version: int, timeout: float = 0.0) -> float | None:
-        """When (perf_counter s) a surface of world ``version`` or newer was first sent;
-        waits up to ``timeout`` s for it."""
-
-        def sent() -> float | None:
-            return next((t for v, t in self._surface_times if v >= version), None)
-
-        with self._surface_lock:
-            return self.surface_built.wait_for(sent, timeout) if timeout > 0 else sent()
-
-    def _surface_loop(self, period: float = 0.1) -> None:
-        last = 0.0
-        while not self._closed:
-            self._surface_wanted.wait()
-            if self._closed:
-                return
-            wait = last + period - time.perf_counter()
-            if wait > 0:  # at most one rebuild per period: the newest world wins
-                time.sleep(wait)
-            if self._closed:
-                return
-            self._surface_wanted.clear()
-            with self._surface_lock:
-                snap = self._surface_snap
-            if snap is None:
-                continue
-            last = time.perf_counter()
-            try:
-                self._build_surface(snap)
-            except Exception as e:  # a bad world must not kill the thread
-                print(f"apf-viz: surface not rebuilt: {e}")
-                continue
-            with self._surface_lock:
-                self._surface_times.append((snap.world_version, time.perf_counter()))
-                del self._surface_times[:-1000]
-                self.surface_built.notify_all()
-
-    def _build_surface(self, snap: Snapshot) -> None:
-        opt = self.options
-        args = (snap.scene, snap.planner, {"planner": dataclasses.asdict(snap.params)}, opt.surface_resolution,
-                opt.surface_depth)  # fmt: skip
-        drawn = None
-        if self._pool is not None:
-            try:
-                drawn = self._pool.submit(surfaces.draw, *args).result(timeout=30)
-            except (BrokenProcessPool, TimeoutError, OSError) as e:
-                print(f"apf-viz: surface worker failed ({type(e).__name__}); computing surfaces in the server")
-                self._pool = None
-        if drawn is None:
-            drawn = surfaces.draw(*args)
+    def _show_surface(self, version: int, drawn: surfaces.Drawn) -> None:
+        """Put a computed surface on the scene (the surface service's thread)."""
         with self._surface_lock, self.server.atomic():
             shown = self._surface_shown
             handle = self.scene.add_glb("/surface/mesh", drawn.glb, visible=shown)
@@ -559,46 +468,3 @@ class SceneView:
                                             point_shape="diamond", visible=shown)  # fmt: skip
         self._surface_handles = [handle, pm, ps]
         self._surface = drawn.surface
-
-
-@contextlib.contextmanager
-def _main_not_reimported():
-    """A process spawned meanwhile does not import this program's main script again
-    (multiprocessing's spawn does that unless the script guards itself with ``if
-    __name__ == "__main__"``; the worker needs only :mod:`apf_viz.app.surface`)."""
-    main = sys.modules["__main__"]
-    saved = {k: main.__dict__[k] for k in ("__file__", "__spec__") if k in main.__dict__}
-    main.__dict__.pop("__file__", None)
-    main.__spec__ = None
-    try:
-        yield
-    finally:
-        main.__dict__.pop("__spec__", None)
-        main.__dict__.update(saved)
-
-
-@contextlib.contextmanager
-def _interrupts_ignored():
-    """SIGINT ignored meanwhile (in the main thread; elsewhere nothing changes): a
-    process started now inherits that, so Ctrl-C (which reaches the whole process
-    group) cannot interrupt it; the server stops it."""
-    try:
-        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    except ValueError:  # not the main thread
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
-
-
-def reply_to(client: viser.ClientHandle | None) -> Callable[[str, str], None] | None:
-    """A command's reply that shows a rejection to ``client`` as a notification."""
-    if client is None:
-        return None
-
-    def reply(title: str, message: str) -> None:
-        client.add_notification(title, message, color="red", auto_close_seconds=8.0)
-
-    return reply

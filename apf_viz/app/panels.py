@@ -1,10 +1,14 @@
 """The GUI panels: inputs become runner commands; the status panel reads snapshots.
 
 Every callback only builds a command and submits it (viser runs ``def`` callbacks in a
-thread pool, concurrently); reading the world for a download goes through
-:meth:`Runner.call`, which runs on the runner's thread. Values set here from a snapshot
+thread pool, concurrently); reading the world for a download goes through the
+runner's ``call``, which runs on the runner's thread. Values set here from a snapshot
 (after a scene load or a planner change) fire callbacks without a client, which are
 ignored, so the GUI never echoes a stale value back to the runner.
+
+:class:`Panels` is given the few things it needs (the GUI, the runner's ``submit``
+and ``call``, the newest snapshot, the view's state and surface, the exporter); it
+knows nothing of the server that wires them.
 """
 
 from __future__ import annotations
@@ -14,19 +18,21 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import Any
 
 import numpy as np
 import viser
 
 from apf_viz import scene as scenes
-from apf_viz.app import runner as rn
-from apf_viz.app.view import ARROW_COLORS, ViewOptions, ground_point, reply_to
+from apf_viz.app import commands as cmd
+from apf_viz.app.commands import Command, Reply, reply_to
+from apf_viz.app.exports import Exporter
+from apf_viz.app.snapshot import Snapshot
+from apf_viz.app.surface import Surface
+from apf_viz.app.view import ARROW_COLORS, ground_point
+from apf_viz.app.viewstate import ViewState
 from apf_viz.planners import PLANNERS
 from apf_viz.scene import Scene, SceneError
-
-if TYPE_CHECKING:
-    from apf_viz.app.server import App
 
 
 @dataclass(frozen=True)
@@ -70,13 +76,37 @@ def _swatch(rgb: tuple[int, int, int]) -> str:
 
 
 class Panels:
-    """The GUI of one app (shared by every client: ``server.gui``)."""
+    """The GUI of one app (shared by every client: ``server.gui``).
 
-    def __init__(self, app: App):
-        self.app = app
-        gui = app.server.gui
-        submit = app.runner.submit
-        snap = app.runner.snapshot
+    Args:
+        gui: where the panels go (``server.gui``).
+        submit: queues a command for the runner.
+        call: runs a function on the runner's thread and returns its result.
+        snapshot: the newest snapshot.
+        state: the view's options and selection.
+        surface: the surface the view shows now, if any.
+        exporter: writes and sends the exports.
+        scene_path: the file the app opened, listed in the scene dropdown.
+    """
+
+    def __init__(
+        self,
+        gui: viser.GuiApi,
+        *,
+        submit: Callable[[Command], None],
+        call: Callable[[Callable[[Any], Any]], Any],
+        snapshot: Callable[[], Snapshot],
+        state: ViewState,
+        surface: Callable[[], Surface | None],
+        exporter: Exporter,
+        scene_path: Path | None = None,
+    ):
+        self._submit = submit
+        self._call = call
+        self._state = state
+        self._surface = surface
+        self._exporter = exporter
+        snap = snapshot()
         self._planner_synced: tuple | None = None
         self._status_seq = -1
         self._plotted, self._plotted_at = 0, 0.0
@@ -107,11 +137,11 @@ class Panels:
             self.mode = gui.add_dropdown("Click mode", MODES, initial_value=MODES[0])
             self.radius = gui.add_slider("New obstacle radius [m]", 0.2, 10.0, 0.1, 0.5)
             self.delete = gui.add_button("Delete selected obstacle", disabled=True)
-            self.scene_names: dict[str, Path | Scene] = {p.stem: p for p in sorted(scenes.scenes_dir().glob("*.toml"))}
+            self.scene_names: dict[str, Path | Scene] = dict(scenes.shipped())
             """The scenes to pick, by entry: a file, or a scene uploaded in this session."""
-            if app.scene_path is not None and app.scene_path.stem not in self.scene_names:
-                self.scene_names[app.scene_path.stem] = app.scene_path
-            initial = app.scene_path.stem if app.scene_path is not None else next(iter(self.scene_names))
+            if scene_path is not None and scene_path.stem not in self.scene_names:
+                self.scene_names[scene_path.stem] = scene_path
+            initial = scene_path.stem if scene_path is not None else next(iter(self.scene_names))
             self.scene_pick = gui.add_dropdown("Scene", tuple(self.scene_names), initial_value=initial)
             self.reload = gui.add_button("Reload scene", icon=viser.Icon.REFRESH)
             self.upload = gui.add_upload_button("Upload scene (TOML)", icon=viser.Icon.UPLOAD, mime_type=".toml")
@@ -121,7 +151,7 @@ class Panels:
             legend = " ".join(f"{_swatch(c)} {k}" for k, c in ARROW_COLORS.items())
             gui.add_markdown(f"Force arrows: {legend}")
             self.arrow_boxes = {k: gui.add_checkbox(f"{k} arrows", True) for k in ARROW_COLORS}
-            opt = app.view.options
+            opt = state.options
             self.arrow_scale = gui.add_slider("Arrow length [m/N]", 0.05, 5.0, 0.05, opt.arrow_scale)
             self.vehicle_scale = gui.add_slider("Vehicle drawn x", 1.0, 20.0, 0.5, opt.vehicle_scale)
             self.surface = gui.add_checkbox("Potential surface", opt.surface)
@@ -135,14 +165,14 @@ class Panels:
             self.export_csv = gui.add_button("Trajectory CSV", icon=viser.Icon.FILE_SPREADSHEET)
             self.export_json = gui.add_button("Trajectory JSON", icon=viser.Icon.FILE_CODE)
             self.export_png = gui.add_button("Screenshot PNG", icon=viser.Icon.CAMERA)
-            self.export_note = gui.add_markdown(f"Files are also written to `{app.exports}`.")
+            self.export_note = gui.add_markdown(f"Files are also written to `{exporter.folder}`.")
 
-        self._bind(submit)
+        self._bind()
 
     # Events -> commands -----------------------------------------------------------------
 
-    def _bind(self, submit: Callable[[rn.Command], None]) -> None:
-        app = self.app
+    def _bind(self) -> None:
+        submit, state = self._submit, self._state
 
         def bounded(slider: viser.GuiSliderHandle) -> float:
             """The slider's value within its range: a number typed into its box can lie
@@ -153,8 +183,8 @@ class Panels:
                 slider.value = inside
             return inside
 
-        def from_user(fn: Callable[[viser.GuiEvent], None]) -> Callable[[viser.GuiEvent], None]:
-            def cb(event: viser.GuiEvent) -> None:
+        def from_user(fn: Callable[[Any], None]) -> Callable[[Any], None]:
+            def cb(event: Any) -> None:
                 if event.client is not None:  # not a value set here from a snapshot
                     fn(event)
 
@@ -163,17 +193,17 @@ class Panels:
         @self.transport.on_click
         def _(event) -> None:
             value = self.transport.value
-            submit({"Play": rn.Play(), "Pause": rn.Pause(), "Step": rn.Step(0.1), "Reset": rn.Reset()}[value])
+            submit({"Play": cmd.Play(), "Pause": cmd.Pause(), "Step": cmd.Step(0.1), "Reset": cmd.Reset()}[value])
 
-        self.speed.on_update(from_user(lambda e: submit(rn.SetSpeed(bounded(self.speed), reply=self.reply(e)))))
-        self.planner.on_update(from_user(lambda e: submit(rn.SetPlanner(self.planner.value, reply=self.reply(e)))))
-        self.compare.on_update(from_user(lambda e: submit(rn.SetCompare(self.compare.value))))
+        self.speed.on_update(from_user(lambda e: submit(cmd.SetSpeed(bounded(self.speed), reply=self.reply(e)))))
+        self.planner.on_update(from_user(lambda e: submit(cmd.SetPlanner(self.planner.value, reply=self.reply(e)))))
+        self.compare.on_update(from_user(lambda e: submit(cmd.SetCompare(self.compare.value))))
         for key, slider in self.sliders.items():
             slider.on_update(
-                from_user(lambda e, k=key, s=slider: submit(rn.SetParam(k, bounded(s), reply=self.reply(e))))
+                from_user(lambda e, k=key, s=slider: submit(cmd.SetParam(k, bounded(s), reply=self.reply(e))))
             )
-        self.tilt.on_update(from_user(lambda e: submit(rn.SetParam("max_tilt_deg", bounded(self.tilt),
-                                                                    reply=self.reply(e)))))  # fmt: skip
+        self.tilt.on_update(from_user(lambda e: submit(cmd.SetParam("max_tilt_deg", bounded(self.tilt),
+                                                                     reply=self.reply(e)))))  # fmt: skip
 
         @self.mode.on_update
         def _(event) -> None:
@@ -182,15 +212,16 @@ class Panels:
 
         @self.delete.on_click
         def _(event) -> None:
-            if app.view.selected is not None:
-                submit(rn.DeleteObstacle(app.view.selected, reply=self.reply(event)))
+            selected = state.selected
+            if selected is not None:
+                submit(cmd.DeleteObstacle(selected, reply=self.reply(event)))
                 self.select(None)
 
-        def open_scene(scene: Scene, source: str, what: str, event) -> bool:
+        def open_scene(scene: Scene, source: str, what: str, event: Any) -> bool:
             """Open ``scene`` in the runner now; a scene that cannot be flown is reported
             (``what`` names it) and the world stays as it was."""
             try:
-                app.runner.call(lambda r: r.load(scene, source))
+                self._call(lambda r: r.load(scene, source))
             except (ValueError, OverflowError, MemoryError, TimeoutError, RuntimeError) as e:
                 say = self.reply(event)
                 if say is not None:
@@ -199,12 +230,14 @@ class Panels:
             self.select(None)
             return True
 
-        def load_picked(event) -> None:
+        def load_picked(event: Any) -> None:
             entry = self.scene_names[self.scene_pick.value]
             try:
                 scene = entry if isinstance(entry, Scene) else scenes.load(entry)
             except SceneError as e:
-                self.reply(event)("Scene not loaded", str(e))
+                say = self.reply(event)
+                if say is not None:
+                    say("Scene not loaded", str(e))
                 return
             open_scene(scene, self.scene_pick.value, str(entry if isinstance(entry, Path) else scene.name), event)
 
@@ -214,15 +247,15 @@ class Panels:
         @self.upload.on_upload
         def _(event) -> None:
             file = self.upload.value
-            reply = self.reply(event)
+            say = self.reply(event) or (lambda title, message: None)
             try:
                 text = file.content.decode("utf-8")
                 scene = scenes.loads(text, source=file.name)
             except UnicodeDecodeError:
-                reply("Scene not loaded", f"{file.name}: not UTF-8 text")
+                say("Scene not loaded", f"{file.name}: not UTF-8 text")
                 return
             except SceneError as e:
-                reply("Scene not loaded", str(e))
+                say("Scene not loaded", str(e))
                 return
             entry = f"{Path(file.name).stem} (uploaded)"
             if not open_scene(scene, entry, file.name, event):
@@ -234,31 +267,30 @@ class Panels:
 
         @self.download.on_click
         def _(event) -> None:
-            name, text = app.runner.call(lambda r: (app.slug(r.scene()), scenes.dumps(r.scene())))
+            name, text = self._call(lambda r: (Exporter.slug(r.scene()), scenes.dumps(r.scene())))
             if event.client is not None:
                 event.client.send_file_download(f"{name}.toml", text.encode("utf-8"), save_immediately=True)
 
         @self.export_csv.on_click
         def _(event) -> None:
-            app.export_trajectory("csv", event.client)
+            self._exporter.send_trajectory("csv", event.client)
 
         @self.export_json.on_click
         def _(event) -> None:
-            app.export_trajectory("json", event.client)
+            self._exporter.send_trajectory("json", event.client)
 
         @self.export_png.on_click
         def _(event) -> None:
-            app.export_screenshot(event.client)
+            self._exporter.send_screenshot(event.client)
 
-        opt: ViewOptions = app.view.options
         for kind, box in self.arrow_boxes.items():
-            box.on_update(lambda e, k=kind, b=box: opt.arrows.__setitem__(k, b.value))
+            box.on_update(lambda e, k=kind, b=box: state.show_arrow(k, bool(b.value)))
 
-        def setter(attr: str, slider: viser.GuiSliderHandle, cast=float) -> None:
-            slider.on_update(lambda e: setattr(opt, attr, cast(bounded(slider))))
+        def setter(attr: str, slider: viser.GuiSliderHandle, cast: Callable[[float], Any] = float) -> None:
+            slider.on_update(lambda e: state.update(**{attr: cast(bounded(slider))}))
 
         def toggle(attr: str, box: viser.GuiCheckboxHandle) -> None:
-            box.on_update(lambda e: setattr(opt, attr, bool(box.value)))
+            box.on_update(lambda e: state.update(**{attr: bool(box.value)}))
 
         setter("arrow_scale", self.arrow_scale)
         setter("vehicle_scale", self.vehicle_scale)
@@ -268,33 +300,34 @@ class Panels:
         toggle("sensing", self.sensing)
         toggle("trails", self.trails)
 
-        @app.server.scene.on_click()
-        def _(event) -> None:
-            if self.mode.value != "Add obstacle":
-                return
-            hit = ground_point(np.asarray(event.ray_origin), np.asarray(event.ray_direction))
-            if hit is None:
-                return
-            submit(rn.AddObstacle(float(hit[0]), float(hit[1]), float(self.radius.value), reply=self.reply(event)))
+    def ground_clicked(self, origin: np.ndarray, direction: np.ndarray, client: Any) -> None:
+        """A click on the scene along the ray ``origin + s direction``: in add-obstacle
+        mode, an obstacle where it meets the ground."""
+        if self.mode.value != "Add obstacle":
+            return
+        hit = ground_point(np.asarray(origin), np.asarray(direction))
+        if hit is None:
+            return
+        self._submit(cmd.AddObstacle(float(hit[0]), float(hit[1]), float(self.radius.value), reply=reply_to(client)))
 
-    def obstacle_clicked(self, oid: int, client: viser.ClientHandle | None) -> None:
+    def obstacle_clicked(self, oid: int, client: Any) -> None:
         """A click on obstacle ``oid``: delete it in delete mode, else select it."""
         if self.mode.value == "Delete":
-            self.app.runner.submit(rn.DeleteObstacle(oid, reply=reply_to(client)))
+            self._submit(cmd.DeleteObstacle(oid, reply=reply_to(client)))
         elif self.mode.value == "Drag":
-            self.select(None if self.app.view.selected == oid else oid)
+            self.select(None if self._state.selected == oid else oid)
 
     def select(self, oid: int | None) -> None:
-        self.app.view.selected = oid
+        self._state.select(oid)
         self.delete.disabled = oid is None
 
     @staticmethod
-    def reply(event) -> rn.Reply | None:
+    def reply(event: Any) -> Reply | None:
         return reply_to(getattr(event, "client", None))
 
     # Snapshot -> status -------------------------------------------------------------------
 
-    def update(self, snap: rn.Snapshot) -> None:
+    def update(self, snap: Snapshot) -> None:
         """Status text, plots, and (after a load or a planner change) the inputs."""
         sync = (snap.planner, snap.compare, snap.loads)
         if sync != self._planner_synced:
@@ -324,13 +357,13 @@ class Panels:
         lines = [
             f"**{PLANNERS[snap.planner].title}**  ",
             f"t = {snap.t:.1f} s ({'playing' if snap.playing else 'paused'}, x{snap.rate:.1f} achieved)  ",
-            f"distance to goal {math.hypot(*(p.state[0:2] - goal)):.1f} m, |F| = {p.force:.2f} N, "
+            f"distance to goal {math.hypot(*(p.xy - goal)):.1f} m, |F| = {p.force:.2f} N, "
             f"U = {p.potential:.1f} J, speed {p.speed:.2f} m/s  ",
         ]
         for v in snap.vehicles:
             lines.append(f"{_swatch(v.color)} {v.planner}: {v.message}  ")
-        if self.app.view.surface is not None and self.app.view.options.surface:
-            s = self.app.view.surface
+        s = self._surface()
+        if s is not None and self._state.options.surface:
             where = ", ".join(f"({x:.1f}, {y:.1f})" for x, y in s.minima[:4])
             lines.append(f"Surface: {len(s.minima)} local minima{' at ' + where if where else ''}, "
                          f"{len(s.saddles)} saddles  ")  # fmt: skip
@@ -338,6 +371,6 @@ class Panels:
         h = snap.history
         shrank = len(h) < self._plotted  # a reset or a new scene: clear the old curves at once
         if len(h) != self._plotted and (shrank or now - self._plotted_at >= 0.2):  # plots at 5 Hz at most
-            self.plot_attitude.data = (h[:, 0], h[:, 1], h[:, 2])
-            self.plot_speed.data = (h[:, 0], h[:, 3], h[:, 4])
+            self.plot_attitude.data = (h.t, h.roll, h.pitch)
+            self.plot_speed.data = (h.t, h.speed, h.force)
             self._plotted, self._plotted_at = len(h), now

@@ -1,0 +1,130 @@
+"""Exports from the app: trajectories (CSV, JSON) and screenshots (PNG).
+
+Each file is written under the exports folder with a name the app makes (scene,
+planner, time: nothing the browser sends chooses a path) and sent to the browser that
+asked as a download. The world is read on the runner's thread (:meth:`Runner.call`),
+so an export is one consistent instant of the flight.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import re
+from collections.abc import Callable
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import viser
+
+from apf_viz import export
+from apf_viz.app.snapshot import Snapshot
+from apf_viz.scene import Scene
+
+RENDER_TIMEOUT_S = 30.0
+"""How long a screenshot waits for the browser's renderer, s (headless software
+rendering takes up to about 13 s for its first frame)."""
+
+
+class Exporter:
+    """Writes and sends exports.
+
+    Args:
+        folder: where files are written (made when first needed).
+        call: runs a function on the runner's thread and returns its result
+            (:meth:`apf_viz.app.runner.Runner.call`).
+        snapshot: the newest snapshot.
+    """
+
+    def __init__(self, folder: Path, call: Callable[[Callable[[Any], Any]], Any], snapshot: Callable[[], Snapshot]):
+        self.folder = Path(folder)
+        self._call = call
+        self._snapshot = snapshot
+
+    @staticmethod
+    def slug(scene: Scene) -> str:
+        """A file-name-safe short form of the scene's name."""
+        return re.sub(r"[^A-Za-z0-9]+", "_", scene.name).strip("_").lower()[:48] or "scene"
+
+    def name(self, scene: Scene, planner: str, suffix: str) -> Path:
+        """A new file under :attr:`folder`: scene, planner (or ``compare``), time."""
+        stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+        base = f"{self.slug(scene)}_{planner}_{stamp}"
+        self.folder.mkdir(parents=True, exist_ok=True)
+        path = self.folder / f"{base}{suffix}"
+        k = 1
+        while path.exists():
+            path = self.folder / f"{base}-{k}{suffix}"
+            k += 1
+        return path
+
+    def trajectory(self, fmt: str) -> tuple[Path, bytes]:
+        """The current run(s) as CSV or JSON, written under :attr:`folder`; its path and bytes."""
+
+        def read(r: Any) -> tuple:
+            spans = r.spans()  # a planner switched mid-flight: each stretch under its own planner
+            flown = "+".join(dict.fromkeys(x.vehicle.planner for x in spans))
+            world = r.world
+            return spans, world.sim_params, world.as_scene(), ("compare" if world.compare else flown)
+
+        results, sim, scene, who = self._call(read)
+        results = [dataclasses.replace(x, vehicle=dataclasses.replace(x.vehicle, scene=scene)) for x in results]
+        text = export.trajectory_csv(results) if fmt == "csv" else export.trajectory_json(results, sim)
+        path = self.name(scene, who, f".{fmt}")
+        data = text.encode("utf-8")
+        path.write_bytes(data)
+        return path, data
+
+    def send_trajectory(self, fmt: str, client: viser.ClientHandle | None) -> Path:
+        path, data = self.trajectory(fmt)
+        if client is not None:
+            client.send_file_download(path.name, data, save_immediately=True)
+            client.add_notification("Trajectory exported", f"Written to {path}", auto_close_seconds=5.0)
+        return path
+
+    def screenshot(self, client: Any, width: int | None = None, height: int | None = None) -> tuple[Path, bytes]:
+        """A PNG of ``client``'s view from its browser's renderer, written under
+        :attr:`folder`; by default the size of the view in that browser, px (1280 x 720
+        if it has not reported one)."""
+        from matplotlib.image import imsave
+
+        view_w, view_h = _view_size(client)
+        width, height = width or view_w, height or view_h
+        image = client.get_render(height=height, width=width, transport_format="png", timeout=RENDER_TIMEOUT_S)
+        buf = io.BytesIO()
+        imsave(buf, np.asarray(image), format="png")
+        data = buf.getvalue()
+        snap = self._snapshot()
+        path = self.name(snap.scene, "compare" if snap.compare else snap.planner, ".png")
+        path.write_bytes(data)
+        return path, data
+
+    def send_screenshot(self, client: Any) -> Path | None:
+        if client is None:
+            return None
+        try:
+            path, data = self.screenshot(client)
+        except TimeoutError:
+            client.add_notification(
+                "Screenshot failed",
+                f"The browser did not render a frame within {RENDER_TIMEOUT_S:.0f} s "
+                "(a tab in the background does not render). Nothing was written.",
+                color="red",
+                auto_close_seconds=8.0,
+            )
+            return None
+        client.send_file_download(path.name, data, save_immediately=True)
+        client.add_notification("Screenshot exported", f"Written to {path}", auto_close_seconds=5.0)
+        return path
+
+
+def _view_size(client: Any) -> tuple[int, int]:
+    """The width and height of ``client``'s 3D view, px, as its camera last reported them
+    (1280 x 720 before it has)."""
+    try:
+        w, h = int(client.camera.image_width), int(client.camera.image_height)
+    except (AssertionError, AttributeError):  # viser asserts that the camera has reported
+        return 1280, 720
+    return (w, h) if w > 0 and h > 0 else (1280, 720)

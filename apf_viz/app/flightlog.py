@@ -1,0 +1,268 @@
+"""A flight in the app: every vehicle's track across the rebuilds that edits make.
+
+The app flies the same :class:`~apf_viz.simulation.Simulation` as ``apf-viz run``. An
+edit mid-flight ends the current *segment*; the vehicles that can fly on resume in a
+new simulation of the edited world, from their state and with what they had sensed
+(``Simulation(state=..., known=...)``), so the planner reacts at once. A vehicle
+stopped in a local minimum, or at a goal that moved away, flies on; one that
+collided, diverged or ran out of time stays where it ended until a new flight.
+
+:class:`Flight` keeps the segments and stitches them: :meth:`Flight.results` gives one
+result per vehicle since the start, :meth:`Flight.spans` the same cut where the
+planner was switched mid-flight (each stretch labelled with the planner that flew it),
+and each track keeps its trail and the status plots' history.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from apf_viz.app.world import World
+from apf_viz.params import SimParams
+from apf_viz.planners import evaluate
+from apf_viz.quadrotor import S
+from apf_viz.simulation import Outcome, RunResult, Simulation, Vehicle
+from apf_viz.trajectory import COLUMNS, Col
+
+TRAIL_DT = 0.1
+"""Simulated time between two points of a trail, and of the status plots, s."""
+HISTORY_LEN = 600
+"""Samples of the status plots kept (at :data:`TRAIL_DT`: the last 60 s)."""
+
+
+class Trail:
+    """Past positions of a vehicle, m, in an array grown by doubling; rows once written
+    are never written again, so :attr:`points` can hand out views, not copies."""
+
+    def __init__(self) -> None:
+        self._points = np.empty((256, 3))
+        self._len = 0
+
+    def add(self, point: np.ndarray) -> None:
+        if self._len == len(self._points):
+            self._points = np.concatenate([self._points, np.empty_like(self._points)])
+        self._points[self._len] = point
+        self._len += 1
+
+    @property
+    def points(self) -> np.ndarray:
+        """The trail so far, ``(T, 3)``, read-only (a snapshot's trail stays as it was)."""
+        view = self._points[: self._len]
+        view.flags.writeable = False
+        return view
+
+
+@dataclass(frozen=True)
+class HistorySample:
+    """One point of the status plots."""
+
+    t: float
+    """Simulated time since the start, s."""
+    roll: float
+    """deg."""
+    pitch: float
+    """deg."""
+    speed: float
+    """Horizontal speed, m/s."""
+    force: float
+    """|F|, N: the resultant the planner asks for."""
+
+
+@dataclass
+class Track:
+    """One vehicle's flight across rebuilds of the simulation."""
+
+    planner: str
+    vehicle: Vehicle
+    live: bool = True
+    """In the current simulation (else it ended before the last rebuild)."""
+    segments: list[RunResult] = field(default_factory=list)
+    """Finished segments of the flight, their times shifted to time since the start."""
+    final_state: np.ndarray | None = None
+    """State at the end of the last finished segment, ``(12,)``."""
+    known_ids: frozenset[int] = frozenset()
+    """Ids of the obstacles sensed by the end of the last finished segment."""
+    trail: Trail = field(default_factory=Trail)
+    history: deque[HistorySample] = field(default_factory=lambda: deque(maxlen=HISTORY_LEN))
+
+
+def shifted(r: RunResult, offset: float) -> RunResult:
+    """``r`` with its times moved ``offset`` s later."""
+    traj = r.trajectory.copy()
+    traj[:, Col.t] += offset
+    events = tuple(dataclasses.replace(e, t=e.t + offset) for e in r.events)
+    return dataclasses.replace(r, time_s=r.time_s + offset, trajectory=traj, events=events)
+
+
+def joined(vehicle: Vehicle, parts: list[RunResult]) -> RunResult:
+    """One result of a flight flown in ``parts`` (segments between edits)."""
+    if not parts:
+        start = (*vehicle.scene.start, vehicle.scene.altitude)
+        return RunResult(vehicle, Outcome.RUNNING, 0.0, 0, 0.0, math.inf, 0.0, start, np.zeros((0, len(COLUMNS))))
+    last = parts[-1]
+    return RunResult(
+        vehicle=vehicle,
+        outcome=last.outcome,
+        time_s=last.time_s,
+        steps=sum(p.steps for p in parts),
+        path_length_m=sum(p.path_length_m for p in parts),
+        min_clearance_m=min(p.min_clearance_m for p in parts),
+        max_tilt_deg=max(p.max_tilt_deg for p in parts),
+        final_position=last.final_position,
+        trajectory=np.concatenate([p.trajectory for p in parts]),
+        events=tuple(e for p in parts for e in p.events),
+    )
+
+
+class Flight:
+    """Every vehicle of ``world`` flying from its start; :meth:`rebuild` after an edit."""
+
+    def __init__(self, world: World):
+        self.sim_params: SimParams = world.sim_params
+        self.tracks = [Track(p, world.vehicle(p)) for p in world.planners]
+        self.offset = 0.0
+        """Time since the start at which the current segment began, s."""
+        self.sim: Simulation | None = None
+        self.live: list[Track] = []
+        """The tracks of :attr:`sim`, in its vehicles' order."""
+        self.sim_ids: tuple[int, ...] = ()
+        """The ids of the obstacles of :attr:`sim`, in its columns' order."""
+        self._start(world, state=None, known=None)
+        self._sample()
+
+    @property
+    def t(self) -> float:
+        """Simulated time since the start, s."""
+        return self.offset + (self.sim.t if self.sim is not None else 0.0)
+
+    @property
+    def flying(self) -> bool:
+        return self.sim is not None
+
+    def step(self) -> None:
+        """One control period of every vehicle still flying."""
+        sim = self.sim
+        if sim is None:
+            return
+        sim.step()
+        dt = self.sim_params.control_dt
+        if round(sim.t / dt) % max(1, round(TRAIL_DT / dt)) == 0:
+            self._sample()
+        if not sim.running:
+            self._close()
+            for tr in self.tracks:
+                tr.live = False
+
+    def rebuild(self, world: World) -> None:
+        """The world changed: rebuild the fields and resume every vehicle that can fly
+        on, from where it is, with what it has sensed. Outside compare mode the vehicle
+        flies on under the world's planner (a planner switched mid-flight)."""
+        self._close()
+        for tr in self.tracks:
+            tr.live = self._resumes(tr, world)
+            if tr.live:
+                if not world.compare:
+                    tr.planner = world.planner
+                tr.vehicle = world.vehicle(tr.planner)
+        live = [tr for tr in self.tracks if tr.live]
+        if not live:
+            self._start(world, None, None)
+            return
+        state = np.array([tr.final_state for tr in live])
+        known = np.array([[oid in tr.known_ids for oid in world.obstacle_ids] for tr in live], dtype=bool)
+        self._start(world, state, known.reshape(len(live), len(world.obstacle_ids)))
+
+    def _start(self, world: World, state: np.ndarray | None, known: np.ndarray | None) -> None:
+        """A simulation of the live tracks from ``state`` (default: the start)."""
+        self.sim_ids = world.obstacle_ids
+        self.live = [tr for tr in self.tracks if tr.live]
+        if not self.live:
+            self.sim = None
+            return
+        remaining = max(self.sim_params.t_max - self.offset, self.sim_params.control_dt)
+        sim = dataclasses.replace(self.sim_params, t_max=remaining)
+        self.sim = Simulation([tr.vehicle for tr in self.live], sim, state=state, known=known)
+
+    def _close(self) -> None:
+        """End the current segment: each live track keeps its result, final state and
+        what it sensed."""
+        sim = self.sim
+        if sim is None:
+            return
+        state, known = sim.snapshot_state(), sim.known()
+        for i, (tr, r) in enumerate(zip(self.live, sim.results(), strict=True)):
+            tr.segments.append(shifted(r, self.offset))
+            tr.final_state = state[i]
+            tr.known_ids = frozenset(oid for j, oid in enumerate(self.sim_ids) if known[i, j])
+        self.offset += sim.t
+        self.sim = None
+
+    @staticmethod
+    def _resumes(tr: Track, world: World) -> bool:
+        """Does ``tr`` fly on after an edit? Not after a collision, a divergence or the
+        time limit, nor at the goal unless the goal moved away."""
+        if not tr.segments or tr.final_state is None:
+            return False
+        outcome = tr.segments[-1].outcome
+        if outcome is Outcome.GOAL:
+            x, y = tr.final_state[S.X], tr.final_state[S.Y]
+            gx, gy = world.scene.goal
+            return math.hypot(x - gx, y - gy) > world.scene.goal_tolerance
+        return outcome in (Outcome.RUNNING, Outcome.LOCAL_MINIMUM)
+
+    def _sample(self) -> None:
+        """Add the current point to every flying vehicle's trail and plots."""
+        sim = self.sim
+        if sim is None:
+            return
+        state = sim.snapshot_state()
+        ev = evaluate(sim.model, state[:, S.XY], sim.known(), state[:, S.VXY])
+        force = np.hypot(ev.total[:, 0], ev.total[:, 1])
+        outcomes = sim.outcomes()
+        t = self.t
+        for i, tr in enumerate(self.live):
+            if outcomes[i] is not Outcome.RUNNING:
+                continue
+            s = state[i]
+            tr.trail.add(s[S.POS])
+            tr.history.append(HistorySample(t, math.degrees(s[S.ROLL]), math.degrees(s[S.PITCH]),
+                                            float(np.hypot(s[S.VX], s[S.VY])), float(force[i])))  # fmt: skip
+
+    # Reading ----------------------------------------------------------------------------
+
+    def parts(self, tr: Track) -> list[RunResult]:
+        """``tr``'s flight in its segments (between edits), the one flying now included."""
+        parts = list(tr.segments)
+        if tr.live and self.sim is not None:
+            parts.append(shifted(self.sim.results()[self.live.index(tr)], self.offset))
+        return parts
+
+    def result(self, tr: Track) -> RunResult:
+        """``tr``'s flight since the start as one :class:`RunResult`."""
+        return joined(tr.vehicle, self.parts(tr))
+
+    def results(self) -> list[RunResult]:
+        """Every vehicle's flight since the start, in the planners' order."""
+        return [self.result(tr) for tr in self.tracks]
+
+    def spans(self) -> list[RunResult]:
+        """Every vehicle's flight as :meth:`results` has it, but cut where its planner
+        was switched mid-flight: one result for each stretch flown under one planner,
+        in order, so that each is labelled with the planner that flew it."""
+        out = []
+        for tr in self.tracks:
+            stretches: list[list[RunResult]] = []
+            for part in self.parts(tr):
+                if stretches and stretches[-1][-1].vehicle.planner == part.vehicle.planner:
+                    stretches[-1].append(part)
+                elif part.steps > 0 or not stretches:
+                    stretches.append([part])
+            if not stretches:
+                out.append(joined(tr.vehicle, []))
+            out.extend(joined(group[-1].vehicle, group) for group in stretches)
+        return out

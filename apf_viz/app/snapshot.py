@@ -1,0 +1,253 @@
+"""What every client is shown: an immutable :class:`Snapshot` of the world and the
+flight at one instant, made by :func:`build`, a pure function of the two.
+
+The runner publishes one after each step it takes (at up to 60 Hz) and after each
+command; the view and the status panel read the newest. Every array in a snapshot is
+read-only, so a reader on another thread never sees it change.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from apf_viz.app.flightlog import Flight, HistorySample, Track
+from apf_viz.app.world import World
+from apf_viz.controller import ControllerParams
+from apf_viz.planners import PLANNERS, PlannerParams, evaluate
+from apf_viz.quadrotor import S
+from apf_viz.scene import Scene
+from apf_viz.simulation import Event, Outcome
+from apf_viz.trajectory import COLUMNS, F_ATT, F_VIRTUAL, Col, F
+
+
+def _frozen(a: np.ndarray | list | tuple, dtype: type = float) -> np.ndarray:
+    """A read-only copy of ``a``."""
+    out = np.array(a, dtype=dtype)
+    out.flags.writeable = False
+    return out
+
+
+@dataclass(frozen=True)
+class VehicleView:
+    """One vehicle at one instant, as the view draws it. Arrays are read-only."""
+
+    planner: str
+    color: tuple[int, int, int]
+    state: np.ndarray
+    """``(12,)``, columns :class:`~apf_viz.quadrotor.S`: position m, velocity m/s,
+    roll/pitch/yaw rad, body rates rad/s."""
+    attraction: np.ndarray
+    """Attraction, N, ``(2,)``."""
+    repulsion: np.ndarray
+    """Each real obstacle's repulsion, N, ``(M, 2)`` in the scene's obstacle order."""
+    virtual: np.ndarray
+    """The virtual obstacles' repulsion summed, N, ``(2,)``."""
+    total: np.ndarray
+    """The resultant the planner asks for (field and damping), N, ``(2,)``."""
+    potential: float
+    """J."""
+    known: np.ndarray
+    """Which obstacles this vehicle has sensed, ``(M,)`` bool."""
+    discs: np.ndarray
+    """Its active virtual obstacles (or Zhu's agents), ``(K, 3)``: x, y, radius in m."""
+    sensing_range: float
+    """m."""
+    outcome: Outcome
+    message: str
+    """The outcome in words: "Goal reached in 31.2 s", "Stuck in a local minimum at (50.0, 34.1)"."""
+    trail: np.ndarray
+    """Past positions, m, ``(T, 3)``, one every :data:`~apf_viz.app.flightlog.TRAIL_DT`
+    of simulated time."""
+
+    @property
+    def xy(self) -> np.ndarray:
+        """Horizontal position, m, ``(2,)``."""
+        return self.state[S.XY]
+
+    @property
+    def speed(self) -> float:
+        """Horizontal speed, m/s."""
+        return float(np.hypot(self.state[S.VX], self.state[S.VY]))
+
+    @property
+    def force(self) -> float:
+        """|F|, N."""
+        return float(np.hypot(*self.total))
+
+
+@dataclass(frozen=True)
+class History:
+    """The status plots of one vehicle: the last samples, read-only arrays ``(K,)``."""
+
+    t: np.ndarray
+    """Simulated time, s."""
+    roll: np.ndarray
+    """deg."""
+    pitch: np.ndarray
+    """deg."""
+    speed: np.ndarray
+    """m/s."""
+    force: np.ndarray
+    """|F|, N."""
+
+    @staticmethod
+    def of(samples: list[HistorySample]) -> History:
+        def column(name: str) -> np.ndarray:
+            return _frozen([getattr(s, name) for s in samples])
+
+        return History(column("t"), column("roll"), column("pitch"), column("speed"), column("force"))
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """The whole world at one instant, immutable: what every client is shown."""
+
+    seq: int
+    """Increases with every publication."""
+    world_version: int
+    """Increases when obstacles, start, goal, planner or a parameter change (the
+    potential surface depends on nothing else)."""
+    t: float
+    """Simulated time since the start, s."""
+    playing: bool
+    speed: float
+    """Requested simulated seconds per wall-clock second."""
+    rate: float
+    """Achieved simulated seconds per wall-clock second over the last second."""
+    scene: Scene
+    """The current world, with the chosen planner's edited parameters as overrides."""
+    obstacle_ids: tuple[int, ...]
+    """A stable id for each of ``scene.obstacles``, for handles and drags."""
+    planner: str
+    """The chosen planner (the one the sliders and the surface show)."""
+    compare: bool
+    params: PlannerParams
+    """The chosen planner's parameters."""
+    controller: ControllerParams
+    vehicles: tuple[VehicleView, ...]
+    loads: int
+    """Increases when a scene is loaded (the GUI then shows its parameters)."""
+    source: str
+    """Name of the scene file loaded last, without suffix ("" if uploaded or built)."""
+    history: History
+    """Status plots of the chosen planner's vehicle."""
+
+    @property
+    def primary(self) -> VehicleView:
+        """The chosen planner's vehicle."""
+        return next((v for v in self.vehicles if v.planner == self.planner), self.vehicles[0])
+
+
+def message(outcome: Outcome, t: float, xy: np.ndarray, events: tuple[Event, ...]) -> str:
+    """The outcome of a vehicle at ``xy``, m, at ``t``, s, in words for the status."""
+    x, y = float(xy[0]), float(xy[1])
+    if outcome is Outcome.GOAL:
+        return f"Goal reached in {t:.1f} s"
+    if outcome is Outcome.LOCAL_MINIMUM:
+        where = next((e.position for e in reversed(events) if e.kind == "local_minimum"), (x, y))
+        return f"Stuck in a local minimum at ({where[0]:.1f}, {where[1]:.1f}) m"
+    if outcome is Outcome.COLLISION:
+        return f"Collided with an obstacle at ({x:.1f}, {y:.1f}) m"
+    if outcome is Outcome.DIVERGED:
+        return f"Diverged at ({x:.1f}, {y:.1f}) m"
+    if outcome is Outcome.TIMEOUT:
+        return f"Timed out after {t:.1f} s"
+    return "Flying"
+
+
+def _flying_views(world: World, flight: Flight) -> dict[int, VehicleView]:
+    """The views of the tracks in the current simulation, by ``id`` of the track."""
+    sim = flight.sim
+    if sim is None:
+        return {}
+    m = len(world.scene.obstacles)
+    state, known = sim.snapshot_state(), sim.known()
+    ev = evaluate(sim.model, state[:, S.XY], known, state[:, S.VXY])
+    active = sim.model.virtual_active(known)
+    outcomes = sim.outcomes()
+    views = {}
+    for i, tr in enumerate(flight.live):
+        s, on = state[i], active[i]
+        outcome, events = outcomes[i], tuple(sim.events[i])
+        t = flight.t if outcome is Outcome.RUNNING else flight.offset + sim.end_tick[i] * sim.params.control_dt
+        discs = np.column_stack([sim.model.virtual_centres[i][on], sim.model.virtual_radii[i][on]])
+        text = message(outcome, t, s[S.XY], events)
+        forces = (ev.attraction[i], ev.repulsion[i, :m], ev.virtual[i].sum(axis=0), ev.total[i])
+        views[id(tr)] = _view(tr, s, *forces, float(ev.potential[i]), known[i, :m], discs, outcome, text, m)
+    return views
+
+
+def _ended_view(world: World, flight: Flight, tr: Track) -> VehicleView:
+    """The view of a track that ended before the last rebuild: as its last segment ended."""
+    m = len(world.scene.obstacles)
+    r = tr.segments[-1] if tr.segments else flight.result(tr)
+    row = r.trajectory[-1] if len(r.trajectory) else np.zeros(len(COLUMNS))
+    s = tr.final_state if tr.final_state is not None else np.zeros(S.SIZE)
+    known = np.array([oid in tr.known_ids for oid in world.obstacle_ids], dtype=bool)
+    text = message(r.outcome, r.time_s, s[S.XY], r.events)
+    forces = (row[F_ATT], np.zeros((m, 2)), row[F_VIRTUAL], row[F])
+    return _view(tr, s, *forces, float(row[Col.potential]), known, np.zeros((0, 3)), r.outcome, text, m)
+
+
+def _view(
+    tr: Track,
+    s: np.ndarray,
+    attraction: np.ndarray,
+    repulsion: np.ndarray,
+    virtual: np.ndarray,
+    total: np.ndarray,
+    potential: float,
+    known: np.ndarray,
+    discs: np.ndarray,
+    outcome: Outcome,
+    text: str,
+    m: int,
+) -> VehicleView:
+    return VehicleView(
+        planner=tr.planner,
+        color=PLANNERS[tr.planner].color,
+        state=_frozen(s),
+        attraction=_frozen(attraction),
+        repulsion=_frozen(np.reshape(repulsion, (m, 2))),
+        virtual=_frozen(virtual),
+        total=_frozen(total),
+        potential=potential,
+        known=_frozen(np.reshape(known, m), bool),
+        discs=_frozen(np.reshape(discs, (-1, 3))),
+        sensing_range=tr.vehicle.params.sensing_range,
+        outcome=outcome,
+        message=text,
+        trail=tr.trail.points,
+    )
+
+
+def build(seq: int, world: World, flight: Flight, *, playing: bool, speed: float, rate: float) -> Snapshot:
+    """The snapshot of ``world`` and ``flight`` now; ``seq`` numbers it. Reads both,
+    changes neither."""
+    flying = _flying_views(world, flight)
+    views = tuple(flying[id(tr)] if id(tr) in flying else _ended_view(world, flight, tr) for tr in flight.tracks)
+    primary = next((tr for tr in flight.tracks if tr.planner == world.planner), flight.tracks[0])
+    chosen = world.vehicle(world.planner)
+    return Snapshot(
+        seq=seq,
+        world_version=world.version,
+        t=flight.t,
+        playing=playing,
+        speed=speed,
+        rate=rate,
+        scene=world.as_scene(),
+        obstacle_ids=world.obstacle_ids,
+        planner=world.planner,
+        compare=world.compare,
+        params=chosen.params,
+        controller=chosen.controller,
+        vehicles=views,
+        loads=world.loads,
+        source=world.source,
+        history=History.of(list(primary.history)),
+    )

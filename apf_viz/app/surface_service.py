@@ -1,0 +1,175 @@
+"""The surface service: potential surfaces computed in a worker process, off the server.
+
+:class:`SurfaceService` takes requests (:meth:`SurfaceService.request`: the newest one
+wins, one already asked for is not asked again), has each computed by
+:func:`apf_viz.app.surface.draw` in a process of its own (so its numpy work never holds
+the server's interpreter lock), at most one per ``period``, and hands the result to
+``on_ready`` on the service's thread. It records when each was handed over, for the
+benchmark and the tests (:meth:`SurfaceService.sent`).
+
+The worker is spawned, not forked (a fork of a threaded server is unsafe); two guards
+keep the spawn harmless: the user's script is not imported again in the worker (a
+script without an ``if __name__ == "__main__"`` guard would start a second app), and
+the worker ignores Ctrl-C (which reaches the whole process group; the server stops it).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import multiprocessing
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Hashable
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from typing import Any
+
+from apf_viz.app import surface as surfaces
+
+log = logging.getLogger(__name__)
+
+PERIOD_S = 0.1
+"""At most one surface is computed per period, s, while requests keep coming (a drag)."""
+WORKER_TIMEOUT_S = 30.0
+"""A surface the worker has not returned within this long, s, is computed here instead."""
+
+
+class SurfaceService:
+    """Computes requested surfaces on its own thread (in a worker process if ``worker``).
+
+    Args:
+        on_ready: called with ``(tag, drawn)`` for each surface computed, on the
+            service's thread; ``tag`` is the request's (a world version, say).
+        worker: compute in a spawned worker process (else on the service's thread).
+        period: at most one computation per period, s; the newest request wins.
+    """
+
+    def __init__(self, on_ready: Callable[[int, surfaces.Drawn], None], *, worker: bool = True,
+                 period: float = PERIOD_S):  # fmt: skip
+        self._on_ready = on_ready
+        self._period = period
+        self._lock = threading.Lock()
+        self._done = threading.Condition(self._lock)
+        self._wanted = threading.Event()
+        self._key: Hashable | None = None
+        self._job: tuple[int, tuple[Any, ...]] | None = None
+        self._sent: list[tuple[int, float]] = []
+        """``(tag, when handed over)`` of each surface, perf_counter s."""
+        self._closed = False
+        self._pool: ProcessPoolExecutor | None = None
+        if worker:
+            self._pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
+            with _interrupts_ignored(), _main_not_reimported():
+                self._pool.submit(int)  # start it now, not at the first request
+        self._thread = threading.Thread(target=self._loop, name="apf-viz-surface", daemon=True)
+        self._thread.start()
+
+    @property
+    def in_worker(self) -> bool:
+        """Are surfaces computed in the worker process (it has not failed)?"""
+        return self._pool is not None
+
+    def request(self, key: Hashable, tag: int, args: tuple[Any, ...]) -> None:
+        """Ask for the surface ``surface.draw(*args)``, unless ``key`` is the key of the
+        last one asked for. Cheap, from any thread."""
+        with self._lock:
+            if key == self._key:
+                return
+            self._key, self._job = key, (tag, args)
+        self._wanted.set()
+
+    def sent(self, tag: int, timeout: float = 0.0) -> float | None:
+        """When (perf_counter s) a surface of ``tag`` or a later one was first handed
+        over; waits up to ``timeout`` s for it."""
+
+        def first() -> float | None:
+            return next((t for g, t in self._sent if g >= tag), None)
+
+        with self._lock:
+            return self._done.wait_for(first, timeout) if timeout > 0 else first()
+
+    def wait(self, timeout: float) -> bool:
+        """Wait up to ``timeout`` s for the next surface to be handed over."""
+        with self._lock:
+            return self._done.wait(timeout)
+
+    def close(self) -> None:
+        """Stop the thread (it finishes a computation under way) and the worker."""
+        self._closed = True
+        self._wanted.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=10)
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+
+    def _loop(self) -> None:
+        last = 0.0
+        while not self._closed:
+            self._wanted.wait()
+            if self._closed:
+                return
+            wait = last + self._period - time.perf_counter()
+            if wait > 0:  # at most one computation per period: the newest request wins
+                time.sleep(wait)
+            if self._closed:
+                return
+            self._wanted.clear()
+            with self._lock:
+                job = self._job
+            if job is None:
+                continue
+            tag, args = job
+            last = time.perf_counter()
+            try:
+                self._on_ready(tag, self._compute(args))
+            except Exception:  # a bad world must not end the thread
+                log.exception("surface not rebuilt")
+                continue
+            with self._lock:
+                self._sent.append((tag, time.perf_counter()))
+                del self._sent[:-1000]
+                self._done.notify_all()
+
+    def _compute(self, args: tuple[Any, ...]) -> surfaces.Drawn:
+        if self._pool is not None:
+            try:
+                return self._pool.submit(surfaces.draw, *args).result(timeout=WORKER_TIMEOUT_S)
+            except (BrokenProcessPool, TimeoutError, OSError) as e:
+                log.warning("surface worker failed (%s); computing surfaces in the server", type(e).__name__)
+                self._pool = None
+        return surfaces.draw(*args)
+
+
+@contextlib.contextmanager
+def _main_not_reimported():
+    """A process spawned meanwhile does not import this program's main script again
+    (multiprocessing's spawn does that unless the script guards itself with ``if
+    __name__ == "__main__"``; the worker needs only :mod:`apf_viz.app.surface`)."""
+    main = sys.modules["__main__"]
+    saved = {k: main.__dict__[k] for k in ("__file__", "__spec__") if k in main.__dict__}
+    main.__dict__.pop("__file__", None)
+    main.__spec__ = None
+    try:
+        yield
+    finally:
+        main.__dict__.pop("__spec__", None)
+        main.__dict__.update(saved)
+
+
+@contextlib.contextmanager
+def _interrupts_ignored():
+    """SIGINT ignored meanwhile (in the main thread; elsewhere nothing changes): a
+    process started now inherits that, so Ctrl-C (which reaches the whole process
+    group) cannot interrupt it; the server stops it."""
+    try:
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except ValueError:  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
