@@ -25,9 +25,9 @@ from apf_viz import scene as sc
 from apf_viz.app import commands as cmd
 from apf_viz.app import surface as surfaces
 from apf_viz.app.runner import Runner
+from apf_viz.params import SimParams
 from apf_viz.planners import PLANNERS, evaluate
 from apf_viz.quadrotor import S
-from apf_viz.params import SimParams
 from apf_viz.simulation import Outcome, make_vehicle, simulate
 from apf_viz.trajectory import Col
 

@@ -15,7 +15,7 @@ from apf_viz import bench, cli, export, trajectory
 from apf_viz import scene as sc
 from apf_viz.params import SimParams
 from apf_viz.simulation import make_vehicle, simulate
-from apf_viz.trajectory import COLUMNS, Col
+from apf_viz.trajectory import COLUMNS
 
 ROOT = Path(__file__).resolve().parent.parent
 FIG = {i: str(ROOT / "scenes" / f"paper_fig{i}.toml") for i in (7, 8, 9)}
@@ -191,7 +191,9 @@ def test_bench_prints_its_figures():
     assert doc["details"]["batch_vehicle_steps_per_s"]["conditions"]["vehicles"] == bench.TINY.batch
     assert doc["details"]["surface_ms"]["conditions"]["grid"] == f"{bench.TINY.grid}x{bench.TINY.grid}"
     assert doc["details"]["surface_ms"]["conditions"]["obstacles"] == 50
-    assert doc["details"]["surface_ms_small"]["conditions"]["grid"] == f"{bench.TINY.small_grid}x{bench.TINY.small_grid}"
+    assert (
+        doc["details"]["surface_ms_small"]["conditions"]["grid"] == f"{bench.TINY.small_grid}x{bench.TINY.small_grid}"
+    )
     assert (bench.FULL.batch, bench.FULL.grid, bench.FULL.small_grid) == (1024, 256, 128)  # the figures' sizes
 
 

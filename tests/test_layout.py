@@ -4,6 +4,7 @@ and the shipped scenes found by name after a real (non-editable) install."""
 from __future__ import annotations
 
 import ast
+import os
 import re
 import subprocess
 import sys
@@ -167,11 +168,13 @@ def test_a_wheel_installed_elsewhere_finds_the_shipped_scenes_by_name(tmp_path):
     elsewhere.mkdir()
     apf = env / "bin" / "apf-viz"  # the console script pip made
 
+    clean = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}  # nothing points at the source tree
+
     def run(*args: str) -> subprocess.CompletedProcess:
-        return subprocess.run([str(apf), *args], capture_output=True, text=True, cwd=elsewhere, timeout=300)
+        return subprocess.run([str(apf), *args], capture_output=True, text=True, cwd=elsewhere, env=clean, timeout=300)
 
     where = subprocess.run([str(python), "-c", "import apf_viz; print(apf_viz.__file__)"], capture_output=True,
-                           text=True, cwd=elsewhere).stdout  # fmt: skip
+                           text=True, cwd=elsewhere, env=clean).stdout  # fmt: skip
     assert where.startswith(site), where  # the installed copy, not the source tree
     listing = run("scenes")
     assert listing.returncode == 0, listing.stderr

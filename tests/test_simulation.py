@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from apf_viz import scene as sc
-from apf_viz.planners import PLANNERS
 from apf_viz.params import SimParams
+from apf_viz.planners import PLANNERS
 from apf_viz.quadrotor import QuadrotorParams, S
 from apf_viz.simulation import Outcome, Simulation, make_vehicle, simulate
 from apf_viz.trajectory import COLUMNS
@@ -138,23 +138,12 @@ def test_rotating_the_scene_rotates_the_escape():
 
 def test_runs_are_deterministic():
     scene = sc.load(ROOT / "scenes" / "paper_fig7.toml")
-    a = simulate([make_vehicle(scene, "virtual")])[0]
-    b = simulate([make_vehicle(scene, "virtual")])[0]
+    sim = SimParams(t_max=30.0)  # past the stall on the saddle and its push
+    a = simulate([make_vehicle(scene, "virtual")], sim)[0]
+    b = simulate([make_vehicle(scene, "virtual")], sim)[0]
+    assert [e.kind for e in a.events] == ["saddle_escape"]
     np.testing.assert_array_equal(a.trajectory, b.trajectory)
     assert a.summary() == b.summary()
-
-
-def test_vehicles_flown_together_fly_as_if_alone():
-    scenes_ = [sc.load(ROOT / "scenes" / f) for f in ("paper_fig7.toml", "random_clutter.toml", "open_field.toml")]
-    vehicles = [make_vehicle(s, p) for s in scenes_ for p in PLANNERS]  # different obstacle counts, padded
-    sim = SimParams(t_max=30.0)
-    together = simulate(vehicles, sim)
-    # Vehicles end at many different times, so the batch drops them one by one.
-    assert len({r.steps for r in together}) >= 5
-    for v, r in zip(vehicles, together, strict=True):
-        (alone,) = simulate([v], sim)
-        assert alone.outcome == r.outcome and alone.steps == r.steps and alone.events == r.events
-        np.testing.assert_allclose(alone.trajectory, r.trajectory, rtol=1e-9, atol=1e-9)
 
 
 def _straight_at(obstacle_radius=1.0, **planner):
@@ -258,17 +247,25 @@ def test_resuming_rejects_states_of_the_wrong_shape():
         Simulation([make_vehicle(scene, "virtual")], known=np.zeros((1, 5), dtype=bool))
 
 
-def test_a_large_mixed_batch_flies_as_each_vehicle_alone():
-    # 32 vehicles: every planner, scenes of 2 to 15 obstacles, starts spread across the
-    # paper's scenes, in one batch and each alone (a compare run and a sweep are batches).
-    names = ("paper_fig7.toml", "paper_fig8.toml", "random_clutter.toml", "u_trap.toml")
+def test_vehicles_flown_together_fly_as_if_alone():
+    # One batch as compare and a sweep fly it: every planner, scenes of 0 to 15 obstacles
+    # (lists padded), starts off the scenes' own, goals near enough that vehicles end at
+    # many different times, so the batch drops them one by one; each flies as alone.
+    names = ("paper_fig7.toml", "random_clutter.toml", "open_field.toml")
     base = [sc.load(ROOT / "scenes" / f) for f in names]
-    scenes_ = [dataclasses.replace(s, start=(s.start[0] + dx, s.start[1])) for s in base for dx in (-3.0, 1.5)]
+    scenes_ = [
+        dataclasses.replace(s, start=(s.start[0] + dx, s.start[1])) for s, dx in zip(base[:2], (-3.0, 1.5), strict=True)
+    ]
+    field = base[2]
+    scenes_ += [dataclasses.replace(field, goal=(field.start[0], field.start[1] + d)) for d in (2.0, 3.5, 9.0)]
     vehicles = [make_vehicle(s, p) for s in scenes_ for p in PLANNERS]
-    sim = SimParams(t_max=6.0)
+    wall = dataclasses.replace(field, obstacles=(sc.Obstacle(field.start[0] + 5.0, field.start[1] + 5.0, 1.0),))
+    vehicles.append(make_vehicle(wall, "modified", {"planner": {"k_r": 0.0}}))  # no repulsion: it collides
+    sim = SimParams(t_max=5.0)
     together = Simulation(vehicles, sim)
-    assert together.model.disc_radii.shape[0] == 32
+    assert together.model.disc_radii.shape[0] == len(vehicles)
     results = together.run()
+    assert len({r.steps for r in results}) >= 5 and results[-1].outcome is Outcome.COLLISION
     for v, r in zip(vehicles, results, strict=True):
         (alone,) = simulate([v], sim)
         assert alone.outcome == r.outcome and alone.steps == r.steps and alone.events == r.events

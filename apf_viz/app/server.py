@@ -70,6 +70,11 @@ class App:
         check_host(host)
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.server.gui.configure_theme(control_width="large", dark_mode=False)
+        # Plain lighting: no shadows (the quadrotor's on the ground read as more vehicles)
+        # and no environment map (a browser without a GPU freezes for 10 s or more to
+        # prepare one, for every page it opens).
+        self.server.scene.configure_default_lights(True, cast_shadow=False)
+        self.server.scene.configure_environment_map(None)
         self.state = ViewState(options)
         """What the view shows and what is selected."""
         self.exporter = Exporter(Path(exports), self.runner.call, lambda: self.runner.snapshot)

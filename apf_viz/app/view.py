@@ -40,6 +40,10 @@ OBSTACLE_COLOR = (120, 120, 130)
 UNKNOWN_COLOR = (185, 185, 195)
 """Obstacles the chosen planner's vehicle has not sensed yet."""
 SELECTED_COLOR = (255, 140, 0)
+MINIMUM_COLOR = (220, 20, 60)
+"""Local minima of the potential surface."""
+SADDLE_COLOR = (255, 165, 0)
+"""Its saddles."""
 OBSTACLE_HEIGHT = 10.0
 """Drawn height of the obstacle cylinders, m."""
 TRAIL_CHUNK = 128
@@ -452,6 +456,18 @@ class SceneView:
 
     # The potential surface -----------------------------------------------------------
 
+    def _marks(self, name: str, points: np.ndarray, color: tuple[int, int, int], radius: float, visible: bool) -> Any:
+        """Spheres of ``radius``, m, at ``points`` ``(K, 3)``, one batched mesh (a point
+        cloud of a few points slows headless Chromium's software renderer to 3 frames a
+        second, and its size is in pixels)."""
+        sphere = trimesh.creation.icosphere(subdivisions=1, radius=radius)
+        points = np.asarray(points, dtype=np.float32).reshape(-1, 3)
+        wxyzs = np.tile(np.array([1.0, 0.0, 0.0, 0.0], dtype=np.float32), (len(points), 1))
+        return self.scene.add_batched_meshes_simple(
+            name, sphere.vertices.astype(np.float32), sphere.faces.astype(np.uint32), wxyzs, points,
+            batched_colors=color, cast_shadow=False, receive_shadow=False, visible=visible,
+        )  # fmt: skip
+
     @property
     def surface(self) -> surfaces.Surface | None:
         """The surface last drawn."""
@@ -461,10 +477,10 @@ class SceneView:
         """Put a computed surface on the scene (the surface service's thread)."""
         with self._surface_lock, self.server.atomic():
             shown = self._surface_shown
-            handle = self.scene.add_glb("/surface/mesh", drawn.glb, visible=shown)
-            pm = self.scene.add_point_cloud("/surface/minima", drawn.minima, colors=(220, 20, 60), point_size=2.0,
-                                            point_shape="circle", visible=shown)  # fmt: skip
-            ps = self.scene.add_point_cloud("/surface/saddles", drawn.saddles, colors=(255, 165, 0), point_size=1.2,
-                                            point_shape="diamond", visible=shown)  # fmt: skip
+            handle = self.scene.add_glb(
+                "/surface/mesh", drawn.glb, visible=shown, cast_shadow=False, receive_shadow=False
+            )
+            pm = self._marks("/surface/minima", drawn.minima, MINIMUM_COLOR, 1.0, shown)
+            ps = self._marks("/surface/saddles", drawn.saddles, SADDLE_COLOR, 0.6, shown)
         self._surface_handles = [handle, pm, ps]
         self._surface = drawn.surface
