@@ -24,7 +24,10 @@ from apf_viz import export
 from apf_viz import scene as sc
 from apf_viz.app import commands as cmd
 from apf_viz.app import surface as surfaces
+from apf_viz.app.flightlog import Flight
 from apf_viz.app.runner import Runner
+from apf_viz.app.viewstate import ViewState
+from apf_viz.app.world import World
 from apf_viz.params import SimParams
 from apf_viz.planners import PLANNERS, evaluate
 from apf_viz.quadrotor import S
@@ -248,6 +251,70 @@ def test_a_command_that_fails_is_reported_and_the_runner_goes_on(fig7):
         assert runner.call(lambda r: r.world.planner_edits["zhu"]) == {"zhu_agents": 3}
     finally:
         runner.stop()
+
+
+def test_a_defect_in_a_command_is_logged_with_its_traceback_and_reported(fig7, caplog, monkeypatch):
+    runner = Runner(fig7)
+    replies = Replies()
+
+    def broken(world, *args):
+        raise RuntimeError("a defect")
+
+    monkeypatch.setattr(World, "with_goal", broken)
+    runner.submit(cmd.MoveGoal(50.0, 90.0, reply=replies))
+    with caplog.at_level("ERROR", logger="apf_viz"):
+        runner.advance(0.0)
+    (record,) = [r for r in caplog.records if r.name.startswith("apf_viz")]
+    assert "MoveGoal" in record.getMessage() and record.exc_info and record.exc_info[0] is RuntimeError
+    assert replies.got == [("Not applied", "internal error: RuntimeError: a defect")]
+    runner.advance(1.0)  # and it flies on
+    assert runner.snapshot.t == pytest.approx(1.0)
+
+
+def test_an_edit_gives_a_new_world_and_leaves_the_old_one_as_it_was(fig7):
+    world = World.open(fig7, "modified")
+    moved = world.with_obstacle_moved(world.obstacle_ids[0], 30.0, 50.0)
+    assert world.scene.obstacles[0].x == 43.0 and moved.scene.obstacles[0].x == 30.0
+    assert moved.version == world.version + 1 and moved.obstacle_ids == world.obstacle_ids
+    tuned = moved.with_param("k_r", 1200.0)
+    assert dict(moved.planner_edits["modified"]) == {} and dict(tuned.planner_edits["modified"]) == {"k_r": 1200.0}
+    assert tuned.with_param("k_r", 1200.0) is tuned, "no change, the same world"
+    with pytest.raises(TypeError):
+        tuned.planner_edits["modified"]["k_r"] = 5.0  # type: ignore[index]  # read-only
+    with pytest.raises(ValueError, match="k_r"):
+        tuned.with_param("k_r", -1.0)
+    with pytest.raises(ValueError, match="outside"):
+        world.with_goal(500.0, 50.0)
+
+
+def test_a_segment_closed_by_an_edit_counts_once(fig7):
+    """After an edit the flight so far is one closed segment and an empty new one: its
+    steps, time and path count once (before, the closed segment was read twice between
+    the edit and the decision to resume)."""
+    world = World.open(fig7, "modified")
+    flight = Flight(world)
+    for _ in range(400):  # 2 s
+        flight.step()
+    (track,) = flight.tracks
+    before = flight.result(track)
+    flight.rebuild(world.with_obstacle_moved(world.obstacle_ids[0], 40.0, 50.0))
+    after = flight.result(track)
+    assert before.steps == 2000 and after.steps == 2000
+    assert after.time_s == pytest.approx(2.0) and after.path_length_m == before.path_length_m
+    assert [p.steps for p in flight.parts(track)] == [2000, 0] and track.live
+
+
+def test_the_view_state_counts_its_changes(fig7):
+    state = ViewState()
+    v0 = state.version
+    state.update(surface=False)
+    state.update(surface=False)  # no change: no new version
+    state.show_arrow("repulsion", False)
+    state.select(3)
+    assert state.version == v0 + 3
+    assert not state.options.surface and "repulsion" not in state.options.arrows and state.selected == 3
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        state.options.surface = True  # type: ignore[misc]  # a value: change it through the state
 
 
 def test_the_flight_waits_for_a_viewer_unless_told_otherwise(fig7):
