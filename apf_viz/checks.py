@@ -19,6 +19,15 @@ import typing
 from collections.abc import Iterable
 from typing import Any
 
+MAX_VALUE = 1e9
+"""Largest magnitude of any parameter, in its own unit (SI: N/m, m, kg, s...). The
+defaults are at most 17,500; every product the field, the controller and the rigid
+body form from values this size stays far inside the floating-point range, where
+``k_a = 1e300`` overflowed the controller and the vehicle never moved."""
+MIN_POSITIVE = 1e-9
+"""Smallest value of a parameter that must be positive (a mass, an inertia, a range):
+below it, dividing by it overflows (a mass of 1e-300 kg did)."""
+
 
 class ParamError(ValueError):
     """A parameter value that cannot be used: which key, what is wrong.
@@ -60,12 +69,36 @@ def too_large(value: int) -> str:
     return f"is too large: an integer of about {int(value.bit_length() * 0.30103) + 1} digits"
 
 
-def check_numbers(params: Any, *, may_be_inf: Iterable[str] = (), may_be_negative: Iterable[str] = ()) -> None:
+def sci(x: float) -> str:
+    """A power of ten as people write it: ``1e9``, ``1e-9``."""
+    mantissa, _, exponent = f"{x:.0e}".partition("e")
+    return f"{mantissa}e{int(exponent)}"
+
+
+def brief(text: str, limit: int = 120) -> str:
+    """``text`` with its middle cut out if it is longer than ``limit`` characters (a
+    file name in an error line keeps its start and its end)."""
+    if len(text) <= limit:
+        return text
+    half = (limit - 3) // 2
+    return text[:half] + "..." + text[len(text) - (limit - 3 - half) :]
+
+
+def check_numbers(
+    params: Any,
+    *,
+    may_be_inf: Iterable[str] = (),
+    may_be_negative: Iterable[str] = (),
+    positive: Iterable[str] = (),
+) -> None:
     """Check that every field of the dataclass instance ``params`` holds a number of its
     kind (:func:`field_kinds`): an ``int`` field an integer, a ``float`` field a real
     number (``bool`` is neither), finite (but the fields in ``may_be_inf``, which may be
-    ``+inf``) and ``>= 0`` (but those in ``may_be_negative``). Raises :class:`ParamError`."""
-    infinite, negative = set(may_be_inf), set(may_be_negative)
+    ``+inf``) and at most :data:`MAX_VALUE` in magnitude (an ``int`` field counts
+    things: its table bounds it), ``>= 0`` (but those in
+    ``may_be_negative``) and, for those in ``positive``, at least
+    :data:`MIN_POSITIVE`. Raises :class:`ParamError`."""
+    infinite, negative, positives = set(may_be_inf), set(may_be_negative), set(positive)
     for name, kind in field_kinds(type(params)).items():
         value = getattr(params, name)
         if kind is int:
@@ -86,3 +119,7 @@ def check_numbers(params: Any, *, may_be_inf: Iterable[str] = (), may_be_negativ
             raise ParamError(name, f"must be finite and >= 0, got {value!r}")
         if value < 0 and name not in negative:
             raise ParamError(name, f"must be finite and >= 0, got {value!r}")
+        if finite and abs(value) > MAX_VALUE:
+            raise ParamError(name, f"must be at most {sci(MAX_VALUE)} in size, got {value!r}")
+        if name in positives and not value >= MIN_POSITIVE:
+            raise ParamError(name, f"must be >= {sci(MIN_POSITIVE)}, got {value!r}")

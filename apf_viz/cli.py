@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import stat
 import sys
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -21,10 +23,10 @@ import tyro
 
 from apf_viz import export, params
 from apf_viz import scene as scenes
-from apf_viz.checks import ParamError
+from apf_viz.checks import ParamError, brief
 from apf_viz.params import SimParams
-from apf_viz.planners import PLANNERS, UnknownPlanner, choose_planner, get_planner
-from apf_viz.simulation import RunResult, Vehicle, make_vehicle, sim_params, simulate
+from apf_viz.planners import PLANNERS, UnknownPlanner, build_model, choose_planner, get_planner
+from apf_viz.simulation import RunResult, Simulation, Vehicle, make_vehicle, sim_params
 
 SceneArg = Annotated[str, tyro.conf.Positional, tyro.conf.arg(metavar="SCENE")]
 """A scene file, or a shipped scene's name (``paper_fig7``)."""
@@ -204,6 +206,25 @@ def _sim(scene: scenes.Scene, sets: dict[str, dict]) -> SimParams:
         raise UsageError(f"--set sim: {e}") from None
 
 
+def _fly(scene_ref: str, vehicles: list[Vehicle], sim: SimParams) -> list[RunResult]:
+    """Fly ``vehicles`` to their ends; a field too large to build (more discs than
+    :data:`apf_viz.planners.MAX_DISCS`) is refused first, naming its planner."""
+    try:
+        simulation = Simulation(vehicles, sim)  # every field is built here, before a step
+    except ParamError as e:
+        culprit = next((v.planner for v in vehicles if not _buildable(v)), "")
+        raise UsageError(f"{brief(scene_ref)}: planner.{e.key}: {e.problem} (planner {culprit})") from None
+    return simulation.run()
+
+
+def _buildable(v: Vehicle) -> bool:
+    try:
+        build_model(get_planner(v.planner), v.params, v.scene.obstacle_array(), v.scene.goal)
+    except ParamError:
+        return False
+    return True
+
+
 def _planner(name: str | None, scene: scenes.Scene) -> str:
     try:
         return choose_planner(name, scene.planner).name
@@ -261,22 +282,33 @@ def print_table(results: list[RunResult]) -> None:
         )
 
 
-def _check_output(option: str, path: Path | None, suffixes: tuple[str, ...]) -> None:
-    """Refuse an output path before the simulation rather than after it."""
+def _check_output(option: str, path: Path | None, suffixes: tuple[str, ...] | None) -> None:
+    """Refuse an output path before the simulation rather than after it: an unknown
+    format (``suffixes``; ``None`` takes any), a folder that does not exist, a name the
+    file system refuses (too long), anything but a regular file where the path points
+    (a directory, a FIFO, a device, a socket: refused before it is opened, since a FIFO
+    would block for ever), a symbolic link to nothing, or a file that cannot be written.
+    A link to a regular file is written through, as a shell's ``>`` does."""
     if path is None:
         return
-    if path.suffix.lower() not in suffixes:
-        raise UsageError(f"{option} {path}: unknown format {path.suffix!r} (use {' or '.join(suffixes)})")
-    if not path.parent.is_dir():
-        raise UsageError(f"{option} {path}: no such directory {str(path.parent)!r}")
-    if path.is_dir():
-        raise UsageError(f"{option} {path}: is a directory")
-    existed = path.exists()
-    try:  # can it be written? (opened to append, nothing written; made and removed if new)
-        with path.open("a"):
-            pass
+    shown_path = brief(str(path))
+    if suffixes is not None and path.suffix.lower() not in suffixes:
+        raise UsageError(
+            f"{option} {shown_path}: unknown format {brief(path.suffix, 20)!r} (use {' or '.join(suffixes)})"
+        )
+    try:
+        if path.is_symlink() and not path.exists():
+            raise UsageError(f"{option} {shown_path}: a symbolic link to a missing file ({brief(os.readlink(path))})")
+        if not path.parent.is_dir():
+            raise UsageError(f"{option} {shown_path}: no such directory {brief(str(path.parent))!r}")
+        existed = path.exists()
+        if existed and not stat.S_ISREG(path.stat().st_mode):
+            raise UsageError(f"{option} {shown_path}: {scenes.special_kind(path.stat().st_mode)}, not a regular file")
+        # Can it be written? Opened to append, nothing written (made and removed if new).
+        fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NONBLOCK | os.O_CLOEXEC, 0o666)
+        os.close(fd)
     except OSError as e:
-        raise UsageError(f"{option} {path}: cannot write: {e.strerror or e}") from None
+        raise UsageError(f"{option} {shown_path}: cannot write: {e.strerror or e}") from None
     if not existed:
         path.unlink(missing_ok=True)
 
@@ -285,7 +317,7 @@ def _write(path: Path, results: list[RunResult], sim: SimParams) -> None:
     try:
         export.write_trajectory(path, results, sim)
     except OSError as e:
-        raise UsageError(f"--out {path}: cannot write: {e.strerror or e}") from None
+        raise UsageError(f"--out {brief(str(path))}: cannot write: {e.strerror or e}") from None
 
 
 def run(cmd: Run) -> None:
@@ -295,7 +327,7 @@ def run(cmd: Run) -> None:
     vehicle = _vehicle(scene, planner, sets, strict=True)
     sim = _sim(scene, sets)
     _check_output("--out", cmd.out, export.TRAJECTORY_FORMATS)
-    (result,) = simulate([vehicle], sim)
+    (result,) = _fly(cmd.scene, [vehicle], sim)
     if cmd.out is not None:
         _write(cmd.out, [result], sim)
     if cmd.json:
@@ -315,14 +347,14 @@ def compare(cmd: Compare) -> None:
     sim = _sim(scene, sets)
     _check_output("--out", cmd.out, export.TRAJECTORY_FORMATS)
     _check_output("--figure", cmd.figure, (".png",))
-    results = simulate(vehicles, sim)
+    results = _fly(cmd.scene, vehicles, sim)
     if cmd.out is not None:
         _write(cmd.out, results, sim)
     if cmd.figure is not None:
         try:
             export.figure(results, cmd.figure)
         except OSError as e:
-            raise UsageError(f"--figure {cmd.figure}: cannot write: {e.strerror or e}") from None
+            raise UsageError(f"--figure {brief(str(cmd.figure))}: cannot write: {e.strerror or e}") from None
     if cmd.json:
         print(json.dumps([r.summary() for r in results], allow_nan=False))
     else:
@@ -367,11 +399,12 @@ def clutter(cmd: Clutter) -> None:
         raise UsageError(f"--count: must be in 0..1000 (the 100 m world holds about 300), got {cmd.count}")
     if cmd.seed < 0:
         raise UsageError(f"--seed: must be >= 0, got {cmd.seed}")
+    _check_output("--out", cmd.out, None)
     scene = scenes.random_clutter(cmd.seed, cmd.count)
     try:
         scenes.save(scene, cmd.out)
     except OSError as e:
-        raise UsageError(f"--out {cmd.out}: cannot write: {e.strerror or e}") from None
+        raise UsageError(f"--out {brief(str(cmd.out))}: cannot write: {e.strerror or e}") from None
     print(f"wrote {cmd.out}: {len(scene.obstacles)} obstacles, seed {cmd.seed}")
 
 

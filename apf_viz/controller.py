@@ -4,8 +4,11 @@ The planner's force becomes the desired horizontal acceleration, ``a = F_art / m
 (eqs (38)-(41)). An altitude hold adds the vertical acceleration, a tilt limit bounds
 the horizontal part, and the desired thrust vector gives the thrust and the roll and
 pitch to fly. A PD attitude law gives the torques, and the inverse of the mixer
-(:meth:`apf_viz.quadrotor.QuadrotorParams.mixer`) the rotor speeds, clipped to their
-limits. Frames and state layout are those of :mod:`apf_viz.quadrotor`.
+(:meth:`apf_viz.quadrotor.QuadrotorParams.mixer`) the rotor speeds. Where that asks a
+rotor for more than it can give, the demands are met in order of priority (roll and
+pitch, then the collective thrust, then yaw: see :func:`prioritised`), so that the
+planner's demand can never cost the vehicle its attitude. Frames and state layout are
+those of :mod:`apf_viz.quadrotor`.
 """
 
 from __future__ import annotations
@@ -17,14 +20,26 @@ import numpy as np
 from apf_viz.checks import ParamError, check_numbers
 from apf_viz.quadrotor import Fleet, S
 
+MAX_TILT_DEG = 60.0
+"""Largest tilt limit a controller may have, deg.
+
+A tilt limit is the largest tilt the controller commands; the vehicle flies a little
+beyond it while its attitude settles. Two things bound it well below the 80 deg at
+which a run counts as a flip (``sim.flip_tilt_deg``). To hold its altitude at a tilt
+``a`` the rotors must give ``m g / cos a``: at 60 deg twice the weight, of the 2.28
+times Corke's rotors give at full speed (at 64 deg they give no more than the weight,
+and beyond it the vehicle sinks whatever it does). And the attitude needs room to
+settle: the margin between the limit and the flip threshold is where it overshoots."""
+
 
 @dataclass(frozen=True)
 class ControllerParams:
     """Gains of the altitude hold and the attitude control, and the tilt limit."""
 
     max_tilt_deg: float = 35.0
-    """Largest tilt the controller commands, deg: it bounds the horizontal acceleration
-    at ``(g + a_z) tan(max_tilt)``, keeping the force's direction."""
+    """Largest tilt the controller commands, deg, in ``(0, MAX_TILT_DEG]``: it bounds
+    the horizontal acceleration at ``(g + a_z) tan(max_tilt)``, keeping the force's
+    direction."""
     kp_z: float = 4.0
     """Altitude stiffness, 1/s^2 (desired vertical acceleration per metre of error)."""
     kd_z: float = 4.0
@@ -40,8 +55,8 @@ class ControllerParams:
 
     def __post_init__(self) -> None:
         check_numbers(self)
-        if not 0 < self.max_tilt_deg < 80:
-            raise ParamError("max_tilt_deg", f"must be in (0, 80), got {self.max_tilt_deg!r}")
+        if not 0 < self.max_tilt_deg <= MAX_TILT_DEG:
+            raise ParamError("max_tilt_deg", f"must be in (0, {MAX_TILT_DEG:g}] deg, got {self.max_tilt_deg!r}")
 
 
 @dataclass(frozen=True)
@@ -89,7 +104,10 @@ def control(
     ``phi = atan2(-a_y', sqrt(a_x'^2 + (g + a_z)^2))``. The thrust
     ``T = m (g + a_z) / (cos phi cos theta)`` keeps the altitude while tilted. The
     torques are ``tau = J (kp (att_d - att) - kd w)``; the body rates stand in for the
-    Euler rates, which they equal to first order at the small tilts flown here.
+    Euler rates, which they equal to first order at the small tilts flown here. The
+    rotor speeds squared are ``A^-1 [T, tau]``; a vehicle for which that lies outside
+    the rotors' range gets :func:`prioritised` speeds instead (the others' are exactly
+    those).
     """
     g = fleet.gravity
     a_xy = force / fleet.mass[:, None]
@@ -116,5 +134,52 @@ def control(
     u[:, 2] = inertia[:, 1] * (gains.kp_att * (pitch_d - pitch) - gains.kd_att * state[:, S.Q])
     u[:, 3] = inertia[:, 2] * (gains.kp_yaw * yaw_err - gains.kd_yaw * state[:, S.R])
     w2 = np.einsum("nij,nj->ni", fleet.mixer_inv, u)
-    w2 = np.minimum(np.maximum(w2, (fleet.speed_min**2)[:, None]), (fleet.speed_max**2)[:, None])
+    lo, hi = (fleet.speed_min**2)[:, None], (fleet.speed_max**2)[:, None]
+    saturated = ((w2 < lo) | (w2 > hi)).any(axis=1)
+    if saturated.any():
+        w2[saturated] = prioritised(fleet.mixer_inv[saturated], u[saturated], lo[saturated, 0], hi[saturated, 0])
+    w2 = np.minimum(np.maximum(w2, lo), hi)
     return np.sqrt(w2)
+
+
+def prioritised(mixer_inv: np.ndarray, u: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Rotor speeds squared ``(K, 4)``, (rad/s)^2, within ``[lo, hi]`` ``(K,)`` each,
+    that give as much of the demand ``u = [T, tau_x, tau_y, tau_z]`` ``(K, 4)`` as the
+    rotors can, in order of priority, for vehicles whose demand ``A^-1 u``
+    (``mixer_inv`` ``(K, 4, 4)``) leaves that range.
+
+    1. Roll and pitch torques: whole if some collective thrust leaves room for them,
+       else scaled down together (their direction kept) to the most that fits. An
+       attitude that is held keeps the tilt where the controller puts it; clipping
+       each rotor alone, as a plain mixer does, can take the torque that stops a
+       rotation (with the rotors of one diagonal at full speed and the other's stopped,
+       it leaves nothing but yaw).
+    2. The collective thrust: the one asked for, moved to the nearest that leaves room
+       for the torques of 1 (the vehicle may sink or climb for a moment; it does not
+       tip over).
+    3. Yaw torque: what room is left (the rotors' drag gives little yaw authority, and
+       yaw is only held at zero).
+    """
+    per_thrust = mixer_inv[:, :, 0]  # (rad/s)^2 per N, > 0: more thrust, every rotor faster
+    att = mixer_inv[:, :, 1] * u[:, 1:2] + mixer_inv[:, :, 2] * u[:, 2:3]
+    yaw = mixer_inv[:, :, 3] * u[:, 3:4]
+    low, high = lo[:, None] / per_thrust, hi[:, None] / per_thrust  # in units of thrust, N
+    a = att / per_thrust
+    # 1. The largest share s <= 1 of the attitude torques for which some thrust fits every
+    # rotor: max_i (low_i - s a_i) <= min_j (high_j - s a_j).
+    spread = a[:, None, :] - a[:, :, None]  # [k, i, j] = a_j - a_i
+    room = high[:, None, :] - low[:, :, None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        limits = np.where(spread > 0, room / spread, np.inf)
+    s = np.clip(limits.min(axis=(1, 2)), 0.0, 1.0)[:, None]
+    # 2. The thrust nearest the one asked for within the range that leaves that room.
+    t_min = (low - s * a).max(axis=1)
+    t_max = np.maximum((high - s * a).min(axis=1), t_min)
+    thrust = np.minimum(np.maximum(u[:, 0], t_min), t_max)
+    w2 = per_thrust * thrust[:, None] + s * att
+    # 3. Yaw: the largest share q <= 1 that keeps every rotor in range.
+    with np.errstate(divide="ignore", invalid="ignore"):
+        up = np.where(yaw > 0, (hi[:, None] - w2) / yaw, np.inf)
+        down = np.where(yaw < 0, (lo[:, None] - w2) / yaw, np.inf)
+    q = np.clip(np.minimum(up, down).min(axis=1), 0.0, 1.0)[:, None]
+    return w2 + q * yaw

@@ -30,6 +30,15 @@ MIN_DT_S = 1e-5
 MAX_TIME_S = 3600.0
 """Longest simulated time, control or record period and stall or escape time, s: an
 hour's flight, at 1 kHz 3.6 million steps a vehicle."""
+MAX_PHYSICS_STEPS = 3_600_000
+"""Most physics steps a run may take, per vehicle (``t_max / dt``): an hour at the
+default 1 kHz, some two minutes of wall-clock time here. A shorter step needs a shorter
+flight: 100 kHz (:data:`MIN_DT_S`) for at most 36 s."""
+MAX_RECORD_ROWS = 100_000
+"""Most samples a run may record, per vehicle (``t_max / record_dt``): an hour at the
+default 0.05 s is 72,000. A sample is 30 numbers, so a vehicle's recording stays under
+about 25 MB as an array (some 60 MB while it is being recorded, 10 MB as CSV text per
+10,000 rows)."""
 
 
 @dataclass(frozen=True)
@@ -66,7 +75,7 @@ class SimParams:
     altitude_band: float = 2.0
     """Largest departure from the flight altitude before ``diverged``, m."""
     flip_tilt_deg: float = 80.0
-    """Tilt beyond which the vehicle has flipped (``diverged``), deg."""
+    """Tilt beyond which the vehicle has flipped (``diverged``), deg, in ``(0, 180]``."""
 
     def __post_init__(self) -> None:
         check_numbers(self)
@@ -75,6 +84,30 @@ class SimParams:
         for name in ("control_dt", "record_dt", "t_max", "stall_time", "escape_timeout"):
             if getattr(self, name) > MAX_TIME_S:
                 raise ParamError(name, f"must be <= {MAX_TIME_S:.0f} s, got {getattr(self, name)!r}")
+        if not 0 < self.flip_tilt_deg <= 180:
+            raise ParamError("flip_tilt_deg", f"must be in (0, 180] deg, got {self.flip_tilt_deg!r}")
+        if self.control_dt > self.t_max:
+            raise ParamError(
+                "control_dt",
+                f"must be <= t_max ({self.t_max!r} s): a run ends at the first control period at or after t_max,"
+                f" got {self.control_dt!r}",
+            )
+        steps = self.t_max / self.dt
+        if steps > MAX_PHYSICS_STEPS * (1 + 1e-9):
+            raise ParamError(
+                "dt",
+                f"{self.dt!r} s makes {steps:,.0f} physics steps of t_max = {self.t_max!r} s, more than the"
+                f" {MAX_PHYSICS_STEPS:,} a run may take: make dt >= {self.t_max / MAX_PHYSICS_STEPS:.3g} s or t_max"
+                " shorter",
+            )
+        rows = self.t_max / self.record_dt
+        if rows > MAX_RECORD_ROWS * (1 + 1e-9):
+            raise ParamError(
+                "record_dt",
+                f"{self.record_dt!r} s makes {rows:,.0f} recorded samples of t_max = {self.t_max!r} s, more than the"
+                f" {MAX_RECORD_ROWS:,} a run may record: make record_dt >= {self.t_max / MAX_RECORD_ROWS:.3g} s or"
+                " t_max shorter",
+            )
         for name, unit in (("control_dt", self.dt), ("record_dt", self.control_dt)):
             ratio = getattr(self, name) / unit
             if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:

@@ -66,10 +66,7 @@ class PlannerParams:
     ``2 zhu_agents zhu_agent_radius``."""
 
     def __post_init__(self) -> None:
-        check_numbers(self, may_be_inf=("d_l",))
-        for name in ("d_o", "d_l"):
-            if getattr(self, name) <= 0:
-                raise ParamError(name, f"must be > 0, got {getattr(self, name)!r}")
+        check_numbers(self, may_be_inf=("d_l",), positive=("d_o", "d_l"))
         if self.zhu_agents > MAX_ZHU_AGENTS:
             raise ParamError("zhu_agents", f"must be <= {MAX_ZHU_AGENTS}, got {self.zhu_agents!r}")
 
@@ -91,16 +88,86 @@ class VirtualDiscs:
         return VirtualDiscs(np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2), dtype=np.intp))
 
 
-def close_pairs(obstacles: np.ndarray, width: float) -> np.ndarray:
+MAX_DISCS = 20_000
+"""Most discs in one vehicle's field: real obstacles and virtual ones (the paper's discs
+or Zhu et al.'s agents) together. The field is evaluated on every disc each control
+period, and the stall test on a few hundred points at once, so the cost of a field
+grows with its discs: 20,000 keep a batch of four vehicles within a few hundred MB. A
+planner whose discs would exceed it is refused (:class:`~apf_viz.checks.ParamError`)
+before anything is built. 1,000 obstacles over 300 m x 300 m make some 7,000."""
+
+INDEXED_FROM = 64
+"""From this many obstacles on, :func:`close_pairs` finds its candidates with a k-d
+tree; below, it tests every pair (the same pairs, and cheaper for a few obstacles)."""
+
+
+class TooManyPairs(ValueError):
+    """More close pairs than a caller's :attr:`limit` (the search stops there)."""
+
+    def __init__(self, limit: int):
+        self.limit = limit
+        super().__init__(f"more than {limit:,} close pairs")
+
+
+def close_pairs(
+    obstacles: np.ndarray, width: float, *, open_only: bool = False, limit: int | None = None
+) -> np.ndarray:
     """Pairs ``(i, j)``, ``i < j``, of obstacles whose gap (distance between their
-    surfaces, m) is narrower than ``width``, m. ``obstacles`` is ``(M, 3)``: x, y,
-    radius in m. Returns shape ``(P, 2)``."""
+    surfaces, m) is narrower than ``width``, m (and, if ``open_only``, greater than 0:
+    bodies that touch or overlap leave no gap). ``obstacles`` is ``(M, 3)``: x, y,
+    radius in m. Returns shape ``(P, 2)``, sorted by ``i`` then ``j``.
+
+    Each pair's gap is ``hypot(x_i - x_j, y_i - y_j) - r_i - r_j``, tested exactly. From
+    :data:`INDEXED_FROM` obstacles on only the candidates a k-d tree
+    (:class:`scipy.spatial.KDTree`) finds are tested: the pairs whose centres lie
+    within ``width`` plus the two largest radii of one another, which hold every pair
+    the test can keep. The work then grows with the obstacles and their near
+    neighbours, not with every pair (1,000 obstacles: some 15,000 candidates instead
+    of 500,000 pairs), and is done a block of rows at a time, so memory stays bounded
+    too. Raises :class:`TooManyPairs` as soon as more than ``limit`` pairs are found."""
+    obstacles = np.asarray(obstacles, dtype=float).reshape(-1, 3)
+    found: list[np.ndarray] = []
+    count = 0
+    for i, j in _candidates(obstacles, width):
+        gap = np.hypot(*(obstacles[i, :2] - obstacles[j, :2]).T) - obstacles[i, 2] - obstacles[j, 2]
+        keep = (gap < width) & (gap > 0) if open_only else gap < width
+        count += int(np.count_nonzero(keep))
+        if limit is not None and count > limit:
+            raise TooManyPairs(limit)
+        found.append(np.stack([i[keep], j[keep]], axis=1))
+    return np.concatenate(found) if found else np.zeros((0, 2), dtype=np.intp)
+
+
+_BLOCK = 1 << 20
+"""Candidate pairs tested at once by :func:`close_pairs` (about 50 MB of work arrays)."""
+
+
+def _candidates(obstacles: np.ndarray, width: float):
+    """Blocks ``(i, j)`` of candidate pairs, ``i < j``, in ``(i, j)`` order: every pair
+    for a few obstacles, else those a k-d tree finds (see :func:`close_pairs`)."""
     m = len(obstacles)
-    i, j = np.triu_indices(m, k=1)
-    distance = np.hypot(*(obstacles[i, :2] - obstacles[j, :2]).T)
-    gap = distance - obstacles[i, 2] - obstacles[j, 2]
-    keep = gap < width
-    return np.stack([i[keep], j[keep]], axis=1)
+    if m < INDEXED_FROM:
+        i, j = np.triu_indices(m, k=1)
+        yield i, j
+        return
+    from scipy.spatial import KDTree  # imported here: a run of a few obstacles never needs it
+
+    xy = obstacles[:, :2]
+    largest = float(np.sort(obstacles[:, 2])[-2:].sum())
+    reach = (width + largest) * (1 + 1e-9) + 1e-9  # a margin for the tree's rounding: the test decides
+    tree = KDTree(xy)
+    ends = np.cumsum(tree.query_ball_point(xy, reach, return_length=True))
+    start = 0
+    while start < m:  # rows in blocks of about _BLOCK candidates
+        before = ends[start - 1] if start else 0
+        stop = max(start + 1, int(np.searchsorted(ends, before + _BLOCK, side="right")))
+        near = KDTree(xy[start:stop]).sparse_distance_matrix(tree, reach, output_type="ndarray")
+        i, j = near["i"].astype(np.intp) + start, near["j"].astype(np.intp)
+        later = j > i
+        i, j = i[later], j[later]
+        order = np.lexsort((j, i))
+        yield i[order], j[order]
+        start = stop
 
 
 def virtual_discs(obstacles: np.ndarray, params: PlannerParams) -> VirtualDiscs:
@@ -111,8 +178,19 @@ def virtual_discs(obstacles: np.ndarray, params: PlannerParams) -> VirtualDiscs:
     The disc repels with the same law and gains as a real obstacle (eqs (22), (25),
     (28), (31)), measured from its rim: as a disc it turns the local minimum into a
     saddle the vehicle slides off (notes, section 4), where a point repulsor at the
-    midpoint would only move the minimum back."""
-    pairs = close_pairs(obstacles, params.robot_width)
+    midpoint would only move the minimum back.
+
+    Raises :class:`~apf_viz.checks.ParamError` (key ``robot_width``) if the discs would
+    be more than :data:`MAX_DISCS`, obstacles included."""
+    m = len(obstacles)
+    try:
+        pairs = close_pairs(obstacles, params.robot_width, limit=MAX_DISCS - m)
+    except TooManyPairs as e:
+        raise ParamError(
+            "robot_width",
+            f"{params.robot_width:g} m closes more than {e.limit:,} gaps between these {m:,} obstacles: more discs"
+            f" than the {MAX_DISCS:,} a field may hold",
+        ) from None
     a, b = obstacles[pairs[:, 0], :2], obstacles[pairs[:, 1], :2]
     return VirtualDiscs(0.5 * (a + b), 0.5 * np.hypot(*(b - a).T), pairs)
 
@@ -137,11 +215,22 @@ def zhu_agents(obstacles: np.ndarray, params: PlannerParams) -> VirtualDiscs:
     leave holes too small to trap the vehicle: it stops at Fig. 8 only in a limit cycle
     at the jump of the repulsion at ``d_o``, and from a start 2 m off the axis it
     reaches the goal, so the published outcome would not survive an off-axis start.
+
+    Raises :class:`~apf_viz.checks.ParamError` (key ``zhu_agents``) if the agents would
+    be more than :data:`MAX_DISCS`, obstacles included.
     """
     n, r = params.zhu_agents, params.zhu_agent_radius
-    if n == 0 or len(obstacles) < 2:
+    m = len(obstacles)
+    if n == 0 or m < 2:
         return VirtualDiscs.empty()
-    pairs = close_pairs(obstacles, 2 * n * r)
+    try:
+        pairs = close_pairs(obstacles, 2 * n * r, open_only=True, limit=max(MAX_DISCS - m, 0) // n)
+    except TooManyPairs as e:
+        raise ParamError(
+            "zhu_agents",
+            f"{n} agents of up to {r:g} m span more than {e.limit:,} gaps between these {m:,} obstacles: more"
+            f" discs than the {MAX_DISCS:,} a field may hold",
+        ) from None
     if len(pairs) == 0:
         return VirtualDiscs.empty()
     a, b = obstacles[pairs[:, 0]], obstacles[pairs[:, 1]]

@@ -81,11 +81,8 @@ class QuadrotorParams:
     """Highest rotor speed, rad/s (1.5 times hover: thrust up to 2.3 M g)."""
 
     def __post_init__(self) -> None:
-        check_numbers(self)
-        for name in ("mass", "jx", "jy", "jz", "arm_length", "rotor_radius", "air_density", "thrust_coefficient",
-                     "gravity"):  # fmt: skip
-            if getattr(self, name) <= 0:
-                raise ParamError(name, f"must be > 0, got {getattr(self, name)!r}")
+        check_numbers(self, positive=("mass", "jx", "jy", "jz", "arm_length", "rotor_radius", "air_density",
+                                      "thrust_coefficient", "gravity"))  # fmt: skip
         if not self.rotor_speed_min < self.hover_speed < self.rotor_speed_max:
             low = self.rotor_speed_min >= self.hover_speed
             raise ParamError(

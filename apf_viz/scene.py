@@ -16,7 +16,9 @@ import dataclasses
 import importlib.resources
 import json
 import math
+import os
 import re
+import stat
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -25,8 +27,8 @@ from typing import Any
 
 import numpy as np
 
-from apf_viz import params
-from apf_viz.checks import ParamError, shown, too_large
+from apf_viz import params, tomlscan
+from apf_viz.checks import ParamError, brief, shown, too_large
 from apf_viz.planners import PLANNERS
 from apf_viz.quadrotor import QuadrotorParams
 
@@ -54,10 +56,14 @@ def shipped() -> dict[str, Path]:
 def find(ref: str | Path) -> Path:
     """The scene file ``ref`` names: a path if that file (or anything) exists there,
     else the shipped scene of that name (``"paper_fig7"``, or ``"paper_fig7.toml"``).
-    A name that is neither is a :class:`SceneError`."""
+    A name that is neither, or one the file system refuses (too long), is a
+    :class:`SceneError`."""
     path = Path(ref)
-    if path.exists():
-        return path
+    try:
+        if path.exists() or path.is_symlink():
+            return path
+    except OSError as e:  # a name the file system refuses, too long say
+        raise SceneError(str(ref), "", f"cannot read: {e.strerror or e}") from None
     text = str(ref)
     name = text.removesuffix(".toml")
     if "/" not in text and "\\" not in text:
@@ -71,14 +77,39 @@ def find(ref: str | Path) -> Path:
 MAX_COORDINATE_M = 1e6
 """Largest distance from the origin of a bound, position or size in a scene file, m
 (far beyond any world this tool is for; a world of 1e308 m has no room for a grid)."""
+MAX_FILE_BYTES = 1 << 20
+"""Largest scene file, bytes (1 MiB): 1,000 obstacles take about 60 KB."""
+MAX_DEPTH = 16
+"""Most arrays and inline tables nested in one another in a scene file (the schema
+needs 2: ``obstacles = [{position = [x, y]}]``)."""
+MAX_KEY_PARTS = 8
+"""Most dotted parts of a key or table header (the schema needs 2: ``planner.k_r``)."""
+MAX_OBSTACLES = 2000
+"""Most obstacles in a scene. The planners' cost grows with them and their close pairs
+(:data:`apf_viz.planners.MAX_DISCS` bounds those); 1,000 over 300 m x 300 m fly at
+about a tenth of real time's pace... for the ``virtual`` planner (README, Speed)."""
+MAX_NAME_CHARS = 200
+"""Longest scene name, characters (it titles tables, figures and file names)."""
+MAX_DESCRIPTION_CHARS = 20_000
+"""Longest description, characters."""
+MAX_KEY_CHARS = 40
+"""A key longer than this is shown cut in an error line."""
 
 
 class SceneError(ValueError):
-    """A scene that cannot be used: which file, which key, what is wrong."""
+    """A scene that cannot be used: which file, which key, what is wrong.
+
+    The message names the file (its middle cut out if the name is long) and the key
+    (cut if long); :attr:`source` and :attr:`key` keep them whole."""
 
     def __init__(self, source: str, key: str, problem: str):
         self.source, self.key, self.problem = source, key, problem
-        super().__init__(f"{source}: {key}: {problem}" if key else f"{source}: {problem}")
+        where, what = brief(source), _short_key(key)
+        super().__init__(f"{where}: {what}: {problem}" if key else f"{where}: {problem}")
+
+
+def _short_key(key: str) -> str:
+    return key if len(key) <= MAX_KEY_CHARS else key[: MAX_KEY_CHARS - 3] + "..."
 
 
 @dataclass(frozen=True)
@@ -167,7 +198,10 @@ def _table(source: str, key: str, value: Any, allowed: set[str], required: set[s
         raise SceneError(source, key, f"must be a table, got {type(value).__name__}")
     for k in value:
         if k not in allowed:
-            raise SceneError(source, f"{key}.{k}" if key else k, f"unknown key (allowed: {', '.join(sorted(allowed))})")
+            name = _short_key(k)
+            raise SceneError(
+                source, f"{key}.{name}" if key else name, f"unknown key (allowed: {', '.join(sorted(allowed))})"
+            )
     for k in sorted(required - set(value)):
         raise SceneError(source, f"{key}.{k}" if key else k, "missing")
     return value
@@ -191,9 +225,16 @@ def parse(data: dict, source: str = "<scene>") -> Scene:
     name = data["name"]
     if not isinstance(name, str) or not name.strip():
         raise SceneError(source, "name", f"must be a non-empty string, got {shown(name)}")
+    if len(name) > MAX_NAME_CHARS:
+        raise SceneError(
+            source, "name", f"a string of {len(name):,} characters, more than the {MAX_NAME_CHARS} a name may have"
+        )
     description = data.get("description", "")
     if not isinstance(description, str):
         raise SceneError(source, "description", f"must be a string, got {shown(description)}")
+    if len(description) > MAX_DESCRIPTION_CHARS:
+        raise SceneError(source, "description", f"a string of {len(description):,} characters, more than the"
+                         f" {MAX_DESCRIPTION_CHARS:,} a description may have")  # fmt: skip
 
     world = _table(source, "world", data["world"], {"bounds", "altitude"}, {"bounds"})
     bounds = _vector(source, "world.bounds", world["bounds"], 4)
@@ -206,7 +247,12 @@ def parse(data: dict, source: str = "<scene>") -> Scene:
     obstacles = data.get("obstacles", [])
     if not isinstance(obstacles, list):
         raise SceneError(source, "obstacles", "must be an array of tables ([[obstacles]])")
+    if len(obstacles) > MAX_OBSTACLES:
+        raise SceneError(
+            source, "obstacles", f"{len(obstacles):,} obstacles, more than the {MAX_OBSTACLES:,} a scene may hold"
+        )
     parsed: list[Obstacle] = []
+    where: dict[tuple[float, float], int] = {}
     for i, o in enumerate(obstacles):
         key = f"obstacles[{i}]"
         _table(source, key, o, {"position", "radius"}, {"position"})
@@ -214,6 +260,10 @@ def parse(data: dict, source: str = "<scene>") -> Scene:
         radius = _length(source, f"{key}.radius", o.get("radius", 0.5))
         if radius < 0:
             raise SceneError(source, f"{key}.radius", f"must be >= 0, got {radius}")
+        first = where.setdefault((x, y), i)
+        if first != i:  # two bodies in one place: refused rather than merged (which radius?)
+            raise SceneError(source, f"{key}.position", f"{[x, y]} is where obstacles[{first}] is: coincident"
+                             " obstacles are refused (give each body once)")  # fmt: skip
         parsed.append(Obstacle(x, y, radius))
 
     points = {}
@@ -244,15 +294,16 @@ def parse(data: dict, source: str = "<scene>") -> Scene:
             overrides[table] = _overrides(source, table, values)
 
     body = params.override(QuadrotorParams(), overrides.get("quadrotor", {})).body_radius
-    for i, o in enumerate(parsed):
-        gap = math.hypot(points["start"][0] - o.x, points["start"][1] - o.y) - o.radius
-        if 0 <= gap < body:
-            raise SceneError(
-                source,
-                "start.position",
-                f"{list(points['start'])} is {gap:.2f} m from obstacles[{i}]: the vehicle"
-                f" (radius {body:.2f} m) would start touching it",
-            )
+    for part, verb in (("start", "would start touching it"), ("goal", "could not stop there without touching it")):
+        p = points[part]
+        for i, o in enumerate(parsed):
+            gap = math.hypot(p[0] - o.x, p[1] - o.y) - o.radius
+            if 0 <= gap < body:
+                raise SceneError(
+                    source,
+                    f"{part}.position",
+                    f"{list(p)} is {gap:.2f} m from obstacles[{i}]: the vehicle (radius {body:.2f} m) {verb}",
+                )
     tolerance = _length(source, "goal.tolerance", data["goal"].get("tolerance", 0.5))
     if tolerance <= 0:
         raise SceneError(source, "goal.tolerance", f"must be > 0, got {tolerance}")
@@ -272,23 +323,81 @@ def parse(data: dict, source: str = "<scene>") -> Scene:
 
 
 def loads(text: str, source: str = "<scene>") -> Scene:
-    """A :class:`Scene` from TOML text."""
+    """A :class:`Scene` from TOML text, within the limits of a scene file
+    (:data:`MAX_FILE_BYTES`, :data:`MAX_DEPTH`, :data:`MAX_KEY_PARTS`, checked before
+    the text is parsed; then those of :func:`parse`)."""
+    size = len(text) if len(text) > MAX_FILE_BYTES else len(text.encode("utf-8", "surrogatepass"))
+    if size > MAX_FILE_BYTES:
+        raise SceneError(source, "", _too_big(size))
+    try:
+        tomlscan.scan(text, max_depth=MAX_DEPTH, max_key_parts=MAX_KEY_PARTS)
+    except tomlscan.TooComplex as e:
+        raise SceneError(source, "", str(e)) from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
-        raise SceneError(source, "", f"not valid TOML: {e}") from None
+        raise SceneError(source, "", f"not valid TOML: {brief(str(e), 200)}") from None
+    except ValueError as e:  # Python's own limit on the digits of an integer it reads
+        raise SceneError(source, "", f"not a number this reader takes: {brief(str(e).split(':')[0], 200)}") from None
+    except (RecursionError, MemoryError):  # not expected past the scan: say so in one line all the same
+        raise SceneError(source, "", "too deeply nested or too large to read") from None
     return parse(data, source)
+
+
+def from_bytes(content: bytes, source: str = "<scene>") -> Scene:
+    """A :class:`Scene` from the bytes of a scene file (an upload, say): at most
+    :data:`MAX_FILE_BYTES` of UTF-8 TOML."""
+    if len(content) > MAX_FILE_BYTES:
+        raise SceneError(source, "", _too_big(len(content)))
+    try:
+        text = content.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise SceneError(source, "", f"not UTF-8 text (byte {e.start:,})") from None
+    return loads(text, source)
+
+
+def _too_big(size: int) -> str:
+    return f"{size:,} bytes, more than the {MAX_FILE_BYTES:,} (1 MiB) a scene file may hold"
 
 
 def load(ref: str | Path) -> Scene:
     """A :class:`Scene` from the TOML file ``ref``: a path, or a shipped scene's name
-    (:func:`find`)."""
+    (:func:`find`). Only a regular file (or a link to one) is read: a directory, a
+    FIFO, a device or a socket is refused before it is opened (a FIFO would wait for a
+    writer for ever, ``/dev/zero`` never ends), and so is a file over
+    :data:`MAX_FILE_BYTES`."""
     path = find(ref)
+    source = str(ref)
     try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as e:
-        raise SceneError(str(ref), "", f"cannot read: {getattr(e, 'strerror', None) or e}") from None
-    return loads(text, str(ref))
+        _regular(path)
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+        try:
+            _regular(path, os.fstat(fd))  # the file opened is the one checked
+            with os.fdopen(fd, "rb", closefd=False) as f:
+                content = f.read(MAX_FILE_BYTES + 1)
+        finally:
+            os.close(fd)
+    except OSError as e:
+        raise SceneError(source, "", f"cannot read: {e.strerror or e}") from None
+    return from_bytes(content, source)
+
+
+def _regular(path: Path, st: os.stat_result | None = None) -> None:
+    """Raise ``OSError`` unless ``path`` (``st``: its status, if at hand) is a regular
+    file, saying what it is instead."""
+    st = st if st is not None else os.stat(path)
+    if not stat.S_ISREG(st.st_mode):
+        raise OSError(f"not a regular file: {special_kind(st.st_mode)}")
+
+
+def special_kind(mode: int) -> str:
+    """What a file of ``mode`` (``st_mode``) is, in words: ``a directory``, ``a FIFO``..."""
+    for test, name in ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO (named pipe)"),
+                       (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+                       (stat.S_ISSOCK, "a socket"), (stat.S_ISREG, "a regular file")):  # fmt: skip
+        if test(mode):
+            return name
+    return "not a regular file"
 
 
 def to_dict(scene: Scene) -> dict:

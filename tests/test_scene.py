@@ -88,13 +88,15 @@ def scenes(draw):
 @given(scenes())
 @settings(max_examples=150, deadline=None)
 def test_any_valid_scene_round_trips(scene):
-    body = 0.48  # the vehicle's radius: a start it would touch is refused
-    obstacles = tuple(
-        o
-        for o in scene.obstacles
-        if math.hypot(scene.start[0] - o.x, scene.start[1] - o.y) >= o.radius + body
-        and math.hypot(scene.goal[0] - o.x, scene.goal[1] - o.y) >= o.radius
-    )
+    body = 0.48  # the vehicle's radius: a start or goal it would touch is refused
+    places: set[tuple[float, float]] = set()
+    obstacles = []
+    for o in scene.obstacles:  # the obstacles a scene file may hold: clear of start and goal, one per place
+        clear = all(math.hypot(p[0] - o.x, p[1] - o.y) >= o.radius + body for p in (scene.start, scene.goal))
+        if clear and (o.x, o.y) not in places:
+            places.add((o.x, o.y))
+            obstacles.append(o)
+    obstacles = tuple(obstacles)
     scene = dataclasses.replace(scene, obstacles=obstacles)
     assert sc.loads(sc.dumps(scene)) == scene
 
