@@ -413,10 +413,14 @@ def serve(cmd: Serve) -> None:
         raise UsageError(f"--planner: {UnknownPlanner(cmd.planner)}")
     if not 0 <= cmd.port <= 65535:
         raise UsageError(f"--port: must be in 0..65535, got {cmd.port}")
-    if cmd.exports.exists() and not cmd.exports.is_dir():
-        raise UsageError(f"--exports {cmd.exports}: not a directory")
     scenes.load(cmd.scene or scenes.DEFAULT_SCENE)  # a bad file: one line and exit 2, before the server starts
+    from apf_viz.app.server import check_exports
     from apf_viz.app.server import serve as serve_app
+
+    try:  # at start, not at the first export
+        check_exports(cmd.exports)
+    except OSError as e:
+        raise UsageError(f"--exports {brief(str(cmd.exports))}: exports cannot be written there: {e}") from None
 
     try:
         serve_app(cmd.scene, host=cmd.host, port=cmd.port, exports=cmd.exports, planner=cmd.planner,

@@ -28,6 +28,7 @@ from apf_viz.app.flightlog import Flight
 from apf_viz.app.runner import Runner
 from apf_viz.app.viewstate import ViewState
 from apf_viz.app.world import World
+from apf_viz.controller import MAX_TILT_DEG
 from apf_viz.params import SimParams
 from apf_viz.planners import PLANNERS, evaluate
 from apf_viz.quadrotor import S
@@ -630,10 +631,10 @@ def test_clients_connected_at_once_and_one_joining_late_see_the_same_world(tmp_p
 def test_a_scene_with_any_valid_tilt_limit_opens(tmp_path):
     from apf_viz.app.server import App
 
-    steep = dataclasses.replace(near_obstacle_scene(), overrides={"controller": {"max_tilt_deg": 79.0}})
+    steep = dataclasses.replace(near_obstacle_scene(), overrides={"controller": {"max_tilt_deg": MAX_TILT_DEG}})
     a = App(steep, port=0, exports=tmp_path)
     try:
-        assert a.panels.tilt.value == 79.0 and a.runner.snapshot.controller.max_tilt_deg == 79.0
+        assert a.panels.tilt.value == MAX_TILT_DEG and a.runner.snapshot.controller.max_tilt_deg == MAX_TILT_DEG
     finally:
         a.stop()
 

@@ -136,9 +136,14 @@ class MoveGoal(Command):
 @dataclass(frozen=True)
 class Call(Command):
     """Run ``fn(runner)`` on the runner thread (exports read a consistent world); the
-    runner puts the result, or the exception raised, in ``result`` and sets ``done``."""
+    runner puts the result, or the exception raised, in ``result`` and sets ``done``.
+
+    Whoever takes ``claim`` first decides: the runner, to run ``fn``, or the caller, who
+    gave up waiting for it to start, so that it never runs (a load that the caller has
+    reported as not done must not happen later)."""
 
     fn: Callable[[Any], Any] = field(default=lambda r: None)
     """Called with the :class:`~apf_viz.app.runner.Runner`."""
     done: threading.Event = field(default_factory=threading.Event, compare=False)
     result: list = field(default_factory=list, compare=False)
+    claim: threading.Lock = field(default_factory=threading.Lock, compare=False)

@@ -161,7 +161,28 @@ class Flight:
     def rebuild(self, world: World) -> None:
         """The world changed: rebuild the fields and resume every vehicle that can fly
         on, from where it is, with what it has sensed. Outside compare mode the vehicle
-        flies on under the world's planner (a planner switched mid-flight)."""
+        flies on under the world's planner (a planner switched mid-flight). If the new
+        world cannot be flown (a field too large to build), this raises and the flight
+        is as it was."""
+        saved = (self.sim, self.live, self.sim_ids, self.offset,
+                 [(tr.live, tr.planner, tr.vehicle, len(tr.segments), tr.final_state, tr.known_ids)
+                  for tr in self.tracks])  # fmt: skip
+        try:
+            self._rebuild(world)
+        except BaseException:
+            self.sim, self.live, self.sim_ids, self.offset, tracks = saved
+            for tr, (live, planner, vehicle, segments, final_state, known_ids) in zip(self.tracks, tracks, strict=True):
+                tr.live, tr.planner, tr.vehicle, tr.final_state, tr.known_ids = (
+                    live,
+                    planner,
+                    vehicle,
+                    final_state,
+                    known_ids,
+                )
+                del tr.segments[segments:]
+            raise
+
+    def _rebuild(self, world: World) -> None:
         self._close()
         for tr in self.tracks:
             tr.live = self._resumes(tr, world)

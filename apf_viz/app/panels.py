@@ -31,6 +31,8 @@ from apf_viz.app.snapshot import Snapshot
 from apf_viz.app.surface import Surface
 from apf_viz.app.view import ARROW_COLORS, ground_point
 from apf_viz.app.viewstate import ViewState
+from apf_viz.checks import brief
+from apf_viz.controller import MAX_TILT_DEG
 from apf_viz.planners import PLANNERS
 from apf_viz.scene import Scene, SceneError
 
@@ -69,6 +71,15 @@ def _plot(gui, title: str, *curves: tuple[str, str]) -> viser.GuiUplotHandle:
     series = ({"label": "t [s]"}, *({"label": label, "stroke": color} for label, color in curves))
     data = tuple(np.zeros(1) for _ in series)
     return gui.add_uplot(data=data, series=series, title=title, aspect=2.0, scales={"x": {"time": False}})
+
+
+MESSAGE_CHARS = 300
+"""A notification's text is cut to this many characters (the file and key come first)."""
+
+
+def readable(text: str) -> str:
+    """``text`` cut to :data:`MESSAGE_CHARS` for a notification."""
+    return text if len(text) <= MESSAGE_CHARS else text[: MESSAGE_CHARS - 3] + "..."
 
 
 def _swatch(rgb: tuple[int, int, int]) -> str:
@@ -131,7 +142,7 @@ class Panels:
                 label = f"{spec.label} [{spec.unit}]" if spec.unit else spec.label
                 value = min(max(value if math.isfinite(value) else spec.high, spec.low), spec.high)
                 self.sliders[spec.key] = gui.add_slider(label, spec.low, spec.high, spec.step, value)
-            self.tilt = gui.add_slider("max tilt [deg]", 1.0, 79.0, 1.0, snap.controller.max_tilt_deg)
+            self.tilt = gui.add_slider("max tilt [deg]", 1.0, MAX_TILT_DEG, 1.0, snap.controller.max_tilt_deg)
 
         with gui.add_folder("Edit"):
             self.mode = gui.add_dropdown("Click mode", MODES, initial_value=MODES[0])
@@ -217,19 +228,6 @@ class Panels:
                 submit(cmd.DeleteObstacle(selected, reply=self.reply(event)))
                 self.select(None)
 
-        def open_scene(scene: Scene, source: str, what: str, event: Any) -> bool:
-            """Open ``scene`` in the runner now; a scene that cannot be flown is reported
-            (``what`` names it) and the world stays as it was."""
-            try:
-                self._call(lambda r: r.load(scene, source))
-            except (ValueError, OverflowError, MemoryError, TimeoutError, RuntimeError) as e:
-                say = self.reply(event)
-                if say is not None:
-                    say("Scene not loaded", f"{what}: cannot be flown: {e}")
-                return False
-            self.select(None)
-            return True
-
         def load_picked(event: Any) -> None:
             entry = self.scene_names[self.scene_pick.value]
             try:
@@ -237,9 +235,10 @@ class Panels:
             except SceneError as e:
                 say = self.reply(event)
                 if say is not None:
-                    say("Scene not loaded", str(e))
+                    say("Scene not loaded", readable(str(e)))
                 return
-            open_scene(scene, self.scene_pick.value, str(entry if isinstance(entry, Path) else scene.name), event)
+            what = str(entry if isinstance(entry, Path) else scene.name)
+            self.open_scene(scene, self.scene_pick.value, what, getattr(event, "client", None))
 
         self.scene_pick.on_update(from_user(load_picked))
         self.reload.on_click(load_picked)  # the picked scene as its file has it, edits undone
@@ -247,23 +246,10 @@ class Panels:
         @self.upload.on_upload
         def _(event) -> None:
             file = self.upload.value
-            say = self.reply(event) or (lambda title, message: None)
-            try:
-                text = file.content.decode("utf-8")
-                scene = scenes.loads(text, source=file.name)
-            except UnicodeDecodeError:
-                say("Scene not loaded", f"{file.name}: not UTF-8 text")
-                return
-            except SceneError as e:
-                say("Scene not loaded", str(e))
-                return
-            entry = f"{Path(file.name).stem} (uploaded)"
-            if not open_scene(scene, entry, file.name, event):
-                return
-            self.scene_names[entry] = scene
-            self.scene_pick.options = tuple(self.scene_names)
-            if event.client is not None:
-                event.client.add_notification("Scene loaded", f"{file.name}: {scene.name}", auto_close_seconds=4.0)
+            # viser keeps the last upload as the button's value, bytes and all, until the next
+            # one: drop them (a refused upload of many MB would otherwise stay in memory).
+            self.upload._impl.value = viser.UploadedFile(name="", content=b"")
+            self.upload_scene(file.name, file.content, event.client)
 
         @self.download.on_click
         def _(event) -> None:
@@ -316,6 +302,48 @@ class Panels:
             self._submit(cmd.DeleteObstacle(oid, reply=reply_to(client)))
         elif self.mode.value == "Drag":
             self.select(None if self._state.selected == oid else oid)
+
+    def open_scene(self, scene: Scene, source: str, what: str, client: Any) -> bool:
+        """Open ``scene`` in the runner now. ``client`` (if any) sees a "Loading scene"
+        notification that becomes "Scene loaded" when the world is replaced, or "Scene
+        not loaded" (``what`` names it) when it is refused, and then the world is as it
+        was: the runner either loads it whole or not at all, and a load it had not
+        started when the wait ran out never happens (:meth:`Runner.call`)."""
+        note = None
+        if client is not None:
+            note = client.add_notification("Loading scene", readable(f"{what}: {len(scene.obstacles):,} obstacles"),
+                                           loading=True, with_close_button=False)  # fmt: skip
+        try:
+            self._call(lambda r: r.load(scene, source))
+        except (ValueError, OverflowError, MemoryError, TimeoutError, RuntimeError) as e:
+            if note is not None:
+                note.title, note.body, note.color = "Scene not loaded", readable(f"{what}: cannot be flown: {e}"), "red"
+                note.loading, note.with_close_button, note.auto_close_seconds = False, True, 8.0
+            return False
+        if note is not None:
+            note.title, note.body = "Scene loaded", readable(f"{what}: {scene.name}")
+            note.loading, note.with_close_button, note.auto_close_seconds = False, True, 4.0
+        self.select(None)
+        return True
+
+    def upload_scene(self, name: str, content: bytes, client: Any) -> bool:
+        """Open the uploaded scene file ``name`` of ``content``: read by the scene
+        file's rules and limits (:func:`apf_viz.scene.from_bytes`), then loaded by the
+        runner, and listed in the scene dropdown. ``client`` is told what came of it."""
+        shown = brief(name, 60)
+        try:
+            scene = scenes.from_bytes(content, source=shown)
+        except SceneError as e:
+            say = reply_to(client)
+            if say is not None:
+                say("Scene not loaded", readable(str(e)))
+            return False
+        entry = f"{brief(Path(name).stem, 48)} (uploaded)"
+        if not self.open_scene(scene, entry, shown, client):
+            return False
+        self.scene_names[entry] = scene
+        self.scene_pick.options = tuple(self.scene_names)
+        return True
 
     def select(self, oid: int | None) -> None:
         self._state.select(oid)

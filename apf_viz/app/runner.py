@@ -97,7 +97,12 @@ class Runner:
 
     def call(self, fn: Callable[[Runner], Any], timeout: float = 10.0) -> Any:
         """The result of ``fn(runner)``, run on the runner's thread after every command
-        queued before it (or here, if the thread is not running)."""
+        queued before it (or here, if the thread is not running).
+
+        If the runner has not started ``fn`` within ``timeout`` s, ``fn`` never runs and
+        this raises ``TimeoutError``; once started, it is waited for to its end (what it
+        does is bounded: a load, an export), so that a caller never reports as not done
+        what is done after all."""
         if self._thread is None:
             self.process()
             return fn(self)
@@ -106,7 +111,9 @@ class Runner:
         cmd = Call(fn=fn)
         self.submit(cmd)
         if not cmd.done.wait(timeout):
-            raise TimeoutError("the runner did not answer")
+            if cmd.claim.acquire(blocking=False):  # not started: now it never will
+                raise TimeoutError(f"the runner was busy for {timeout:g} s; nothing was done")
+            cmd.done.wait()
         value = cmd.result[0]
         if isinstance(value, BaseException):
             raise value
@@ -320,7 +327,9 @@ class Runner:
                 self._edit(world.with_goal(x, y))
             case MoveStart(x=x, y=y):
                 self._edit(world.with_start(x, y), restart=True)
-            case Call(fn=fn, result=result):
+            case Call(fn=fn, result=result, claim=claim):
+                if not claim.acquire(blocking=False):  # the caller gave up before it started
+                    return
                 try:
                     result.append(fn(self))
                 except Exception as e:  # handed back to the calling thread

@@ -11,9 +11,11 @@ their tracebacks (``logging``, logger ``apf_viz``).
 
 from __future__ import annotations
 
+import ipaddress
 import logging
 import signal
 import socket
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -68,6 +70,7 @@ class App:
         source = scene_path.stem if scene_path else ""
         self.runner = Runner(scene, planner=planner, compare=compare, source=source, playing=False)
         check_host(host)
+        check_exports(Path(exports))
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.server.gui.configure_theme(control_width="large", dark_mode=False)
         # Plain lighting: no shadows (the quadrotor's on the ground read as more vehicles)
@@ -120,8 +123,9 @@ class App:
 
     @property
     def url(self) -> str:
-        host = self.server.get_host()
-        return f"http://{'127.0.0.1' if host in ('0.0.0.0', '') else host}:{self.port}"
+        """The address a browser on this machine opens (a server listening on every
+        interface, ``0.0.0.0`` or ``::``, is reached at the loopback address)."""
+        return f"http://{browsable(self.server.get_host())}:{self.port}"
 
     def start(self) -> App:
         self.runner.start()
@@ -179,6 +183,42 @@ def check_host(host: str) -> None:
             probe.bind(address)
         except OSError as e:
             raise OSError(f"cannot listen there ({e.strerror or e})") from None
+
+
+def browsable(host: str) -> str:
+    """``host`` as the host part of a URL that a browser on this machine opens: an
+    unspecified address (``0.0.0.0``, ``0``, ``::``, or empty) becomes the loopback
+    address of its family, an IPv6 address goes in brackets, a numeric shorthand
+    (``127.1``) is written out; a name stays as it is."""
+    if host in ("", "0"):
+        return "127.0.0.1"
+    try:
+        ip = ipaddress.ip_address(host)
+    except ValueError:
+        try:  # a numeric shorthand that the resolver reads as an address ("127.1")
+            ip = ipaddress.ip_address(socket.inet_ntoa(socket.inet_aton(host)))
+        except OSError:
+            return host  # a name: as given
+    if ip.is_unspecified:
+        return "127.0.0.1" if ip.version == 4 else "[::1]"
+    return f"[{ip}]" if ip.version == 6 else str(ip)
+
+
+def check_exports(folder: Path) -> None:
+    """Raise ``OSError`` unless exports can be written under ``folder``: a folder this
+    process can create files in, or one that can be made where it is named (its nearest
+    existing parent a folder it can create folders in). Tried, not guessed from
+    permissions (which say yes to root under ``/proc``): a temporary entry is made
+    there and removed; nothing is left behind."""
+    probe = Path(folder)
+    while not probe.exists() and probe.parent != probe:
+        probe = probe.parent
+    if not probe.is_dir():
+        raise OSError(f"{probe} is not a directory")
+    try:
+        tempfile.TemporaryDirectory(dir=probe, prefix=".apf-viz-probe-").cleanup()
+    except OSError as e:
+        raise OSError(f"cannot write in {probe}: {e.strerror or e}") from None
 
 
 def serve(

@@ -11,6 +11,9 @@ The worker is spawned, not forked (a fork of a threaded server is unsafe); two g
 keep the spawn harmless: the user's script is not imported again in the worker (a
 script without an ``if __name__ == "__main__"`` guard would start a second app), and
 the worker ignores Ctrl-C (which reaches the whole process group; the server stops it).
+And the worker exits as soon as the server is gone, however it went: a server killed
+with SIGKILL cannot stop it, and the worker would live on, adopted by init
+(:func:`_watch_parent`).
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import multiprocessing
+import os
 import signal
 import sys
 import threading
@@ -35,6 +39,8 @@ PERIOD_S = 0.1
 """At most one surface is computed per period, s, while requests keep coming (a drag)."""
 WORKER_TIMEOUT_S = 30.0
 """A surface the worker has not returned within this long, s, is computed here instead."""
+PARENT_POLL_S = 0.2
+"""How often the worker checks that the server that started it is still there, s."""
 
 
 class SurfaceService:
@@ -61,7 +67,8 @@ class SurfaceService:
         self._closed = False
         self._pool: ProcessPoolExecutor | None = None
         if worker:
-            self._pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
+            self._pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"),
+                                             initializer=_watch_parent, initargs=(os.getpid(),))  # fmt: skip
             with _interrupts_ignored(), _main_not_reimported():
                 self._pool.submit(int)  # start it now, not at the first request
         self._thread = threading.Thread(target=self._loop, name="apf-viz-surface", daemon=True)
@@ -141,6 +148,22 @@ class SurfaceService:
                 log.warning("surface worker failed (%s); computing surfaces in the server", type(e).__name__)
                 self._pool = None
         return surfaces.draw(*args)
+
+
+def _watch_parent(parent: int) -> None:
+    """In the worker, as it starts: a daemon thread that ends the worker once its parent
+    ``parent`` (the server's pid) is no longer its parent, which is when the server has
+    died, by a signal it could not catch or otherwise. Polling the parent's pid serves
+    on any POSIX system; the kernel's parent-death signal (``PR_SET_PDEATHSIG``) would
+    fire when the *thread* that started the worker ends, which may be long before the
+    server does."""
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(PARENT_POLL_S)
+        os._exit(0)  # nothing to save: the worker holds no state of its own
+
+    threading.Thread(target=watch, name="apf-viz-parent-watch", daemon=True).start()
 
 
 @contextlib.contextmanager
