@@ -58,7 +58,7 @@ def scan(text: str, *, max_depth: int, max_key_parts: int) -> None:
         """Skip the key at ``at`` (and the blanks after it); -1 if it is not one."""
         parts = 0
         while True:
-            at = _WS.match(text, at).end()
+            at = _skip(_WS, text, at)
             if at < n and text[at] == '"':
                 at = _basic(text, at)
             elif at < n and text[at] == "'":
@@ -71,7 +71,7 @@ def scan(text: str, *, max_depth: int, max_key_parts: int) -> None:
             parts += 1
             if parts > max_key_parts:
                 raise fail(f"a key of more than {max_key_parts} dotted parts (the limit)")
-            at = _WS.match(text, at).end()
+            at = _skip(_WS, text, at)
             if at >= n or text[at] != ".":
                 return at
             at += 1
@@ -83,7 +83,7 @@ def scan(text: str, *, max_depth: int, max_key_parts: int) -> None:
 
     while pos < n:
         if expect == "statement":
-            pos = _WS_NEWLINES_COMMENTS.match(text, pos).end()
+            pos = _skip(_WS_NEWLINES_COMMENTS, text, pos)
             if pos >= n:
                 return
             if text[pos] == "[":  # a table header, [name] or [[name]]
@@ -101,7 +101,7 @@ def scan(text: str, *, max_depth: int, max_key_parts: int) -> None:
             pos += 1
             expect = "value"
         elif expect == "key":  # in an inline table
-            pos = _WS.match(text, pos).end()
+            pos = _skip(_WS, text, pos)
             if text.startswith("}", pos):  # an empty table
                 stack.pop()
                 pos += 1
@@ -114,7 +114,7 @@ def scan(text: str, *, max_depth: int, max_key_parts: int) -> None:
             expect = "value"
         elif expect == "value":
             in_array = bool(stack) and stack[-1] == "["
-            pos = (_WS_NEWLINES_COMMENTS if in_array else _WS).match(text, pos).end()
+            pos = _skip(_WS_NEWLINES_COMMENTS if in_array else _WS, text, pos)
             if pos >= n:
                 return
             c = text[pos]
@@ -144,7 +144,7 @@ def scan(text: str, *, max_depth: int, max_key_parts: int) -> None:
             expect = "after"
         else:  # after a value or a header
             if not stack:
-                pos = _WS.match(text, pos).end()
+                pos = _skip(_WS, text, pos)
                 if pos < n and text[pos] == "#":
                     end = text.find("\n", pos)
                     pos = n if end < 0 else end
@@ -153,7 +153,7 @@ def scan(text: str, *, max_depth: int, max_key_parts: int) -> None:
                 expect = "statement"
                 continue
             in_array = stack[-1] == "["
-            pos = (_WS_NEWLINES_COMMENTS if in_array else _WS).match(text, pos).end()
+            pos = _skip(_WS_NEWLINES_COMMENTS if in_array else _WS, text, pos)
             if pos >= n:
                 return
             c = text[pos]
@@ -165,6 +165,12 @@ def scan(text: str, *, max_depth: int, max_key_parts: int) -> None:
                 pos += 1
             else:
                 return
+
+
+def _skip(blanks: re.Pattern[str], text: str, at: int) -> int:
+    """Past the run of ``blanks`` (which may be empty) at ``at``."""
+    run = blanks.match(text, at)
+    return run.end() if run else at
 
 
 def _basic(text: str, at: int) -> int:
