@@ -22,6 +22,7 @@ import tyro
 from apf_viz import export, params
 from apf_viz import scene as scenes
 from apf_viz.checks import ParamError
+from apf_viz.families import load_scene
 from apf_viz.params import SimParams
 from apf_viz.planners import PLANNERS, UnknownPlanner, choose_planner, get_planner
 from apf_viz.simulation import RunResult, Vehicle, make_vehicle, sim_params, simulate
@@ -127,10 +128,58 @@ class Serve:
     """Start in compare mode: every planner flies at once."""
 
 
+@dataclass(frozen=True)
+class Sweep:
+    """Fly many scenes with every planner: which scenes were solvable, how often and where each planner is trapped.
+
+    Scenes are scene files, folders of them, shipped scenes' names, generated scenes' ids (clutter-s0007) and
+    --family NAME[:KEY=VALUE,...] (each --seeds scenes); with none, every family. Families: clutter (count,
+    radius_min, radius_max, spacing, keep_clear), pair (gap, radius, tilt, rotation), row (count, gap, radius,
+    tilt), cup (width, depth, radius, spacing, orientation), wall (opening, radius, spacing, tilt), corridor
+    (width, length, radius, spacing, tilt), zigzag (walls, opening, radius, spacing); a value is a number or
+    LOW..HIGH (apf-viz sweep --families lists the defaults)."""
+
+    scenes: Annotated[tuple[str, ...], tyro.conf.Positional, tyro.conf.arg(metavar="SCENE")] = ()
+    """Scene files, folders of .toml files, shipped scenes' names or generated scenes' ids."""
+    family: Annotated[tuple[str, ...], tyro.conf.UseAppendAction, tyro.conf.arg(metavar="NAME[:KEY=VALUE,...]")] = ()
+    """A generated family, repeatable: clutter:count=40, pair:gap=8..12..."""
+    seeds: int = 20
+    """Scenes per family: seeds FIRST-SEED .. FIRST-SEED + SEEDS - 1."""
+    first_seed: int = 0
+    """The first seed of each family."""
+    planner: Annotated[tuple[str, ...], tyro.conf.UseAppendAction, tyro.conf.arg(metavar="NAME")] = ()
+    """Fly only these planners, repeatable (default: every planner)."""
+    set: Sets = ()
+    """Parameter overrides, repeatable, applied to every planner that uses the key."""
+    margin: float = 0.5
+    """Room kept round the airframe when checking for a collision-free path, m."""
+    workers: int | None = None
+    """Local worker processes (default: the core count; 1 flies in this process)."""
+    scheduler: Annotated[str | None, tyro.conf.arg(metavar="ADDRESS")] = None
+    """A Dask distributed scheduler (tcp://HOST:8786), or 'local' for a LocalCluster here (needs apf-viz[cluster])."""
+    out: Annotated[Path | None, tyro.conf.arg(metavar="FILE")] = None
+    """Write the runs here, .csv or .json, as they finish and at the end."""
+    resume: Annotated[Path | None, tyro.conf.arg(metavar="FILE")] = None
+    """Keep the runs of this file (a sweep's --out) and fly only the others."""
+    figure: Annotated[Path | None, tyro.conf.arg(metavar="FILE.png")] = None
+    """Draw the success rates per family and planner, and the failed scenes of one planner (PNG)."""
+    figure_planner: Annotated[str | None, tyro.conf.arg(metavar="NAME")] = None
+    """The planner whose failed scenes the figure shows (default: the last planner flown)."""
+    scenes_dir: Annotated[Path | None, tyro.conf.arg(metavar="DIR")] = None
+    """Write the generated scenes here as ID.toml (a failure can then be opened in the app)."""
+    strict: bool = False
+    """A scene file that fails to load is an error (exit 2), not a line under the table."""
+    families: bool = False
+    """List the families with their keys and defaults, and stop."""
+    json: bool = False
+    """Print {"schema": 1, "runs": [...], "summary": [...], "errors": [...]} (no progress bar)."""
+
+
 Command = (
     Annotated[Run, tyro.conf.subcommand("run")]
     | Annotated[Compare, tyro.conf.subcommand("compare")]
     | Annotated[Scenes, tyro.conf.subcommand("scenes")]
+    | Annotated[Sweep, tyro.conf.subcommand("sweep")]
     | Annotated[Bench, tyro.conf.subcommand("bench")]
     | Annotated[Clutter, tyro.conf.subcommand("clutter")]
     | Annotated[Serve, tyro.conf.subcommand("serve")]
@@ -215,8 +264,10 @@ def _describe(r: RunResult) -> str:
     where = f"({r.final_position[0]:.2f}, {r.final_position[1]:.2f})"
     return {
         "goal": f"goal: reached in {r.time_s:.2f} s",
-        "local_minimum": f"local_minimum: stuck at {where} after {r.time_s:.2f} s",
+        "local_minimum": f"local_minimum: stuck at {where} after {r.time_s:.2f} s"
+        + (" (a limit cycle)" if r.events and r.events[-1].kind == "limit_cycle" else ""),
         "collision": f"collision at {where} after {r.time_s:.2f} s",
+        "out_of_bounds": f"out_of_bounds: left the world at {where} after {r.time_s:.2f} s",
         "diverged": f"diverged at {where} after {r.time_s:.2f} s",
         "timeout": f"timeout: still flying at {r.time_s:.2f} s, at {where}",
         "running": "running",
@@ -289,7 +340,7 @@ def _write(path: Path, results: list[RunResult], sim: SimParams) -> None:
 
 
 def run(cmd: Run) -> None:
-    scene = scenes.load(cmd.scene)
+    scene = load_scene(cmd.scene)
     planner = _planner(cmd.planner, scene)
     sets = parse_sets(_flat(cmd.set))
     vehicle = _vehicle(scene, planner, sets, strict=True)
@@ -305,7 +356,7 @@ def run(cmd: Run) -> None:
 
 
 def compare(cmd: Compare) -> None:
-    scene = scenes.load(cmd.scene)
+    scene = load_scene(cmd.scene)
     names = list(dict.fromkeys(_planner(name, scene) for name in cmd.planner)) or list(PLANNERS)
     sets = parse_sets(_flat(cmd.set))
     for key in sets.get("planner", {}):
@@ -342,6 +393,56 @@ def list_scenes(cmd: Scenes) -> None:
         print(f"{r['name']:<{width}}  {r['title']}")
         stated = ", ".join(f"{p}={o}" for p, o in r["outcomes"].items())
         print(f"{'':<{width}}  {stated}")
+
+
+def run_sweep(cmd: Sweep) -> None:
+    from apf_viz import families as fams
+    from apf_viz import sweep as sweeps
+
+    if cmd.families:
+        print(fams.describe())
+        return
+    if cmd.workers is not None and cmd.workers < 1:
+        raise UsageError(f"--workers: must be >= 1, got {cmd.workers}")
+    if not 0 <= cmd.margin <= 10:
+        raise UsageError(f"--margin: must be in 0..10 m, got {cmd.margin}")
+    if not 0 <= cmd.seeds <= 100_000 or cmd.first_seed < 0:
+        raise UsageError(f"--seeds must be in 0..100000 and --first-seed >= 0, got {cmd.seeds} and {cmd.first_seed}")
+    planners = [_planner(name, _NO_SCENE) for name in cmd.planner] or None
+    sets = parse_sets(_flat(cmd.set))
+    for key in sets.get("planner", {}):
+        if not any(key in PLANNERS[name].uses for name in planners or PLANNERS):
+            raise UsageError(f"--set {key}: no planner flown uses {key}")
+    _check_output("--out", cmd.out, (".csv", ".json"))
+    _check_output("--figure", cmd.figure, (".png",))
+    if cmd.figure_planner is not None:
+        _planner(cmd.figure_planner, _NO_SCENE)
+    try:
+        specs = [fams.parse_spec(text) for text in cmd.family]
+        result = sweeps.sweep(cmd.scenes, [s.label for s in specs], seeds=cmd.seeds, first_seed=cmd.first_seed,
+                              planners=planners, overrides=sets, margin=cmd.margin, workers=cmd.workers,
+                              scheduler=cmd.scheduler, out=cmd.out, resume=cmd.resume, strict=cmd.strict,
+                              progress=not cmd.json)  # fmt: skip
+    except (fams.FamilyError, sweeps.SweepError) as e:
+        raise UsageError(str(e)) from None
+    if cmd.scenes_dir is not None:
+        try:
+            sweeps.write_scenes(result.items.values(), cmd.scenes_dir)
+        except OSError as e:
+            raise UsageError(f"--scenes-dir {cmd.scenes_dir}: cannot write: {e.strerror or e}") from None
+    if cmd.figure is not None:
+        try:
+            sweeps.figure(result, cmd.figure, cmd.figure_planner)
+        except OSError as e:
+            raise UsageError(f"--figure {cmd.figure}: cannot write: {e.strerror or e}") from None
+    if cmd.json:
+        print(json.dumps(result.to_json(), allow_nan=False))
+    else:
+        print(sweeps.table(result))
+
+
+_NO_SCENE = scenes.Scene(name="-", bounds=(0.0, 1.0, 0.0, 1.0), start=(0.0, 0.0), goal=(1.0, 1.0))
+"""A scene that names no planner: :func:`_planner` then checks a name alone."""
 
 
 def bench(cmd: Bench) -> None:
@@ -398,7 +499,8 @@ def main(argv: list[str] | None = None) -> None:
     if not argv:
         argv = ["serve"]
     cmd = tyro.cli(Command, args=argv, prog="apf-viz", config=(tyro.conf.FlagCreatePairsOff,))
-    handlers = {Run: run, Compare: compare, Scenes: list_scenes, Bench: bench, Clutter: clutter, Serve: serve}
+    handlers = {Run: run, Compare: compare, Scenes: list_scenes, Sweep: run_sweep, Bench: bench, Clutter: clutter,
+                Serve: serve}  # fmt: skip
     try:
         handlers[type(cmd)](cmd)
     except (scenes.SceneError, UsageError) as e:

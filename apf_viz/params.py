@@ -63,6 +63,15 @@ class SimParams:
     """Saddle escapes allowed near one place (within ``2 stall_radius +
     escape_distance`` of the last); a vehicle stalled there again after them has
     stopped in a ``local_minimum``."""
+    cycle_radius: float = 8.0
+    """A vehicle that stays within this distance of where it was, m (a loop of half this
+    radius about its centre), ..."""
+    cycle_time: float = 30.0
+    """... for this long, s, ..."""
+    cycle_progress: float = 1.0
+    """... and comes no nearer the goal than this, m, is circling in a limit cycle: a
+    trap, the outcome ``local_minimum`` with the event ``limit_cycle``. (The stall test
+    above does not see it: the force it flies does not average small.)"""
     altitude_band: float = 2.0
     """Largest departure from the flight altitude before ``diverged``, m."""
     flip_tilt_deg: float = 80.0
@@ -72,7 +81,7 @@ class SimParams:
         check_numbers(self)
         if self.dt < MIN_DT_S:
             raise ParamError("dt", f"must be >= {MIN_DT_S} s, got {self.dt!r}")
-        for name in ("control_dt", "record_dt", "t_max", "stall_time", "escape_timeout"):
+        for name in ("control_dt", "record_dt", "t_max", "stall_time", "escape_timeout", "cycle_time"):
             if getattr(self, name) > MAX_TIME_S:
                 raise ParamError(name, f"must be <= {MAX_TIME_S:.0f} s, got {getattr(self, name)!r}")
         for name, unit in (("control_dt", self.dt), ("record_dt", self.control_dt)):
@@ -94,6 +103,11 @@ class SimParams:
     def stall_samples(self) -> int:
         """Control periods a stall must last."""
         return round(self.stall_time / self.control_dt)
+
+    @property
+    def cycle_samples(self) -> int:
+        """Control periods a limit cycle must last."""
+        return round(self.cycle_time / self.control_dt)
 
 
 TABLES: dict[str, type] = {

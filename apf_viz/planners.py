@@ -539,3 +539,134 @@ def _add_repulsion(xs, ys, cx, cy, radii, windows, is_real, a, b, d_o, real, vir
             for j in range(j0, j1):
                 dx = xs[j] - cx[n]
                 out[i, j] += _repulsion_at(np.sqrt(dx * dx + dy * dy), radii[n], a, b, d_o)
+
+
+@dataclass(frozen=True)
+class FieldSums:
+    """What a vehicle flies by, summed over the discs: :func:`field_sums`'s result."""
+
+    potential: np.ndarray
+    """Total potential, J, ``(N,)``."""
+    attraction: np.ndarray
+    """Attraction, N, ``(N, 2)``."""
+    repulsion: np.ndarray
+    """The real obstacles' repulsion summed, N, ``(N, 2)``."""
+    virtual: np.ndarray
+    """The virtual obstacles' repulsion summed, N, ``(N, 2)``."""
+    damping: np.ndarray
+    """Damping ``-xi v``, N, ``(N, 2)``."""
+    total: np.ndarray
+    """Resultant force, N, ``(N, 2)``: attraction, repulsion, virtual repulsion and
+    damping, summed in that order (as :attr:`FieldEval.total`)."""
+    surface: np.ndarray
+    """Distance from each vehicle to each real obstacle's surface, m, ``(N, M)`` (inf
+    for padding): what sensing and the clearance read."""
+
+
+def field_sums(model: FieldModel, points: np.ndarray, velocity: np.ndarray, active: np.ndarray) -> FieldSums:
+    """The field of N vehicles at their ``points`` ``(N, 2)``, m, moving at
+    ``velocity`` ``(N, 2)``, m/s, summed over the discs: what :func:`evaluate` gives
+    (its potential, attraction, ``repulsion_sum``, ``virtual_sum``, damping and total),
+    to the last bit, without the per-disc arrays. The laws (eqs (5)-(17), (44)-(53) as
+    :mod:`apf_viz.fields` has them) run in one compiled loop over vehicles and discs, in
+    the same operations and the same order of summation as numpy's (each force disc
+    after disc; each potential by numpy's pairwise sum), so a vehicle flies the same
+    whichever is used; the simulation uses this one, the arrows and the surfaces
+    :func:`evaluate`. ``active`` ``(N, M + V)`` says which discs count
+    (:meth:`FieldModel.active`)."""
+    n, _ = model.disc_radii.shape
+    m = model.obstacle_radii.shape[1]
+    potential, out, surface = np.empty(n), np.empty((5, n, 2)), np.empty((n, m))
+    _field_sums(np.ascontiguousarray(points, dtype=float), np.ascontiguousarray(velocity, dtype=float), model.goal,
+                model.k_a, model.d_l, model.damping, model.disc_centres, model.disc_radii, active, model.obstacle_valid,
+                model.rep_quadratic, model.rep_linear, model.d_o, m, potential, out, surface)  # fmt: skip
+    return FieldSums(potential, out[0], out[1], out[2], out[3], out[4], surface)
+
+
+@numba.njit(cache=True, nogil=True)
+def _pairwise(a: np.ndarray, lo: int, n: int) -> float:
+    """numpy's pairwise sum of ``a[lo:lo + n]`` (``pairwise_sum`` in its umath loops):
+    a plain sum under 8 terms, 8 running sums up to 128, halves beyond."""
+    if n < 8:
+        res = 0.0
+        for i in range(n):
+            res += a[lo + i]
+        return res
+    if n <= 128:
+        r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+        r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+        i = 8
+        while i < n - (n % 8):
+            r0 += a[lo + i]
+            r1 += a[lo + i + 1]
+            r2 += a[lo + i + 2]
+            r3 += a[lo + i + 3]
+            r4 += a[lo + i + 4]
+            r5 += a[lo + i + 5]
+            r6 += a[lo + i + 6]
+            r7 += a[lo + i + 7]
+            i += 8
+        res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+        while i < n:
+            res += a[lo + i]
+            i += 1
+        return res
+    n2 = n // 2
+    n2 -= n2 % 8
+    return _pairwise(a, lo, n2) + _pairwise(a, lo + n2, n - n2)
+
+
+@numba.njit(cache=True, nogil=True)
+def _field_sums(points, velocity, goal, k_a, d_l, damping, centres, radii, active, valid, quadratic, linear, d_o, m,
+                potential, out, surface):  # fmt: skip
+    """The loop of :func:`field_sums`, in numpy's operations and order: for each vehicle
+    ``i``, the attraction of :func:`apf_viz.fields.attraction`; for each disc ``k`` the
+    law of :func:`apf_viz.fields.repulsion` (``rho = |p - c| - r``, ``u = 1/rho_c -
+    1/d_o``, ``U = (a u / 2 + b) u``, ``|F| = (a u + b) / rho_c^2`` along ``(p - c) / |p -
+    c|``), the real discs' and the virtual discs' summed apart; the damping; the sums.
+    ``out[:, i]`` holds attraction, repulsion, virtual, damping and total;
+    ``surface[i, :m]`` the distances to the real surfaces."""
+    n, k_all = radii.shape
+    pot = np.empty(k_all)
+    for i in range(n):
+        px, py = points[i, 0], points[i, 1]
+        # Attraction (eqs (10)-(12), (44)-(47)).
+        ex, ey = px - goal[i, 0], py - goal[i, 1]
+        d = np.sqrt(ex * ex + ey * ey)
+        ka, dl = k_a[i], d_l[i]
+        if d <= dl:
+            att_u = 0.5 * ka * d * d
+            scale = ka
+        else:
+            att_u = ka * dl * (d - 0.5 * dl)
+            scale = ka * dl / max(d, 1e-12)
+        out[0, i, 0], out[0, i, 1] = -scale * ex, -scale * ey
+        # Repulsion, real discs then virtual ones.
+        a, b, reach = quadratic[i], linear[i], d_o[i]
+        inv_reach = 1.0 / reach
+        sums = np.zeros(2)
+        for part in range(2):
+            lo, hi = (0, m) if part == 0 else (m, k_all)
+            fx, fy = 0.0, 0.0
+            for k in range(lo, hi):
+                dx, dy = px - centres[i, k, 0], py - centres[i, k, 1]
+                dist = np.sqrt(dx * dx + dy * dy)
+                rho = dist - radii[i, k]
+                if part == 0:
+                    surface[i, k] = rho if valid[i, k] else np.inf
+                in_range = active[i, k] and rho <= reach
+                rho_c = max(rho, fields.RHO_MIN)
+                u = 1.0 / rho_c - inv_reach
+                pot[k] = (0.5 * a * u + b) * u if in_range else 0.0
+                magnitude = (a * u + b) / (rho_c * rho_c) if in_range and rho > fields.RHO_MIN else 0.0
+                scale = magnitude / max(dist, 1e-12)
+                fx += scale * dx
+                fy += scale * dy
+            sums[part] = _pairwise(pot, lo, hi - lo)
+            out[1 + part, i, 0], out[1 + part, i, 1] = fx, fy
+        potential[i] = att_u + sums[0] + sums[1]
+        # Damping (eq (6)) and the resultant.
+        xi = -damping[i]
+        out[3, i, 0], out[3, i, 1] = xi * velocity[i, 0], xi * velocity[i, 1]
+        for c in range(2):
+            out[4, i, c] = out[0, i, c] + out[1, i, c] + out[2, i, c] + out[3, i, c]

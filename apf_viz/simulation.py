@@ -24,20 +24,22 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numba
 import numpy as np
 
-from apf_viz import fields, quadrotor, trajectory
+from apf_viz import quadrotor, trajectory
 from apf_viz import scene as scenes
 from apf_viz.controller import ControllerParams, Gains, control
 from apf_viz.params import SimParams, override
 from apf_viz.planners import (
     PLANNERS,
-    FieldEval,
     FieldModel,
+    FieldSums,
     PlannerParams,
     build_model,
     choose_planner,
     evaluate,
+    field_sums,
     get_planner,
     stack_models,
 )
@@ -53,9 +55,12 @@ class Outcome(enum.Enum):
     GOAL = "goal"
     """Within the goal tolerance."""
     LOCAL_MINIMUM = "local_minimum"
-    """Stopped away from the goal in a true local minimum of the potential."""
+    """Trapped away from the goal: stopped in a true local minimum of the potential
+    (event ``local_minimum``), or circling in a limit cycle (event ``limit_cycle``)."""
     COLLISION = "collision"
     """The vehicle's body touched an obstacle."""
+    OUT_OF_BOUNDS = "out_of_bounds"
+    """The vehicle's centre left the closed box of the world's bounds."""
     DIVERGED = "diverged"
     """A non-finite state, a flip, or a departure from the altitude band."""
     TIMEOUT = "timeout"
@@ -189,12 +194,21 @@ class _Working:
     gains: Gains
     altitude: np.ndarray
     tolerance: np.ndarray
+    bounds: np.ndarray
+    """The world's box, ``(N, 4)``: xmin, xmax, ymin, ymax in m."""
     anchor: np.ndarray
     """Where the current stall window started, m."""
     xy_sum: np.ndarray
     force_sum: np.ndarray
     count: np.ndarray
     """Samples in the window since ``anchor``: its positions and forces summed."""
+    cycle_anchor: np.ndarray
+    """Where the current limit-cycle window started, m."""
+    cycle_xy_sum: np.ndarray
+    cycle_count: np.ndarray
+    """Samples in that window, and their positions summed."""
+    cycle_goal_distance: np.ndarray
+    """The distance to the goal where that window started, m."""
     escape_dir: np.ndarray
     escape_from: np.ndarray
     escape_start: np.ndarray
@@ -259,6 +273,7 @@ class Simulation:
             sensed[:, : known.shape[1]] = known
             sensed &= model.obstacle_valid
         self._tick = 0
+        self._flip_cos = math.cos(math.radians(params.flip_tilt_deg))
         self._w = _Working(
             ids=np.arange(n),
             state=state,
@@ -269,10 +284,15 @@ class Simulation:
             gains=Gains.of([v.controller for v in self.vehicles]),
             altitude=np.array([v.scene.altitude for v in self.vehicles]),
             tolerance=np.array([v.scene.goal_tolerance for v in self.vehicles]),
+            bounds=np.array([v.scene.bounds for v in self.vehicles], dtype=float),
             anchor=start[:, :2].copy(),
             xy_sum=np.zeros((n, 2)),
             force_sum=np.zeros((n, 2)),
             count=np.zeros(n, dtype=int),
+            cycle_anchor=start[:, :2].copy(),
+            cycle_xy_sum=np.zeros((n, 2)),
+            cycle_count=np.zeros(n, dtype=int),
+            cycle_goal_distance=np.hypot(*(start[:, :2] - model.goal).T),
             escape_dir=np.zeros((n, 2)),
             escape_from=np.zeros((n, 2)),
             escape_start=np.full(n, -np.inf),
@@ -340,11 +360,10 @@ class Simulation:
         state = w.state
         xy, vel_xy = state[:, S.XY].copy(), state[:, S.VXY]
 
-        # Where each vehicle stands: offsets to every disc (the field reuses them) and
-        # the distances to the real obstacles' surfaces.
-        offset = fields.offsets(xy, w.model.disc_centres)
-        m = w.known.shape[1]
-        surface = np.where(w.model.obstacle_valid, offset[1][:, :m] - w.model.obstacle_radii, np.inf)
+        # Where each vehicle stands, and the field there (one compiled pass over the
+        # discs; the discs that count follow what is sensed now, below).
+        ev = field_sums(w.model, xy, vel_xy, w.active)
+        surface = ev.surface
         clearance = surface.min(axis=1, initial=np.inf) - w.fleet.body_radius
         tilt_cos = np.cos(state[:, S.ROLL]) * np.cos(state[:, S.PITCH])
         np.minimum(w.min_clearance, clearance, out=w.min_clearance)
@@ -355,7 +374,7 @@ class Simulation:
         if (seen > w.known).any():  # something new: the active discs change
             w.known |= seen
             w.active = w.model.active(w.known)
-        ev = evaluate(w.model, xy, velocity=vel_xy, active=w.active, offset=offset)
+            ev = field_sums(w.model, xy, vel_xy, w.active)
         force = ev.total
         t = self.t
         pushing = t - w.escape_start < p.escape_timeout
@@ -392,37 +411,23 @@ class Simulation:
         """Outcomes reached at this instant; updates the stall logic. Returns which
         rows of the working set have ended."""
         p = self.params
-        to_goal = xy - w.model.goal
-        code = np.where(np.hypot(to_goal[:, 0], to_goal[:, 1]) <= w.tolerance, _CODE[Outcome.GOAL], 0)
-        if self.t >= p.t_max:
-            code[code == 0] = _CODE[Outcome.TIMEOUT]
-        code[clearance < 0] = _CODE[Outcome.COLLISION]
-        bad = (
-            ~np.isfinite(w.state).all(axis=1)
-            | (tilt_cos < math.cos(math.radians(p.flip_tilt_deg)))
-            | (np.abs(w.state[:, S.Z] - w.altitude) > p.altitude_band)
-        )
-        code[bad] = _CODE[Outcome.DIVERGED]
-
-        # Stall: stayed within stall_radius of one point for stall_time, with a small
-        # net force on average over that time.
-        from_anchor = xy - w.anchor
-        moved = np.hypot(from_anchor[:, 0], from_anchor[:, 1]) > p.stall_radius
-        if moved.any():
-            w.anchor[moved] = xy[moved]
-            w.xy_sum[moved] = 0.0
-            w.force_sum[moved] = 0.0
-            w.count[moved] = 0
-        w.xy_sum += xy
-        w.force_sum += force
-        w.count += 1
-        candidates = w.count > p.stall_samples
-        if candidates.any():
-            mean_force = np.hypot(w.force_sum[:, 0], w.force_sum[:, 1]) / w.count
-            stalled = candidates & (code == 0) & ~pushing & (mean_force < p.stall_force)
-            for row in np.flatnonzero(stalled):
-                if self._classify_stall(w, int(row), xy[row], w.xy_sum[row] / w.count[row]):
-                    code[row] = _CODE[Outcome.LOCAL_MINIMUM]
+        n = len(xy)
+        code, stalled, cycling = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.bool_), np.zeros(n, dtype=np.bool_)
+        _check_rows(
+            xy, w.model.goal, w.tolerance, w.bounds, clearance, tilt_cos, self._flip_cos, w.state, w.state[:, S.Z],
+            w.altitude,
+            p.altitude_band, self.t >= p.t_max, force, pushing,
+            w.anchor, w.xy_sum, w.force_sum, w.count, p.stall_radius, p.stall_samples, p.stall_force,
+            w.cycle_anchor, w.cycle_xy_sum, w.cycle_count, w.cycle_goal_distance, p.cycle_radius, p.cycle_samples,
+            p.cycle_progress, _OUTCOME_CODES, code, stalled, cycling,
+        )  # fmt: skip
+        for row in np.flatnonzero(stalled) if stalled.any() else ():
+            if self._classify_stall(w, int(row), xy[row], w.xy_sum[row] / w.count[row]):
+                code[row] = _CODE[Outcome.LOCAL_MINIMUM]
+        for row in np.flatnonzero(cycling & (code == 0)) if cycling.any() else ():  # a limit cycle: a trap
+            mean = w.cycle_xy_sum[row] / w.cycle_count[row]
+            self.events[int(w.ids[row])].append(Event(self.t, "limit_cycle", (float(mean[0]), float(mean[1]))))
+            code[row] = _CODE[Outcome.LOCAL_MINIMUM]
         self.outcome[w.ids] = code
         return code != 0
 
@@ -440,8 +445,10 @@ class Simulation:
         step, as any disturbance would push it. Of points equally low, the one furthest
         left of the goal direction wins: at an exactly symmetric saddle the push turns
         left, whatever the scene's orientation. A descent that ends at the goal is a
-        slow final approach, not a stall. After ``max_escapes`` pushes near one place a
-        further stall counts as a minimum.
+        slow final approach, not a stall: next to the goal the equilibrium is found
+        again on a grid 12 times finer, and only one within the goal's tolerance is the
+        goal; one outside it holds the vehicle short of the goal, a local minimum. After
+        ``max_escapes`` pushes near one place a further stall counts as a minimum.
         """
         p = self.params
         vid = int(w.ids[row])
@@ -455,22 +462,16 @@ class Simulation:
         dirs = np.stack([np.cos(angles), np.sin(angles)], axis=1)
         offsets = (p.stall_radius * np.linspace(0.0, 1.0, 13)[:, None, None] * dirs[None]).reshape(-1, 2)[31:]
 
-        point, first, minimum = centre, None, False
-        while np.hypot(*(point - centre)) <= 4 * p.stall_radius:
-            grid = point + offsets  # the centre first, then 12 rings
-            u = evaluate(model, grid, known).potential
-            ties = np.flatnonzero(u <= u.min() + 1e-9 * (1.0 + float(np.abs(u).max())))
-            if ties[0] == 0:
-                minimum = True
-                break
-            lefts = heading[0] * offsets[ties, 1] - heading[1] * offsets[ties, 0]
-            point = grid[ties[int(np.argmax(lefts))]]
-            if first is None:
-                first = (point - centre) / np.hypot(*(point - centre))
+        point, minimum, first = self._descend(model, known, centre, heading, offsets, 4 * p.stall_radius)
 
         if minimum and np.hypot(*(point - goal)) <= w.tolerance[row] + p.stall_radius / 12:
-            _restart_window(w, row, xy)  # a slow final approach, not a stall
-            return False
+            # Next to the goal: find the equilibrium on a grid 12 times finer. Inside the
+            # tolerance it is the goal (a slow final approach, not a stall); outside it,
+            # the vehicle is held short of the goal in a local minimum.
+            point = self._descend(model, known, point, heading, offsets / 12, 4 * p.stall_radius / 12)[0]
+            if np.hypot(*(point - goal)) <= w.tolerance[row]:
+                _restart_window(w, row, xy)
+                return False
         if np.hypot(*(centre - w.escape_from[row])) > 2 * p.stall_radius + p.escape_distance:
             w.escapes[row] = 0  # a new place: a fresh allowance of pushes
         if minimum or first is None or w.escapes[row] >= p.max_escapes:
@@ -487,10 +488,33 @@ class Simulation:
         )
         return False
 
+    @staticmethod
+    def _descend(
+        model: FieldModel, known: np.ndarray, centre: np.ndarray, heading: np.ndarray, offsets: np.ndarray, reach: float
+    ) -> tuple[np.ndarray, bool, np.ndarray | None]:
+        """Descend the potential from ``centre`` on the polar grid ``offsets`` (its
+        centre first, then its rings), each grid centred on the lowest point of the
+        last, until a grid's centre is its lowest point (a minimum) or the descent has
+        gone ``reach``, m, from ``centre``. Of points equally low, the one furthest left
+        of ``heading`` wins. Returns the last point, whether it is a minimum, and the
+        unit direction of the first step (``None`` if there was none)."""
+        point, first = centre, None
+        while np.hypot(*(point - centre)) <= reach:
+            grid = point + offsets
+            u = evaluate(model, grid, known).potential
+            ties = np.flatnonzero(u <= u.min() + 1e-9 * (1.0 + float(np.abs(u).max())))
+            if ties[0] == 0:
+                return point, True, first
+            lefts = heading[0] * offsets[ties, 1] - heading[1] * offsets[ties, 0]
+            point = grid[ties[int(np.argmax(lefts))]]
+            if first is None:
+                first = (point - centre) / np.hypot(*(point - centre))
+        return point, False, first
+
     def _record(
         self,
         w: _Working,
-        ev: FieldEval,
+        ev: FieldSums,
         force: np.ndarray,
         rotors: np.ndarray,
         clearance: np.ndarray,
@@ -505,8 +529,8 @@ class Simulation:
         rows[:, trajectory.RATES] = s[:, S.RATES]
         rows[:, trajectory.ROTORS] = rotors
         rows[:, trajectory.F_ATT] = ev.attraction
-        rows[:, trajectory.F_REP] = ev.repulsion_sum
-        rows[:, trajectory.F_VIRTUAL] = ev.virtual_sum
+        rows[:, trajectory.F_REP] = ev.repulsion
+        rows[:, trajectory.F_VIRTUAL] = ev.virtual
         rows[:, trajectory.F_DAMP] = ev.damping
         rows[:, trajectory.F] = force
         rows[:, Col.potential] = ev.potential
@@ -571,6 +595,72 @@ class Simulation:
 
 _FIGURES = ("path_length", "min_clearance", "min_tilt_cos")
 """Per-vehicle figures of :class:`_Working` that :class:`Simulation` reports."""
+
+
+_OUTCOME_CODES = np.array([_CODE[o] for o in (Outcome.GOAL, Outcome.TIMEOUT, Outcome.OUT_OF_BOUNDS, Outcome.COLLISION,
+                                                Outcome.DIVERGED)], dtype=np.int64)  # fmt: skip
+"""The codes :func:`_check_rows` writes, in the order its checks override one another."""
+
+
+@numba.njit(cache=True, nogil=True)
+def _check_rows(xy, goal, tolerance, bounds, clearance, tilt_cos, flip_cos, state, z, altitude, band, t_over, force,
+                pushing, anchor, xy_sum, force_sum, count, stall_radius, stall_samples, stall_force, cycle_anchor,
+                cycle_xy_sum, cycle_count, cycle_goal_distance, cycle_radius, cycle_samples, cycle_progress, codes,
+                code, stalled, cycling):  # fmt: skip
+    """The checks of :meth:`Simulation._check` for each running vehicle, in one compiled
+    loop: the outcome reached now (``code``; 0 if none, a later check overriding an
+    earlier one: goal, timeout, out of bounds, collision, diverged), the stall window
+    (``stalled``: still, with a small mean force, for ``stall_samples``: to be
+    classified) and the limit-cycle window (``cycling``: within ``cycle_radius`` for
+    ``cycle_samples`` without coming ``cycle_progress`` nearer the goal)."""
+    goal_code, timeout_code, out_code, collision_code, diverged_code = codes[0], codes[1], codes[2], codes[3], codes[4]
+    for i in range(xy.shape[0]):
+        x, y = xy[i, 0], xy[i, 1]
+        goal_distance = math.hypot(x - goal[i, 0], y - goal[i, 1])
+        c = goal_code if goal_distance <= tolerance[i] else 0
+        if t_over and c == 0:
+            c = timeout_code
+        if x < bounds[i, 0] or x > bounds[i, 1] or y < bounds[i, 2] or y > bounds[i, 3]:
+            c = out_code
+        if clearance[i] < 0:
+            c = collision_code
+        finite = True
+        for j in range(state.shape[1]):
+            finite = finite and math.isfinite(state[i, j])
+        if not finite or tilt_cos[i] < flip_cos or abs(z[i] - altitude[i]) > band:
+            c = diverged_code
+        code[i] = c
+
+        # Stall: within stall_radius of one point for stall_samples, a small mean force.
+        if math.hypot(x - anchor[i, 0], y - anchor[i, 1]) > stall_radius:
+            anchor[i, 0], anchor[i, 1] = x, y
+            xy_sum[i, 0] = xy_sum[i, 1] = force_sum[i, 0] = force_sum[i, 1] = 0.0
+            count[i] = 0
+        xy_sum[i, 0] += x
+        xy_sum[i, 1] += y
+        force_sum[i, 0] += force[i, 0]
+        force_sum[i, 1] += force[i, 1]
+        count[i] += 1
+        if count[i] > stall_samples and c == 0 and not pushing[i]:
+            stalled[i] = math.hypot(force_sum[i, 0], force_sum[i, 1]) / count[i] < stall_force
+
+        # Limit cycle: within cycle_radius for cycle_samples, no nearer the goal.
+        if math.hypot(x - cycle_anchor[i, 0], y - cycle_anchor[i, 1]) > cycle_radius:
+            cycle_anchor[i, 0], cycle_anchor[i, 1] = x, y
+            cycle_xy_sum[i, 0] = cycle_xy_sum[i, 1] = 0.0
+            cycle_count[i] = 0
+            cycle_goal_distance[i] = goal_distance
+        cycle_xy_sum[i, 0] += x
+        cycle_xy_sum[i, 1] += y
+        cycle_count[i] += 1
+        if cycle_count[i] > cycle_samples:
+            if c == 0 and not pushing[i] and goal_distance > cycle_goal_distance[i] - cycle_progress:
+                cycling[i] = True
+            else:  # nearer the goal, or pushed: a fresh window from here
+                cycle_anchor[i, 0], cycle_anchor[i, 1] = x, y
+                cycle_xy_sum[i, 0] = cycle_xy_sum[i, 1] = 0.0
+                cycle_count[i] = 0
+                cycle_goal_distance[i] = goal_distance
 
 
 def _restart_window(w: _Working, row: int, xy: np.ndarray) -> None:

@@ -148,11 +148,16 @@ def message(outcome: Outcome, t: float, xy: np.ndarray, events: tuple[Event, ...
     x, y = float(xy[0]), float(xy[1])
     if outcome is Outcome.GOAL:
         return f"Goal reached in {t:.1f} s"
+    if outcome is Outcome.LOCAL_MINIMUM and events and events[-1].kind == "limit_cycle":
+        cx, cy = events[-1].position
+        return f"Trapped in a limit cycle round ({cx:.1f}, {cy:.1f}) m"
     if outcome is Outcome.LOCAL_MINIMUM:
         where = next((e.position for e in reversed(events) if e.kind == "local_minimum"), (x, y))
         return f"Stuck in a local minimum at ({where[0]:.1f}, {where[1]:.1f}) m"
     if outcome is Outcome.COLLISION:
         return f"Collided with an obstacle at ({x:.1f}, {y:.1f}) m"
+    if outcome is Outcome.OUT_OF_BOUNDS:
+        return f"Left the world at ({x:.1f}, {y:.1f}) m"
     if outcome is Outcome.DIVERGED:
         return f"Diverged at ({x:.1f}, {y:.1f}) m"
     if outcome is Outcome.TIMEOUT:
