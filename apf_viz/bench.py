@@ -267,6 +267,39 @@ def surface_ms_small(repeat: int = 3, size: Sizes = FULL) -> Figure:
     return _surface(_fig7(), "virtual", size.small_grid, repeat, size)
 
 
+def sweep_flights_per_s(repeat: int = 1, size: Sizes = FULL) -> Figure:
+    """Flights per wall-clock second of a sweep of every default family (40 seeds each,
+    360 scenes) with every planner, on as many local worker processes as there are
+    cores, the solvability check included; and the vehicle-steps per second it flew.
+    Timed once (a sweep takes minutes); the batches are the sweep's own."""
+    from apf_viz import families, sweep
+
+    seeds = 40 if size == FULL else 1
+    overrides = {} if size.t_max is None else {"sim": {"t_max": size.t_max}}
+    workers = os.cpu_count() or 1
+    t0 = time.perf_counter()
+    result = sweep.sweep(families=list(families.DEFAULT_FAMILIES), seeds=seeds, overrides=overrides,
+                         workers=workers if size == FULL else 1)  # fmt: skip
+    wall = time.perf_counter() - t0
+    steps = sum(round(r["time_s"] / SimParams().dt) for r in result.runs)
+    return {
+        "value": len(result.runs) / wall,
+        "unit": "flights / wall s",
+        "conditions": {
+            "families": list(families.DEFAULT_FAMILIES),
+            "scenes": len(result.items),
+            "planners": list(PLANNERS),
+            "flights": len(result.runs),
+            "workers": workers if size == FULL else 1,
+            "cores": os.cpu_count(),
+            "wall_s": round(wall, 1),
+            "vehicle_steps_per_s": round(steps / wall),
+            "solvable": sum(1 for i in result.items if not any(u["scene"] == i for u in result.unsolvable)),
+            "batch_vehicles": sweep.BATCH_VEHICLES,
+        },
+    }
+
+
 Measure = Callable[[int, Sizes], Figure]
 """A figure's function: ``measure(repeat, size)``."""
 
@@ -280,6 +313,7 @@ FIGURES: dict[str, Measure] = {
     "surface_ms": surface_ms,
     "surface_ms_small": surface_ms_small,
     "surface_ms_virtual": surface_ms_virtual,
+    "sweep_flights_per_s": sweep_flights_per_s,
 }
 """Every figure of ``apf-viz bench`` by name: a :data:`Measure` giving a :data:`Figure`."""
 

@@ -186,7 +186,9 @@ def test_bench_prints_its_figures():
     assert doc["single_rtf"] > 0 and doc["compare_rtf"] > 0
     assert doc["details"]["single_rtf"]["conditions"]["physics_dt_s"] == 0.001
     assert doc["machine"]["cores"] >= 1
-    for key in ("command_rtf", "cold_run_s", "batch_vehicle_steps_per_s", "surface_ms", "surface_ms_small"):
+    assert doc["details"]["sweep_flights_per_s"]["conditions"]["flights"] == 9 * 4  # one scene of each family
+    for key in ("command_rtf", "cold_run_s", "batch_vehicle_steps_per_s", "surface_ms", "surface_ms_small",
+                "sweep_flights_per_s"):  # fmt: skip
         assert doc[key] > 0 and doc["details"][key]["unit"], key
     assert doc["details"]["batch_vehicle_steps_per_s"]["conditions"]["vehicles"] == bench.TINY.batch
     assert doc["details"]["surface_ms"]["conditions"]["grid"] == f"{bench.TINY.grid}x{bench.TINY.grid}"
