@@ -118,6 +118,10 @@ def _rounded(x: float) -> float:
     return round(float(x), 3)
 
 
+def _point(p) -> tuple[float, float]:
+    return (_rounded(p[0]), _rounded(p[1]))
+
+
 def _disc(x: float, y: float, r: float) -> Obstacle:
     return Obstacle(_rounded(x), _rounded(y), _rounded(r))
 
@@ -169,8 +173,8 @@ def _pair(rng: np.random.Generator, k: Mapping[str, float]):
     half = 0.5 * distance * np.array([math.cos(axis), math.sin(axis)])
     start, goal = (50.0, 10.0), (50.0, 95.0)
     points = _turn([tuple(mid - half), tuple(mid + half), start, goal], k["rotation"])  # type: ignore[list-item]
-    (a, b, s, g) = points
-    return (_disc(*a, r1), _disc(*b, r2)), (_rounded(s[0]), _rounded(s[1])), (_rounded(g[0]), _rounded(g[1]))
+    (a, b, here, there) = points
+    return (_disc(*a, r1), _disc(*b, r2)), _point(here), _point(there)
 
 
 def _row(rng: np.random.Generator, k: Mapping[str, float]):

@@ -393,7 +393,7 @@ def summarize(runs: Sequence[Mapping[str, Any]], planners: Sequence[str] | None 
 def table(result: SweepResult) -> str:
     """The summary as a text table, the unsolvable scenes and the files that failed under it."""
     head = ["planner", "family", "scenes", "solvable", *OUTCOMES, "success [95 % CI]", "ratio", "time [s]"]
-    rows = [head]
+    cells = [head]
     for s in result.summary:
         rate = "-"
         if s["success_rate"] is not None:
@@ -401,14 +401,14 @@ def table(result: SweepResult) -> str:
         ratio = "-" if s["median_path_ratio"] is None else f"{s['median_path_ratio']:.2f}"
         time = "-" if s["median_time_s"] is None else f"{s['median_time_s']:.1f}"
         counts = [s[o] for o in OUTCOMES]
-        rows.append([s["planner"], s["family"], s["scenes"], s["solvable"], *counts, rate, ratio, time])
-    widths = [max(len(str(r[k])) for r in rows) for k in range(len(head))]
+        cells.append([s["planner"], s["family"], s["scenes"], s["solvable"], *counts, rate, ratio, time])
+    widths = [max(len(str(r[k])) for r in cells) for k in range(len(head))]
 
     def line(cells: list[Any]) -> str:
         pairs = enumerate(zip(cells, widths, strict=True))
         return "  ".join(str(c).ljust(w) if k < 2 else str(c).rjust(w) for k, (c, w) in pairs)
 
-    lines = [line(head), "-" * len(line(head)), *(line(r) for r in rows[1:])]
+    lines = [line(head), "-" * len(line(head)), *(line(r) for r in cells[1:])]
     lines.append("success: goal / solvable scenes; ratio: median flown path / shortest path over the successes;"
                  " time: median time to the goal")  # fmt: skip
     if result.unsolvable:
