@@ -75,6 +75,16 @@ def sci(x: float) -> str:
     return f"{mantissa}e{int(exponent)}"
 
 
+def printable(text: str) -> str:
+    """``text`` with each character that is not printable (a control character, a line
+    or paragraph separator) written as its escape (``\\x1b``, ``\\u2028``): an error line
+    that quotes a key or a file name from a hostile file stays one line, and cannot
+    steer the terminal."""
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+
+
 def brief(text: str, limit: int = 120) -> str:
     """``text`` with its middle cut out if it is longer than ``limit`` characters (a
     file name in an error line keeps its start and its end)."""

@@ -23,7 +23,7 @@ import tyro
 
 from apf_viz import export, params
 from apf_viz import scene as scenes
-from apf_viz.checks import ParamError, brief
+from apf_viz.checks import ParamError, brief, printable
 from apf_viz.families import load_scene
 from apf_viz.params import SimParams
 from apf_viz.planners import PLANNERS, UnknownPlanner, build_model, choose_planner, get_planner
@@ -541,7 +541,7 @@ def main(argv: list[str] | None = None) -> None:
     try:
         handlers[type(cmd)](cmd)
     except (scenes.SceneError, UsageError) as e:
-        print(f"apf-viz: error: {e}", file=sys.stderr)
+        print(f"apf-viz: error: {printable(str(e))}", file=sys.stderr)
         raise SystemExit(2) from None
     except BrokenPipeError:  # the reader went away (`apf-viz scenes | head`)
         sys.stderr.close()

@@ -31,7 +31,7 @@ from apf_viz.app.snapshot import Snapshot
 from apf_viz.app.surface import Surface
 from apf_viz.app.view import ARROW_COLORS, ground_point
 from apf_viz.app.viewstate import ViewState
-from apf_viz.checks import brief
+from apf_viz.checks import brief, printable
 from apf_viz.controller import MAX_TILT_DEG
 from apf_viz.planners import PLANNERS
 from apf_viz.scene import Scene, SceneError
@@ -78,7 +78,9 @@ MESSAGE_CHARS = 300
 
 
 def readable(text: str) -> str:
-    """``text`` cut to :data:`MESSAGE_CHARS` for a notification."""
+    """``text`` cut to :data:`MESSAGE_CHARS` for a notification, its unprintable
+    characters escaped (:func:`~apf_viz.checks.printable`)."""
+    text = printable(text)
     return text if len(text) <= MESSAGE_CHARS else text[: MESSAGE_CHARS - 3] + "..."
 
 
