@@ -98,6 +98,8 @@ class Bench:
     browser_nice: int = 10
     """With --view: the nice value (0-19) the browser's session runs at; 0 leaves it as
     started. Headless Chromium renders WebGL in software on the server's own cores."""
+    only: Annotated[tuple[str, ...], tyro.conf.UseAppendAction, tyro.conf.arg(metavar="FIGURE")] = ()
+    """Measure only these figures, repeatable (flip_study, soak, big_upload_memory, single_rtf...; default: all)."""
 
 
 @dataclass(frozen=True)
@@ -492,7 +494,14 @@ def bench(cmd: Bench) -> None:
         except (ImportError, RuntimeError) as e:
             raise UsageError(f"--view: {e}") from None
         return
-    benchmarks.main(json_output=cmd.json, repeat=cmd.repeat, size=benchmarks.TINY if cmd.tiny else benchmarks.FULL)
+    figures = None
+    if cmd.only:
+        unknown = [name for name in cmd.only if name not in benchmarks.FIGURES]
+        if unknown:
+            raise UsageError(f"--only {brief(unknown[0], 60)}: unknown figure (known: {', '.join(benchmarks.FIGURES)})")
+        figures = {name: benchmarks.FIGURES[name] for name in cmd.only}
+    benchmarks.main(json_output=cmd.json, repeat=cmd.repeat, figures=figures,
+                    size=benchmarks.TINY if cmd.tiny else benchmarks.FULL)  # fmt: skip
 
 
 def clutter(cmd: Clutter) -> None:

@@ -197,6 +197,14 @@ def test_bench_prints_its_figures():
         doc["details"]["surface_ms_small"]["conditions"]["grid"] == f"{bench.TINY.small_grid}x{bench.TINY.small_grid}"
     )
     assert (bench.FULL.batch, bench.FULL.grid, bench.FULL.small_grid) == (1024, 256, 128)  # the figures' sizes
+    flips = doc["details"]["flip_study"]["conditions"]
+    assert flips["flights"] == bench.TINY.flip_flights and doc["flip_study"] == 0 and flips["non_finite"] == 0
+    soak = doc["details"]["soak"]["conditions"]
+    assert soak["viewers"] == 4 and soak["server_answers_at_end"] is True and soak["reconnects"] >= 1
+    assert {"rss_mb", "threads", "open_files"} <= soak["start"].keys() and soak["end"]["threads"] > 0
+    memory = doc["details"]["big_upload_memory"]["conditions"]
+    assert 0 < memory["baseline_mb"] and 0 < memory["replaced_mb"] and memory["big_obstacles"] == 200
+    assert (bench.FULL.flip_flights, bench.FULL.soak_minutes) == (3000, 10.0)
 
 
 def test_bench_prints_each_figure_with_its_unit_and_conditions(capsys):

@@ -156,9 +156,11 @@ def test_coincident_obstacles_are_refused_quickly(tmp_path, capsys):
     # Before: 3,000 stacked obstacles flew 0.5 simulated s in 68 s of wall time.
     t0 = time.perf_counter()
     path = scene_file(tmp_path, with_obstacles([(30.0, 30.0)] * 3000), "three_thousand.toml")
-    refused(capsys, "run", path, words=(path, "obstacles"))
+    with no_hang(60):
+        refused(capsys, "run", path, words=(path, "obstacles"))
     path = scene_file(tmp_path, with_obstacles([(30.0, 30.0)] * 1500), "stacked.toml")
-    refused(capsys, "run", path, words=(path, "obstacles[3].position", "coincident"))
+    with no_hang(60):
+        refused(capsys, "run", path, words=(path, "obstacles[3].position", "coincident"))
     assert time.perf_counter() - t0 < 10
 
 
@@ -168,7 +170,8 @@ def test_obstacles_too_close_for_the_virtual_planners_discs_are_refused_before_t
     cluster = [(30.0 + (i % 40) * 0.05, 30.0 + (i // 40) * 0.05) for i in range(1500)]
     path = scene_file(tmp_path, with_obstacles(cluster, radius=0.01))
     t0 = time.perf_counter()
-    refused(capsys, "run", path, "--planner", "virtual", words=("robot_width", f"{MAX_DISCS:,}"))
+    with no_hang(60):
+        refused(capsys, "run", path, "--planner", "virtual", words=("robot_width", f"{MAX_DISCS:,}"))
     assert time.perf_counter() - t0 < 20
 
 
@@ -353,7 +356,7 @@ def test_a_load_beyond_the_limits_is_refused_and_leaves_the_world_as_it_was():
     runner.advance(1.0)
     world, flight, before = runner.world, runner.flight, runner.snapshot
     t0 = time.perf_counter()
-    with pytest.raises(ParamError, match="robot_width"):
+    with pytest.raises(ParamError, match="robot_width"), no_hang(60):
         runner.call(lambda r: r.load(crowded_scene(), "crowded"))
     assert time.perf_counter() - t0 < 20, "refused before the field is built"
     assert runner.world is world and runner.flight is flight
@@ -422,11 +425,13 @@ def test_a_hostile_upload_is_one_short_notification_and_the_world_is_unchanged(n
     app = one_app
     client, before = _Client(), app.runner.snapshot
     options = tuple(app.panels.scene_pick.options)
-    assert app.panels.upload_scene(name, content, client) is False
+    with no_hang(60):
+        assert app.panels.upload_scene(name, content, client) is False
     final = client.notes[-1]
     assert final.title == "Scene not loaded" and words in final.body, final.body[:400]
     assert len(final.body) <= 300 and "Traceback" not in final.body
-    app.runner.advance(0.1)
+    with no_hang(60):
+        app.runner.advance(0.1)
     assert app.runner.snapshot.loads == before.loads and app.runner.snapshot.scene.name == before.scene.name
     assert tuple(app.panels.scene_pick.options) == options, "not listed in the dropdown"
 
@@ -484,3 +489,19 @@ def test_the_surface_worker_exits_when_the_server_is_killed(tmp_path):
         for p in workers:
             if _alive(p):
                 os.kill(p, signal.SIGKILL)
+
+
+# --- 6. The controller holds its tilt limit ------------------------------------------------
+
+
+def test_random_valid_flights_stay_within_their_tilt_limit_plus_the_margin():
+    # Before: of 8,000 random flights 486 flipped past 80 deg, 109 of them with a limit of
+    # 60 deg or less. `apf-viz bench` flies 3,000 (flip_study); here 50, seeded.
+    from apf_viz import flipstudy
+
+    flights = flipstudy.fly(50, seed=3, t_max=8.0)
+    found = flipstudy.figures(flights)
+    assert found["flights"] == 50 and found["non_finite"] == 0
+    assert found["flips_past_limit_plus_margin"] == 0, max(flights, key=lambda f: f.over_deg)
+    assert found["diverged"] == 0, found["outcomes"]
+    assert max(f.limit_deg for f in flights) > 50, "the limits drawn reach the top of the range"
