@@ -12,11 +12,8 @@ in the tests, without its thread (:meth:`Runner.advance`), and then flies exactl
 
 from __future__ import annotations
 
-import ctypes
-import gc
 import logging
 import math
-import os
 import queue
 import threading
 import time
@@ -49,21 +46,6 @@ from apf_viz.scene import Scene
 from apf_viz.simulation import Outcome, RunResult
 
 log = logging.getLogger(__name__)
-
-
-def release_memory() -> None:
-    """Collect what a replaced world left and hand the heap's free pages back to the
-    system. glibc's allocator keeps freed memory for reuse (and, once large arrays have
-    been freed, serves the next ones from its heap rather than from fresh mappings), so
-    without this the server's resident memory stays at the size of the largest world it
-    has flown. A no-op where the C library has no ``malloc_trim``."""
-    gc.collect()
-    if os.environ.get("APF_VIZ_NO_TRIM"):
-        return
-    try:
-        ctypes.CDLL(None).malloc_trim(0)
-    except (OSError, AttributeError):
-        pass
 
 FRAME_S = 1 / 60
 """The loop's period, s: it steps what is due and publishes at up to 60 Hz."""
@@ -100,8 +82,6 @@ class Runner:
         self._rate_window: list[tuple[float, float]] = []
         self._dirty = False
         """Something changed since the last publication."""
-        self._release = False
-        """A load replaced the world: give the old one's memory back after the next publication."""
         self.world = World.open(scene, planner, compare=compare, source=source)
         """The world as it is now (replaced, never changed, by an edit)."""
         self.flight = Flight(self.world)
@@ -186,9 +166,6 @@ class Runner:
             self._snapshot = snap
         for fn in self._listeners:
             fn(snap)
-        if self._release:
-            self._release = False
-            release_memory()
 
     # Stepping ------------------------------------------------------------------------
 
@@ -289,7 +266,6 @@ class Runner:
         flight = Flight(world)  # raises if the scene cannot be flown: nothing has changed yet
         self.world, self.flight = world, flight
         self._dirty = True
-        self._release = True  # once the old world's last snapshot is replaced
 
     def _edit(self, world: World, *, restart: bool = False) -> None:
         """Make ``world`` the world: the flight flies on in it from where each vehicle

@@ -1,8 +1,8 @@
 """The app's soak: a server under viewers, reconnects, uploads and edits for minutes,
 its memory, threads and open files measured at the start and the end.
 
-``apf-viz bench --soak`` runs :func:`soak` (10 minutes by default) and prints its
-figures; the tests run it for seconds. The server is ``apf-viz serve`` in a process of
+``apf-viz bench --only soak`` runs :func:`soak` (10 minutes) and prints its figures;
+``apf-viz bench --tiny`` (the suite's smoke run) runs it for 9 s. The server is ``apf-viz serve`` in a process of
 its own, so that what is measured is the server alone (``/proc/PID``: resident memory,
 threads, open file descriptors) and its surface worker. The viewers speak viser's
 websocket protocol as a browser does (:class:`WireViewer`): one decodes what it gets
@@ -31,6 +31,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from apf_viz import scene as scenes
 
 Figure = dict[str, Any]
@@ -46,9 +48,10 @@ class WireViewer:
         import msgspec
         import viser
         import websockets.sync.client
+        from websockets.typing import Subprotocol
 
         self._msgpack = msgspec.msgpack
-        protocol = f"viser-v{viser.__version__}"
+        protocol = Subprotocol(f"viser-v{viser.__version__}")
         self.ws = websockets.sync.client.connect(url.replace("http", "ws"), subprotocols=[protocol], max_size=None)
         self.decode = decode
         self.inputs: dict[str, str] = {}
@@ -75,7 +78,7 @@ class WireViewer:
         try:
             for data in self.ws:
                 self.received += len(data)
-                if not self.decode:
+                if not self.decode or isinstance(data, str):  # viser sends bytes
                     continue
                 size, packed = int.from_bytes(data[0:8], "little"), int.from_bytes(data[8:16], "little")
                 frame = self._msgpack.decode(zstandard.ZstdDecompressor().decompress(data[16 : 16 + packed], size))
@@ -191,12 +194,28 @@ def process_figures(pid: int) -> dict[str, float]:
 
 
 def big_scene(count: int = 1000, side: float = 300.0, seed: int = 3) -> bytes:
-    """A scene file of ``count`` random obstacles over ``side`` x ``side`` m (the size
-    the limits are chosen to carry), flown by the ``virtual`` planner."""
-    scene = scenes.random_clutter(seed, count, bounds=(0.0, side, 0.0, side), start=(side / 2, 5.0),
-                                  goal=(side / 2, side - 5.0))  # fmt: skip
-    text = scenes.dumps(scene).replace("\n[[obstacles]]", '\n[planner]\nname = "virtual"\n\n[[obstacles]]', 1)
-    return text.encode()
+    """A scene file of ``count`` obstacles over ``side`` x ``side`` m (the size the
+    limits are chosen to carry), flown by the ``virtual`` planner: one obstacle of
+    radius 0.5 to 1.5 m in each of ``count`` cells of a 6 m grid drawn at random (away
+    from the start and the goal), jittered within its cell, so that none touch."""
+    rng = np.random.default_rng(seed)
+    cell = 6.0
+    n = int(side // cell)
+    start, goal = (side / 2, 5.0), (side / 2, side - 5.0)
+    centres = (np.stack(np.meshgrid(np.arange(n), np.arange(n), indexing="ij"), -1).reshape(-1, 2) + 0.5) * cell
+    clear = np.minimum(np.hypot(*(centres - start).T), np.hypot(*(centres - goal).T)) > 12.0
+    centres = centres[clear]
+    if count > len(centres):
+        raise ValueError(f"{count} obstacles do not fit {side:g} m x {side:g} m in {cell:g} m cells")
+    chosen = centres[np.sort(rng.choice(len(centres), count, replace=False))]
+    radii = rng.uniform(0.5, 1.5, count)
+    jitter = rng.uniform(-1.0, 1.0, (count, 2)) * (cell / 2 - 1.5 - radii)[:, None]
+    xy, radii = np.round(chosen + jitter, 3), np.round(radii, 3)
+    obstacles = tuple(scenes.Obstacle(float(x), float(y), float(r)) for (x, y), r in zip(xy, radii, strict=True))
+    scene = scenes.Scene(name=f"{count} obstacles over {side:g} m x {side:g} m (seed {seed})",
+                         bounds=(0.0, side, 0.0, side), start=start, goal=goal, obstacles=obstacles,
+                         planner="virtual")  # fmt: skip
+    return scenes.dumps(scene).encode()
 
 
 def hostile_uploads() -> list[tuple[str, bytes]]:
@@ -208,7 +227,8 @@ def hostile_uploads() -> list[tuple[str, bytes]]:
         ("huge.toml", b"# " + b"x" * (2 << 20) + b"\n"),
         ("latin1.toml", base.encode() + b"# \xe9\xff\n"),
         ("coincident.toml", (base + '\n[[obstacles]]\nposition = [43.0, 50.0]\n').encode()),
-        ("many.toml", (base + "".join(f"\n[[obstacles]]\nposition = [{i % 97 + 0.5}, 60.5]\n" for i in range(3000))).encode()),
+        ("many.toml", (base + "".join(f"\n[[obstacles]]\nposition = [{i % 97 + 0.5}, 60.5]\n"
+                                      for i in range(3000))).encode()),
         ("bigint.toml", (base + "\n[quadrotor]\nmass = 1" + "0" * 5000 + "\n").encode()),
         ("x" * 5000 + ".toml", b"not toml ["),
     ]  # fmt: skip
@@ -256,12 +276,14 @@ def big_upload_memory(big_count: int = 1000, settle_s: float = 10.0, side: float
         server.stop()
 
 
-def soak(minutes: float = 10.0, viewers: int = 4, seed: int = 12, log: Callable[[str], None] | None = None) -> Figure:
+def soak(minutes: float = 10.0, viewers: int = 4, seed: int = 12, settle_s: float = 5.0,
+         log: Callable[[str], None] | None = None) -> Figure:  # fmt: skip
     """Serve ``paper_fig7`` for ``minutes`` to ``viewers`` wire viewers (at least 2:
     one acts, the others watch and one of them reconnects every few seconds), with
     GUI edits every second or so and an upload every ten seconds (big scenes, shipped
     ones, hostile ones); seeded. The server's RSS, threads and open files at the start
-    (after a warm-up with every viewer connected) and at the end."""
+    (``settle_s`` after every viewer connected) and at the end (``settle_s`` after the
+    last action)."""
     rng = random.Random(seed)
     say = log or (lambda text: None)
     server = Server("paper_fig7")
@@ -273,7 +295,7 @@ def soak(minutes: float = 10.0, viewers: int = 4, seed: int = 12, log: Callable[
         if not actor.wait_for(lambda v: "Upload scene (TOML)" in v.inputs, 60):
             raise RuntimeError("the GUI never reached the viewer")
         watchers = [WireViewer(server.url) for _ in range(max(1, viewers - 1))]
-        time.sleep(5.0)
+        time.sleep(settle_s)
         start = process_figures(server.pid)
         start_worker = _worker_figures(server)
         say(f"start: {start}, worker {start_worker}")
@@ -308,7 +330,7 @@ def soak(minutes: float = 10.0, viewers: int = 4, seed: int = 12, log: Callable[
             counts["edits"] += 1
             peak = max(peak, process_figures(server.pid)["rss_mb"])
             time.sleep(rng.uniform(0.5, 1.5))
-        time.sleep(5.0)
+        time.sleep(settle_s)
         end = process_figures(server.pid)
         end_worker = _worker_figures(server)
         counts["refusals_seen"] = sum(t == "Scene not loaded" for t, _ in actor.notes)
