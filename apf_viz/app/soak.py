@@ -257,6 +257,7 @@ def big_upload_memory(big_count: int = 1000, settle_s: float = 10.0, side: float
             peak = max(peak, process_figures(server.pid)["rss_mb"])
             time.sleep(0.5)
         loaded = process_figures(server.pid)["rss_mb"]
+        peak = max(peak, loaded)
         viewer.notes.clear()
         viewer.upload("Upload scene (TOML)", "paper_fig7.toml", scenes.shipped()["paper_fig7"].read_bytes())
         if not viewer.wait_for(lambda v: any(t == "Scene loaded" for t, _ in v.notes), 60):
