@@ -371,19 +371,31 @@ def test_a_load_the_runner_had_not_started_when_the_wait_ran_out_never_happens()
     # replaced all the same, a moment later.
     runner = Runner(sc.load("paper_fig7"), planner="virtual", playing=False)
     runner.start()
+    started, release = threading.Event(), threading.Event()
+
+    def hold(r: Runner) -> None:  # keeps the runner busy until released
+        started.set()
+        release.wait(30)
+
     try:
-        busy = threading.Thread(target=lambda: runner.call(lambda r: time.sleep(1.5), timeout=10))
+        busy = threading.Thread(target=lambda: runner.call(hold, timeout=30))
         busy.start()
-        time.sleep(0.2)  # the runner is in the sleep
+        assert started.wait(30)
         loads = runner.snapshot.loads
         with pytest.raises(TimeoutError):
             runner.call(lambda r: r.load(sc.load("paper_fig9"), "fig9"), timeout=0.3)
+        release.set()
         busy.join()
-        time.sleep(0.5)  # past when the load would have run
-        assert runner.snapshot.loads == loads and runner.snapshot.scene.name.startswith("Paper Fig. 7")
-        runner.call(lambda r: r.load(sc.load("paper_fig9"), "fig9"), timeout=10)  # a load that runs is announced
-        assert runner.snapshot.loads == loads + 1 and runner.snapshot.scene.name.startswith("Paper Fig. 9")
+        runner.call(lambda r: None, timeout=30)  # every command queued before this one has been applied
+        assert runner.world.loads == loads and runner.world.scene.name.startswith("Paper Fig. 7")
+        runner.call(lambda r: r.load(sc.load("paper_fig9"), "fig9"), timeout=30)  # a load that runs is done
+        assert runner.world.loads == loads + 1 and runner.world.scene.name.startswith("Paper Fig. 9")
+        deadline = time.monotonic() + 10
+        while runner.snapshot.loads != loads + 1 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert runner.snapshot.loads == loads + 1, "and announced"
     finally:
+        release.set()
         runner.stop()
 
 
@@ -455,6 +467,24 @@ def _alive(pid: int) -> bool:
     return "\nState:\tZ" not in status
 
 
+def _cpu_ticks(pid: int) -> int:
+    fields = Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()
+    return int(fields[11]) + int(fields[12])  # utime + stime
+
+
+def _wait_idle(pid: int, timeout: float = 120.0) -> None:
+    """Wait until ``pid`` has used no CPU for a whole second."""
+    deadline = time.monotonic() + timeout
+    last = _cpu_ticks(pid)
+    while time.monotonic() < deadline:
+        time.sleep(1.0)
+        now = _cpu_ticks(pid)
+        if now == last:
+            return
+        last = now
+    raise AssertionError(f"process {pid} still busy after {timeout} s")
+
+
 @pytest.mark.slow
 def test_the_surface_worker_exits_when_the_server_is_killed(tmp_path):
     # Before: after kill -9 of the server its surface worker lived on, adopted by init.
@@ -476,6 +506,7 @@ def test_the_surface_worker_exits_when_the_server_is_killed(tmp_path):
                 break
             time.sleep(0.2)
         assert workers, f"no surface worker among the server's children {_children(proc.pid)}"
+        _wait_idle(workers[0])  # started: past its imports, waiting for work
         proc.kill()  # SIGKILL: nothing of the server runs after it
         proc.wait(timeout=10)
         deadline = time.monotonic() + 5
