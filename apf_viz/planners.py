@@ -64,9 +64,27 @@ class PlannerParams:
     zhu_agent_radius: float = 3.4
     """Largest radius of an internal agent, m (``zhu``): the chain spans gaps up to
     ``2 zhu_agents zhu_agent_radius``."""
+    nav_cell: float = 0.5
+    """Spacing of the grid the navigation fields are computed on, m (``harmonic``,
+    ``escape``)."""
+    nav_margin: float = 0.0
+    """Room beyond the airframe's half-size by which the obstacles are inflated on that
+    grid, m: no larger than the sweep's solvability margin (0.5 m) less one cell, so that
+    a passage the sweep calls solvable stays open on the grid."""
+    nav_keep_off: float = 1.5
+    """Where there is room, the escape's route keeps this far from the inflated
+    obstacles, m (nearer costs more) (``escape``)."""
+    leave_margin: float = 1.0
+    """The escape hands back to the modified field once the vehicle is this much nearer
+    the goal than where it was trapped, m (``escape``)."""
+    edge_guard: float = 3.0
+    """Nearer the world's edge than this, m, heading out, the vehicle is trapped at the
+    edge and escapes by its map (``escape``)."""
 
     def __post_init__(self) -> None:
         check_numbers(self, may_be_inf=("d_l",))
+        if not 0.05 <= self.nav_cell <= 10.0:
+            raise ParamError("nav_cell", f"must be in [0.05, 10] m, got {self.nav_cell!r}")
         for name in ("d_o", "d_l"):
             if getattr(self, name) <= 0:
                 raise ParamError(name, f"must be > 0, got {getattr(self, name)!r}")
@@ -172,6 +190,11 @@ class Planner:
     khatib_repulsion: bool
     """Eq (7) (``U = 1/2 eta (1/rho - 1/rho_0)^2``) if true, eq (13) (``K_r / rho``) if not."""
     virtual: Callable[[np.ndarray, PlannerParams], VirtualDiscs] | None = None
+    guide: str | None = None
+    """``"harmonic"`` or ``"escape"``: a planner flown by a navigation field of its
+    sensed map (:mod:`apf_viz.guides`), always or once trapped."""
+    repels: bool = True
+    """Do the obstacles repel (``harmonic``: no, its field keeps the vehicle off them)?"""
 
 
 _MODIFIED = ("k_a", "d_l", "k_r", "d_o", "damping", "sensing_range")
@@ -214,9 +237,32 @@ PLANNERS: dict[str, Planner] = {
             khatib_repulsion=False,
             virtual=virtual_discs,
         ),
+        Planner(
+            "harmonic",
+            "Harmonic potential of the map (Connolly et al. 1990)",
+            (148, 103, 189),
+            ("k_a", "d_l", "damping", "sensing_range", "nav_cell", "nav_margin"),
+            PlannerParams(sensing_range=1000.0),
+            khatib_repulsion=False,
+            guide="harmonic",
+            repels=False,
+        ),
+        Planner(
+            "escape",
+            "Modified APF, escaping traps by its sensed map",
+            (23, 190, 207),
+            _MODIFIED + ("nav_cell", "nav_margin", "nav_keep_off", "leave_margin", "edge_guard"),
+            _MODIFIED_DEFAULTS,
+            khatib_repulsion=False,
+            guide="escape",
+        ),
     ]
 }
-"""Every planner by name, in the order the paper introduces them."""
+"""Every planner by name: the paper's four in the order it introduces them, then the
+two that go beyond it."""
+
+PAPER_PLANNERS: tuple[str, ...] = ("khatib", "modified", "zhu", "virtual")
+"""The planners of the paper (its table holds their outcomes)."""
 
 
 DEFAULT_PLANNER = "virtual"
@@ -321,7 +367,9 @@ def build_model(planner: Planner, params: PlannerParams, obstacles: np.ndarray, 
     ``(M, 3)`` (x, y, radius in m) and ``goal`` (x, y in m)."""
     obstacles = np.asarray(obstacles, dtype=float).reshape(-1, 3)
     discs = planner.virtual(obstacles, params) if planner.virtual else VirtualDiscs.empty()
-    if planner.khatib_repulsion:
+    if not planner.repels:
+        quadratic, linear = 0.0, 0.0
+    elif planner.khatib_repulsion:
         quadratic, linear = params.eta, 0.0
     else:
         quadratic, linear = 0.0, params.k_r

@@ -30,6 +30,7 @@ import numpy as np
 from apf_viz import quadrotor, trajectory
 from apf_viz import scene as scenes
 from apf_viz.controller import ControllerParams, Gains, control
+from apf_viz.guides import EscapeGuide, Guide, make_guide
 from apf_viz.params import SimParams, override
 from apf_viz.planners import (
     PLANNERS,
@@ -65,6 +66,9 @@ class Outcome(enum.Enum):
     """A non-finite state, a flip, or a departure from the altitude band."""
     TIMEOUT = "timeout"
     """Still flying at ``t_max``."""
+    NO_PATH = "no_path"
+    """No path to the goal on the map the vehicle has sensed, the unknown taken as free:
+    none exists (``escape``, once trapped)."""
 
 
 _CODES = list(Outcome)
@@ -274,6 +278,15 @@ class Simulation:
             sensed &= model.obstacle_valid
         self._tick = 0
         self._flip_cos = math.cos(math.radians(params.flip_tilt_deg))
+        self.guides: dict[int, Guide] = {}
+        """The navigation guides of the vehicles that fly by one (``harmonic``, ``escape``), by vehicle."""
+        for i, v in enumerate(self.vehicles):
+            kind = get_planner(v.planner).guide
+            if kind is not None:
+                self.guides[i] = make_guide(kind, v.scene.bounds, v.scene.obstacle_array(), v.scene.goal, v.params,
+                                            v.quadrotor.body_radius)  # fmt: skip
+        self._pending: dict[int, int] = {}
+        """Outcomes decided between checks (an escape that finds no path), by vehicle."""
         self._w = _Working(
             ids=np.arange(n),
             state=state,
@@ -375,6 +388,8 @@ class Simulation:
             w.known |= seen
             w.active = w.model.active(w.known)
             ev = field_sums(w.model, xy, vel_xy, w.active)
+        if self.guides:
+            self._guided(w, xy, vel_xy, ev)
         force = ev.total
         t = self.t
         pushing = t - w.escape_start < p.escape_timeout
@@ -399,6 +414,62 @@ class Simulation:
         w.path_length += np.hypot(moved[:, 0], moved[:, 1])
         self._tick += 1
 
+    def _guided(self, w: _Working, xy: np.ndarray, vel_xy: np.ndarray, ev: FieldSums) -> None:
+        """The rows of the vehicles flown by a navigation field now: their pull in place
+        of the attraction and the repulsion (the damping stays), and its potential."""
+        t = self.t
+        for row, vid in enumerate(w.ids.tolist()):
+            guide = self.guides.get(vid)
+            if guide is None:
+                continue
+            m = w.known.shape[1]
+            known = w.known[row, : len(self.vehicles[vid].scene.obstacles)] if m else w.known[row, :0]
+            if isinstance(guide, EscapeGuide) and not guide.mode.escaping and guide.near_edge(xy[row], vel_xy[row]):
+                self._escape(w, row, vid, guide, xy[row], "edge")
+            solves = guide.map.solves
+            pulled = guide.pull(xy[row], vel_xy[row], known, t)
+            if pulled is None:
+                continue
+            if isinstance(guide, EscapeGuide) and guide.map.solves != solves and not guide.connected(xy[row]):
+                self._no_path(vid, xy[row])
+            pull, potential = pulled
+            ev.attraction[row] = pull
+            ev.repulsion[row] = 0.0
+            ev.virtual[row] = 0.0
+            ev.total[row] = ev.attraction[row] + ev.repulsion[row] + ev.virtual[row] + ev.damping[row]
+            ev.potential[row] = potential
+
+    def _escape(self, w: _Working, row: int, vid: int, guide: EscapeGuide, where: np.ndarray, why: str) -> int:
+        """An escape vehicle trapped at ``where`` by ``why``: it escapes by its map (the
+        code 0: it flies on), or there is no path (``no_path``)."""
+        known = w.known[row, : len(self.vehicles[vid].scene.obstacles)]
+        self.events[vid].append(Event(self.t, "escape", (float(where[0]), float(where[1]))))
+        _restart_window(w, row, w.state[row, S.XY].copy())
+        _restart_cycle(w, row, w.state[row, S.XY].copy(), float(np.hypot(*(where - w.model.goal[row]))))
+        if not guide.trap(where, known, self.t, why):
+            return self._no_path(vid, where)
+        return 0
+
+    def _no_path(self, vid: int, where: np.ndarray) -> int:
+        self.events[vid].append(Event(self.t, "no_path", (float(where[0]), float(where[1]))))
+        self._pending[vid] = _CODE[Outcome.NO_PATH]
+        return _CODE[Outcome.NO_PATH]
+
+    def _trapped(self, w: _Working, row: int, where: np.ndarray, kind: str) -> int:
+        """Row ``row`` is trapped at ``where`` (``kind``: ``local_minimum`` or
+        ``limit_cycle``): the run ends there as ``local_minimum``, or an escape vehicle
+        begins an escape (0) or finds no path (``no_path``)."""
+        vid = int(w.ids[row])
+        guide = self.guides.get(vid)
+        if isinstance(guide, EscapeGuide):
+            if guide.mode.escaping:  # slowed on its map: no trap there, it keeps to it
+                guide.mode.keep = True
+                _restart_window(w, row, w.state[row, S.XY].copy())
+                return 0
+            return self._escape(w, row, vid, guide, where, kind)
+        self.events[vid].append(Event(self.t, kind, (float(where[0]), float(where[1]))))
+        return _CODE[Outcome.LOCAL_MINIMUM]
+
     def _check(
         self,
         w: _Working,
@@ -422,18 +493,20 @@ class Simulation:
             p.cycle_progress, _OUTCOME_CODES, code, stalled, cycling,
         )  # fmt: skip
         for row in np.flatnonzero(stalled) if stalled.any() else ():
-            if self._classify_stall(w, int(row), xy[row], w.xy_sum[row] / w.count[row]):
-                code[row] = _CODE[Outcome.LOCAL_MINIMUM]
+            code[row] = self._classify_stall(w, int(row), xy[row], w.xy_sum[row] / w.count[row])
         for row in np.flatnonzero(cycling & (code == 0)) if cycling.any() else ():  # a limit cycle: a trap
-            mean = w.cycle_xy_sum[row] / w.cycle_count[row]
-            self.events[int(w.ids[row])].append(Event(self.t, "limit_cycle", (float(mean[0]), float(mean[1]))))
-            code[row] = _CODE[Outcome.LOCAL_MINIMUM]
+            code[row] = self._trapped(w, int(row), w.cycle_xy_sum[row] / w.cycle_count[row], "limit_cycle")
+        if self._pending:
+            for row, vid in enumerate(w.ids.tolist()):
+                if vid in self._pending and code[row] == 0:
+                    code[row] = self._pending.pop(vid)
         self.outcome[w.ids] = code
         return code != 0
 
-    def _classify_stall(self, w: _Working, row: int, xy: np.ndarray, centre: np.ndarray) -> bool:
-        """Is the stall of working row ``row`` (now at ``xy``, on average at ``centre``
-        while stalled) a local minimum? If not, start a push off it.
+    def _classify_stall(self, w: _Working, row: int, xy: np.ndarray, centre: np.ndarray) -> int:
+        """The outcome of the stall of working row ``row`` (now at ``xy``, on average at
+        ``centre`` while stalled): a local minimum (the code of ``local_minimum``, or what
+        :meth:`_trapped` makes of it), or 0 and, on a saddle, a push off it.
 
         From the centre the potential is descended on polar grids of ``stall_radius``
         (12 rings of 32 directions), each centred on the lowest point of the last,
@@ -471,13 +544,11 @@ class Simulation:
             point = self._descend(model, known, point, heading, offsets / 12, 4 * p.stall_radius / 12)[0]
             if np.hypot(*(point - goal)) <= w.tolerance[row]:
                 _restart_window(w, row, xy)
-                return False
+                return 0
         if np.hypot(*(centre - w.escape_from[row])) > 2 * p.stall_radius + p.escape_distance:
             w.escapes[row] = 0  # a new place: a fresh allowance of pushes
         if minimum or first is None or w.escapes[row] >= p.max_escapes:
-            where = point if minimum else centre
-            self.events[vid].append(Event(self.t, "local_minimum", (float(where[0]), float(where[1]))))
-            return True
+            return self._trapped(w, row, point if minimum else centre, "local_minimum")
         w.escape_dir[row] = first
         w.escape_from[row] = xy
         w.escape_start[row] = self.t
@@ -486,7 +557,7 @@ class Simulation:
         self.events[vid].append(
             Event(self.t, "saddle_escape", (float(xy[0]), float(xy[1])), (float(first[0]), float(first[1])))
         )
-        return False
+        return 0
 
     @staticmethod
     def _descend(
@@ -661,6 +732,14 @@ def _check_rows(xy, goal, tolerance, bounds, clearance, tilt_cos, flip_cos, stat
                 cycle_xy_sum[i, 0] = cycle_xy_sum[i, 1] = 0.0
                 cycle_count[i] = 0
                 cycle_goal_distance[i] = goal_distance
+
+
+def _restart_cycle(w: _Working, row: int, xy: np.ndarray, goal_distance: float) -> None:
+    """Start row ``row``'s limit-cycle window afresh at ``xy``."""
+    w.cycle_anchor[row] = xy
+    w.cycle_xy_sum[row] = 0.0
+    w.cycle_count[row] = 0
+    w.cycle_goal_distance[row] = goal_distance
 
 
 def _restart_window(w: _Working, row: int, xy: np.ndarray) -> None:

@@ -1,0 +1,223 @@
+"""The per-vehicle state of the planners that cannot be trapped: ``harmonic`` and ``escape``.
+
+Both fly by a navigation field (:mod:`apf_viz.navigation`) computed on a grid of the
+obstacles the vehicle has sensed, the unknown taken as free, and computed again when it
+senses a new one. Their pull has the modified attraction's magnitude (eqs (10)-(12),
+(44)-(47): ``k_a d`` within ``d_l`` of the goal, ``k_a d_l`` beyond) along the field's
+direction: a harmonic potential is nearly flat far from the goal (it falls like a power
+of the distance in the open and exponentially along a corridor), but its direction is
+as good there as anywhere, so the force stays usable everywhere.
+
+- :class:`HarmonicGuide` (``harmonic``): the harmonic potential's direction, always.
+  By default it senses the whole world at once (``sensing_range`` 1,000 m): a complete
+  global reference, solved once; with a shorter range it is solved again as it senses.
+- :class:`EscapeGuide` (``escape``): the modified field until the vehicle is trapped (a
+  true local minimum, a limit cycle, or the world's edge ahead), then the geodesic field
+  of its sensed map until it is ``leave_margin`` nearer the goal than where it was
+  trapped, then the modified field again: TangentBug's rule for leaving an obstacle
+  (Kamon, Rivlin and Rimon 1998), with the sensed map in place of one boundary, so the
+  way out is the shortest the vehicle knows of rather than a side chosen in advance.
+  Trapped again no nearer the goal than before, it keeps to the map until the goal.
+  Where even the optimistic map (the unknown free) joins the vehicle to the goal by no
+  free path, no path exists: the outcome ``no_path``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy import ndimage
+
+from apf_viz import navigation as nav
+from apf_viz.planners import PlannerParams
+
+MAX_NODES = 4_000_000
+"""Most nodes in a navigation grid (a 1,000 m world at 0.5 m): a larger one is refused."""
+
+
+@dataclass
+class Mode:
+    """What a guide is doing, for the status and the drawing."""
+
+    escaping: bool = False
+    """Flying by its map (``escape``; ``harmonic`` always does)."""
+    since: float = 0.0
+    """When the current escape began, s."""
+    trapped_at: tuple[float, float] | None = None
+    """Where it was trapped last, m."""
+    trap_distance: float = math.inf
+    """Its distance to the goal there, m."""
+    best_trap: float = math.inf
+    """The nearest to the goal it has been trapped, m."""
+    keep: bool = False
+    """Trapped again no nearer the goal: it keeps to its map until the goal."""
+    why: str = ""
+    """What trapped it: ``local_minimum``, ``limit_cycle`` or ``edge``."""
+    escapes: int = 0
+    """Escapes begun."""
+
+
+class _Map:
+    """A navigation field on the grid of the known obstacles, computed again when the
+    set of known obstacles changes."""
+
+    def __init__(self, bounds: tuple[float, float, float, float], obstacles: np.ndarray, goal: tuple[float, float],
+                 inflate: float, cell: float, solve: Any):  # fmt: skip
+        xmin, xmax, ymin, ymax = bounds
+        nodes = (math.floor((xmax - xmin) / cell) + 1) * (math.floor((ymax - ymin) / cell) + 1)
+        if nodes > MAX_NODES:
+            raise ValueError(f"nav_cell {cell} m over a {xmax - xmin:g} x {ymax - ymin:g} m world makes {nodes:,} grid"
+                             f" nodes (at most {MAX_NODES:,}): raise nav_cell")  # fmt: skip
+        self.bounds, self.obstacles, self.goal = bounds, obstacles, goal
+        self.inflate, self.cell, self._solve = inflate, cell, solve
+        self.known: np.ndarray | None = None
+        self.grid: nav.NavGrid | None = None
+        self.field: np.ndarray | None = None
+        self.solves = 0
+        """How many times the field was computed."""
+
+    def update(self, known: np.ndarray) -> bool:
+        """Compute the field again if ``known`` changed; was it?"""
+        if self.known is not None and np.array_equal(known, self.known):
+            return False
+        self.known = known.copy()
+        self.grid = nav.nav_grid(self.bounds, self.obstacles[known], self.inflate, self.cell)
+        self.field = self._solve(self.grid, self.goal)
+        self.solves += 1
+        return True
+
+
+def _pull(params: PlannerParams, goal: np.ndarray, xy: np.ndarray, gx: float, gy: float) -> np.ndarray:
+    """The modified attraction's magnitude (eqs (10)-(12), (44)-(47)) along ``(gx, gy)``
+    (straight to the goal where the field gives no direction), N."""
+    to_goal = goal - xy
+    d = math.hypot(float(to_goal[0]), float(to_goal[1]))
+    norm = math.hypot(gx, gy)
+    if norm > 0 and math.isfinite(norm):
+        ux, uy = gx / norm, gy / norm
+    else:
+        ux, uy = float(to_goal[0]) / max(d, 1e-12), float(to_goal[1]) / max(d, 1e-12)
+    magnitude = params.k_a * min(d, params.d_l)
+    return np.array([magnitude * ux, magnitude * uy])
+
+
+class HarmonicGuide:
+    """``harmonic``: the harmonic potential of the sensed map, its direction always."""
+
+    def __init__(self, bounds, obstacles: np.ndarray, goal, params: PlannerParams, body_radius: float):
+        self.params = params
+        self.goal = np.asarray(goal, dtype=float)
+        self.map = _Map(bounds, obstacles, goal, body_radius + params.nav_margin, params.nav_cell, nav.harmonic)
+        self.mode = Mode(escaping=True)
+
+    def pull(self, xy: np.ndarray, velocity: np.ndarray, known: np.ndarray, t: float) -> tuple[np.ndarray, float]:
+        """The force, N, and the potential at ``xy``, J: ``-k_a d_l ln psi`` times 1 m, a
+        navigation function (infinite where ``psi`` is 0, cut off from the goal)."""
+        self.map.update(known)
+        grid, psi = self.map.grid, self.map.field
+        assert grid is not None and psi is not None
+        value, gx, gy = nav.sample(psi, grid.x0, grid.y0, grid.cell, float(xy[0]), float(xy[1]))
+        potential = -self.params.k_a * self.params.d_l * math.log(max(value, 1e-300))
+        return _pull(self.params, self.goal, xy, gx, gy), potential
+
+    def route(self, xy: np.ndarray) -> np.ndarray:
+        """The route the field leads along from ``xy``, ``(K, 2)``, m (for drawing)."""
+        if self.map.grid is None or self.map.field is None:
+            return np.zeros((0, 2))
+        return nav.route(self.map.field, self.map.grid, (float(xy[0]), float(xy[1])), ascending=True)
+
+
+class EscapeGuide:
+    """``escape``: the modified field, and the geodesic field of the sensed map while it
+    escapes a trap (see the module's docstring)."""
+
+    def __init__(self, bounds, obstacles: np.ndarray, goal, params: PlannerParams, body_radius: float):
+        self.params = params
+        self.bounds = bounds
+        self.goal = np.asarray(goal, dtype=float)
+        self.body_radius = body_radius
+        self.map = _Map(bounds, obstacles, goal, body_radius + params.nav_margin, params.nav_cell, self._solve)
+        self.mode = Mode()
+
+    def _free(self, grid: nav.NavGrid) -> nav.NavGrid:
+        """``grid`` with the nodes within the airframe's half-size of the world's edge blocked too."""
+        blocked = grid.blocked.copy()
+        k = max(1, int(math.ceil(self.body_radius / grid.cell)))
+        blocked[:k, :] = blocked[-k:, :] = True
+        blocked[:, :k] = blocked[:, -k:] = True
+        return nav.NavGrid(grid.x0, grid.y0, grid.cell, blocked)
+
+    def _solve(self, grid: nav.NavGrid, goal: tuple[float, float]) -> np.ndarray:
+        """The geodesic field, a node dearer the nearer it is to an inflated obstacle
+        (up to 4 times within ``nav_keep_off``): where there is room, the route keeps
+        off them; where there is not, it goes through."""
+        free = self._free(grid)
+        room = np.asarray(ndimage.distance_transform_edt(~free.blocked), dtype=float) * free.cell
+        near = np.clip(1.0 - room / max(self.params.nav_keep_off, 1e-9), 0.0, 1.0)
+        cost = np.where(free.blocked, nav.BLOCKED_COST, 1.0 + 3.0 * near * near)
+        return nav.geodesic(free, goal, cost)
+
+    def connected(self, xy: np.ndarray) -> bool:
+        """Is there a free path on the sensed map (the unknown free) from ``xy`` to the goal?"""
+        assert self.map.grid is not None
+        return nav.connected(self._free(self.map.grid), (float(xy[0]), float(xy[1])), (self.goal[0], self.goal[1]))
+
+    def near_edge(self, xy: np.ndarray, velocity: np.ndarray) -> bool:
+        """Is the vehicle within ``edge_guard`` of the world's edge, heading out?"""
+        xmin, xmax, ymin, ymax = self.bounds
+        g = self.params.edge_guard
+        x, y, vx, vy = float(xy[0]), float(xy[1]), float(velocity[0]), float(velocity[1])
+        return (x - xmin < g and vx < 0) or (xmax - x < g and vx > 0) or (y - ymin < g and vy < 0) or (
+            ymax - y < g and vy > 0
+        )
+
+    def trap(self, xy: np.ndarray, known: np.ndarray, t: float, why: str) -> bool:
+        """Trapped at ``xy`` (by ``why``): begin an escape by the map. False if there is no
+        path to escape by (``no_path``)."""
+        d = math.hypot(float(xy[0] - self.goal[0]), float(xy[1] - self.goal[1]))
+        m = self.mode
+        if d >= m.best_trap - self.params.leave_margin:
+            m.keep = True  # no nearer than the last trap: keep to the map from now on
+        m.escaping, m.since, m.why = True, t, why
+        m.trapped_at, m.trap_distance, m.best_trap = (float(xy[0]), float(xy[1])), d, min(m.best_trap, d)
+        m.escapes += 1
+        self.map.update(known)
+        return self.connected(xy)
+
+    def pull(self, xy: np.ndarray, velocity: np.ndarray, known: np.ndarray, t: float) -> tuple[np.ndarray, float] | None:
+        """While escaping: the force, N, and the potential, J (the modified attraction's
+        law of the geodesic distance), at ``xy``; None when the modified field flies."""
+        m = self.mode
+        if not m.escaping:
+            return None
+        d = math.hypot(float(xy[0] - self.goal[0]), float(xy[1] - self.goal[1]))
+        if not m.keep and d < m.trap_distance - self.params.leave_margin:
+            m.escaping = False  # nearer the goal than where it was trapped: the field again
+            return None
+        self.map.update(known)
+        grid, field = self.map.grid, self.map.field
+        assert grid is not None and field is not None
+        value, gx, gy = nav.sample(field, grid.x0, grid.y0, grid.cell, float(xy[0]), float(xy[1]))
+        ka, dl = self.params.k_a, self.params.d_l
+        potential = 0.5 * ka * value * value if value <= dl else ka * dl * (value - 0.5 * dl)
+        return _pull(self.params, self.goal, xy, -gx, -gy), potential
+
+    def route(self, xy: np.ndarray) -> np.ndarray:
+        """The route of the escape from ``xy``, ``(K, 2)``, m (for drawing); empty when not escaping."""
+        if not self.mode.escaping or self.map.grid is None or self.map.field is None:
+            return np.zeros((0, 2))
+        return nav.route(self.map.field, self.map.grid, (float(xy[0]), float(xy[1])), ascending=False)
+
+
+Guide = HarmonicGuide | EscapeGuide
+
+
+def make_guide(planner_guide: str, bounds, obstacles: np.ndarray, goal, params: PlannerParams,
+               body_radius: float) -> Guide:  # fmt: skip
+    """The guide of a vehicle flying a planner whose :attr:`~apf_viz.planners.Planner.guide`
+    is ``planner_guide``."""
+    cls = HarmonicGuide if planner_guide == "harmonic" else EscapeGuide
+    return cls(bounds, np.asarray(obstacles, dtype=float).reshape(-1, 3), goal, params, body_radius)
