@@ -139,6 +139,9 @@ class EscapeGuide:
         self.bounds = bounds
         self.goal = np.asarray(goal, dtype=float)
         self.body_radius = body_radius
+        self.obstacles = np.asarray(obstacles, dtype=float).reshape(-1, 3)
+        self.room: np.ndarray | None = None
+        """Distance from each node to the nearest inflated obstacle or edge, m."""
         self.map = _Map(bounds, obstacles, goal, body_radius + params.nav_margin, params.nav_cell, self._solve)
         self.mode = Mode()
 
@@ -158,7 +161,16 @@ class EscapeGuide:
         room = np.asarray(ndimage.distance_transform_edt(~free.blocked), dtype=float) * free.cell
         near = np.clip(1.0 - room / max(self.params.nav_keep_off, 1e-9), 0.0, 1.0)
         cost = np.where(free.blocked, nav.BLOCKED_COST, 1.0 + 3.0 * near * near)
+        self.room = room
         return nav.geodesic(free, goal, cost)
+
+    def _open(self, xy: np.ndarray, known: np.ndarray) -> bool:
+        """Is ``xy`` out of the repulsion range ``d_o`` of every known obstacle?"""
+        discs = self.obstacles[known]
+        if len(discs) == 0:
+            return True
+        surface = np.hypot(discs[:, 0] - xy[0], discs[:, 1] - xy[1]) - discs[:, 2]
+        return bool(surface.min() > self.params.d_o)
 
     def connected(self, xy: np.ndarray) -> bool:
         """Is there a free path on the sensed map (the unknown free) from ``xy`` to the goal?"""
@@ -170,8 +182,11 @@ class EscapeGuide:
         xmin, xmax, ymin, ymax = self.bounds
         g = self.params.edge_guard
         x, y, vx, vy = float(xy[0]), float(xy[1]), float(velocity[0]), float(velocity[1])
-        return (x - xmin < g and vx < 0) or (xmax - x < g and vx > 0) or (y - ymin < g and vy < 0) or (
-            ymax - y < g and vy > 0
+        return (
+            (x - xmin < g and vx < 0)
+            or (xmax - x < g and vx > 0)
+            or (y - ymin < g and vy < 0)
+            or (ymax - y < g and vy > 0)
         )
 
     def trap(self, xy: np.ndarray, known: np.ndarray, t: float, why: str) -> bool:
@@ -187,23 +202,45 @@ class EscapeGuide:
         self.map.update(known)
         return self.connected(xy)
 
-    def pull(self, xy: np.ndarray, velocity: np.ndarray, known: np.ndarray, t: float) -> tuple[np.ndarray, float] | None:
+    def pull(
+        self, xy: np.ndarray, velocity: np.ndarray, known: np.ndarray, t: float
+    ) -> tuple[np.ndarray, float] | None:
         """While escaping: the force, N, and the potential, J (the modified attraction's
         law of the geodesic distance), at ``xy``; None when the modified field flies."""
         m = self.mode
         if not m.escaping:
             return None
         d = math.hypot(float(xy[0] - self.goal[0]), float(xy[1] - self.goal[1]))
-        if not m.keep and d < m.trap_distance - self.params.leave_margin:
-            m.escaping = False  # nearer the goal than where it was trapped: the field again
-            return None
         self.map.update(known)
         grid, field = self.map.grid, self.map.field
         assert grid is not None and field is not None
         value, gx, gy = nav.sample(field, grid.x0, grid.y0, grid.cell, float(xy[0]), float(xy[1]))
+        if not m.keep and d < m.trap_distance - self.params.leave_margin and self._open(xy, known):
+            # Nearer the goal than where it was trapped, and out of every known
+            # obstacle's repulsion, which made the trap: the field again.
+            m.escaping = False
+            return None
         ka, dl = self.params.k_a, self.params.d_l
         potential = 0.5 * ka * value * value if value <= dl else ka * dl * (value - 0.5 * dl)
-        return _pull(self.params, self.goal, xy, -gx, -gy), potential
+        assert self.room is not None
+        room = nav.sample(self.room, grid.x0, grid.y0, grid.cell, float(xy[0]), float(xy[1]))[0]
+        return self._track(_pull(self.params, self.goal, xy, -gx, -gy), velocity, room), potential
+
+    def _track(self, pull: np.ndarray, velocity: np.ndarray, room: float) -> np.ndarray:
+        """The force, N, that flies along ``pull``'s direction at the speed the pull would
+        reach against the damping (``|pull| / xi``), or slower where the room ahead, m, is
+        too short to stop in at ``brake`` (``sqrt(2 brake room)``): ``xi (v_des - v) +
+        xi v``, the last term cancelling the damping the simulation adds."""
+        xi = self.params.damping
+        magnitude = float(np.hypot(*pull))
+        if magnitude == 0 or xi <= 0:
+            return pull
+        speed = min(magnitude / xi, math.sqrt(2 * self.params.brake * max(room, 0.0)))
+        wanted = pull * (speed / magnitude)
+        force = 2 * xi * (wanted - velocity) + xi * velocity
+        limit = 1.5 * magnitude
+        norm = float(np.hypot(*force))
+        return force if norm <= limit else force * (limit / norm)
 
     def route(self, xy: np.ndarray) -> np.ndarray:
         """The route of the escape from ``xy``, ``(K, 2)``, m (for drawing); empty when not escaping."""

@@ -29,8 +29,8 @@ from typing import cast
 import numba
 import numpy as np
 import scipy.sparse as sparse
-from scipy import ndimage
 import scipy.sparse.linalg as sparse_linalg
+from scipy import ndimage
 
 from apf_viz.solvability import _MOVES, _mark
 
@@ -187,7 +187,9 @@ def sample(field, x0, y0, cell, x, y):
     return value, gx, gy
 
 
-def route(field: np.ndarray, grid: NavGrid, start: tuple[float, float], ascending: bool, steps: int = 4000) -> np.ndarray:
+def route(
+    field: np.ndarray, grid: NavGrid, start: tuple[float, float], ascending: bool, steps: int = 4000
+) -> np.ndarray:
     """The nodes from ``start`` to the field's extremum, moving each time to the best of
     the 8 neighbours (up for a harmonic ``psi``, down for a geodesic distance), as
     ``(K, 2)`` positions, m: the route a navigation field leads along (for drawing)."""

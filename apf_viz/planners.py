@@ -77,6 +77,10 @@ class PlannerParams:
     leave_margin: float = 1.0
     """The escape hands back to the modified field once the vehicle is this much nearer
     the goal than where it was trapped, m (``escape``)."""
+    brake: float = 1.0
+    """While escaping, the vehicle flies its route no faster than it could stop, at this
+    deceleration, m/s^2, within the room to the nearest inflated obstacle: nothing else
+    keeps it off one then, and its route turns round them (``escape``)."""
     edge_guard: float = 3.0
     """Nearer the world's edge than this, m, heading out, the vehicle is trapped at the
     edge and escapes by its map (``escape``)."""

@@ -1,0 +1,128 @@
+"""The planners that cannot be trapped: ``harmonic`` (a harmonic potential over the
+known map) and ``escape`` (the modified field, and the map's geodesic field once
+trapped)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from apf_viz import navigation as nav
+from apf_viz.families import generate, parse_spec
+from apf_viz.planners import PAPER_PLANNERS, PLANNERS, get_planner
+from apf_viz.quadrotor import QuadrotorParams
+from apf_viz.scene import Obstacle, Scene, load
+from apf_viz.simulation import Outcome, Simulation, make_vehicle, sim_params
+from apf_viz.solvability import check
+
+SCENES = Path(__file__).parent / "scenes" / "escape"
+"""One scene of each family, each a trap for the paper's planners, for ``escape``."""
+
+
+def _ascent_ends(psi: np.ndarray, free: np.ndarray) -> np.ndarray:
+    """Where climbing ``psi`` from every node ends: each node's highest 4-neighbour, if
+    higher than the node, followed to its end (by pointer doubling)."""
+    ny, nx = psi.shape
+    padded = np.pad(psi, 1, constant_values=-np.inf)
+    here = np.arange(ny * nx).reshape(ny, nx)
+    best, nxt = psi.copy(), here.copy()
+    for di, dj in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+        value = padded[1 + di : 1 + di + ny, 1 + dj : 1 + dj + nx]
+        step = value > best
+        best = np.where(step, value, best)
+        nxt = np.where(step, here + di * nx + dj, nxt)
+    nxt = np.where(free, nxt, here).ravel()
+    for _ in range(int(math.ceil(math.log2(ny * nx))) + 1):
+        nxt = nxt[nxt]
+    return nxt.reshape(ny, nx)
+
+
+@pytest.mark.parametrize("family", ["clutter", "clutter:count=40", "row", "cup", "wall", "corridor", "zigzag"])
+def test_harmonic_has_no_local_minimum_climbing_from_every_free_node(family):
+    params = get_planner("harmonic").defaults
+    inflate = QuadrotorParams().body_radius + params.nav_margin
+    spec = parse_spec(family)
+    for seed in (11, 12):
+        scene = generate(spec, seed)
+        grid = nav.nav_grid(scene.bounds, scene.obstacle_array(), inflate, params.nav_cell)
+        psi = nav.harmonic(grid, scene.goal)
+        goal = np.ravel_multi_index(grid.node(*scene.goal), psi.shape)
+        reached = psi > 0  # the nodes joined to the goal (0: blocked, the edge, cut off)
+        assert reached.sum() > 0.5 * reached.size
+        ends = _ascent_ends(psi, reached)
+        stuck = reached & (ends != goal)
+        assert not stuck.any(), f"{scene.name}: {int(stuck.sum())} nodes climb to a maximum that is not the goal"
+
+
+def test_the_harmonic_field_is_cut_off_only_where_the_goal_cannot_be_reached():
+    """A node with ``psi = 0`` that is free is not joined to the goal on the grid."""
+    params = get_planner("harmonic").defaults
+    scene = generate(parse_spec("wall"), 3)
+    grid = nav.nav_grid(scene.bounds, scene.obstacle_array(), QuadrotorParams().body_radius, params.nav_cell)
+    psi = nav.harmonic(grid, scene.goal)
+    interior = ~grid.blocked
+    interior[0, :] = interior[-1, :] = interior[:, 0] = interior[:, -1] = False
+    zero = interior & (psi == 0)
+    for i, j in zip(*np.nonzero(zero), strict=True):
+        x, y = grid.x0 + j * grid.cell, grid.y0 + i * grid.cell
+        assert not nav.connected(grid, (x, y), scene.goal)
+
+
+def _fly(scenes: list[Scene], planners: tuple[str, ...]):
+    vehicles = [make_vehicle(s, p) for s in scenes for p in planners]
+    return Simulation(vehicles, sim_params(scenes[0])).run()
+
+
+def test_escape_reaches_the_goal_in_a_trap_of_every_family():
+    files = sorted(SCENES.glob("*.toml"))
+    families = {f.stem.split("-")[0].split("+")[0] for f in files}
+    assert families == {"clutter", "pair", "row", "cup", "wall", "corridor", "zigzag"}
+    scenes = [load(f) for f in files]
+    results = _fly(scenes, ("escape", "modified"))
+    for scene, (escape, modified) in zip(scenes, zip(results[::2], results[1::2], strict=True), strict=True):
+        assert modified.outcome is Outcome.LOCAL_MINIMUM, f"{scene.name}: not a trap for modified"
+        assert escape.outcome is Outcome.GOAL, f"{scene.name}: escape {escape.outcome.value}"
+        assert escape.min_clearance_m > 0
+        assert any(e.kind == "escape" for e in escape.events)
+        shortest = check(scene).shortest_m
+        assert shortest is not None and escape.path_length_m < 2.0 * shortest
+
+
+def test_neither_new_planner_collides_or_leaves_the_world_on_random_scenes():
+    scenes = [generate(parse_spec(f), seed) for f in ("clutter", "clutter:count=40", "pair", "row", "cup",
+                                                       "corridor", "zigzag") for seed in (21, 22)]  # fmt: skip
+    results = _fly(scenes, ("harmonic", "escape"))
+    for r in results:
+        assert r.outcome in (Outcome.GOAL, Outcome.NO_PATH, Outcome.TIMEOUT), (
+            f"{r.vehicle.planner} in {r.vehicle.scene.name}: {r.outcome.value}"
+        )
+        assert r.min_clearance_m > 0
+    assert sum(r.outcome is Outcome.GOAL for r in results) >= len(results) - 1
+
+
+def _enclosed_goal() -> Scene:
+    """A ring of overlapping discs round the goal: no way in."""
+    goal = (50.0, 70.0)
+    ring = [Obstacle(goal[0] + 8 * math.cos(a), goal[1] + 8 * math.sin(a), 1.5)
+            for a in np.linspace(0, 2 * math.pi, 24, endpoint=False)]  # fmt: skip
+    return Scene(name="enclosed", bounds=(0.0, 100.0, 0.0, 100.0), start=(50.0, 10.0), goal=goal, obstacles=tuple(ring))
+
+
+def test_an_unreachable_goal_ends_in_no_path_not_a_timeout():
+    scene = _enclosed_goal()
+    assert not check(scene).solvable
+    (escape,) = _fly([scene], ("escape",))
+    assert escape.outcome is Outcome.NO_PATH
+    assert escape.time_s < 0.5 * sim_params(scene).t_max
+    assert escape.min_clearance_m > 0
+    assert [e.kind for e in escape.events][-1] == "no_path"
+
+
+def test_six_planners_the_paper_s_four_first():
+    assert tuple(PLANNERS)[:4] == PAPER_PLANNERS
+    assert set(PLANNERS) == {*PAPER_PLANNERS, "harmonic", "escape"}
+    for name in ("harmonic", "escape"):
+        assert get_planner(name).guide == name
