@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from apf_viz import scene as scenes
-from apf_viz.planners import PLANNERS, build_model, get_planner, potential_grid
+from apf_viz.planners import PAPER_PLANNERS, build_model, get_planner, potential_grid
 from apf_viz.simulation import SimParams, Simulation, make_vehicle, simulate
 
 Figure = dict[str, Any]
@@ -147,9 +147,10 @@ def cold_run_s(repeat: int = 3, size: Sizes = FULL) -> Figure:
 
 
 def compare_rtf(repeat: int = 3, size: Sizes = FULL) -> Figure:
-    """The same with every planner flying paper_fig7 at once (compare mode)."""
+    """The same with the paper's four planners flying paper_fig7 at once (compare mode
+    as it was; the two planners beyond the paper have their own figures)."""
     sim = _sim(size)
-    vehicles = [make_vehicle(_fig7(), p) for p in PLANNERS]
+    vehicles = [make_vehicle(_fig7(), p) for p in PAPER_PLANNERS]
     results = simulate(vehicles, sim)
     simulated = max(r.time_s for r in results)
     walls, cpus = _timings(lambda: simulate(vehicles, sim), repeat)
@@ -158,7 +159,7 @@ def compare_rtf(repeat: int = 3, size: Sizes = FULL) -> Figure:
         "unit": "simulated s / wall s",
         "conditions": {
             "scene": "paper_fig7",
-            "planners": list(PLANNERS),
+            "planners": list(PAPER_PLANNERS),
             "vehicles": len(vehicles),
             "obstacles": 2,
             "physics_dt_s": sim.dt,
@@ -205,23 +206,23 @@ def batch_vehicle_steps_per_s(repeat: int = 3, size: Sizes = FULL) -> Figure:
     """1024 vehicles on paper_fig7, 256 with each planner, starts spread 10 m either
     side of the scene's."""
     scene = _fig7()
-    starts = np.linspace(-10.0, 10.0, size.batch // len(PLANNERS))
+    starts = np.linspace(-10.0, 10.0, size.batch // len(PAPER_PLANNERS))
     vehicles = [
         make_vehicle(dataclasses.replace(scene, start=(scene.start[0] + dx, scene.start[1])), p)
         for dx in starts
-        for p in PLANNERS
+        for p in PAPER_PLANNERS
     ]
-    return _batch(vehicles, repeat, size, {"scene": "paper_fig7", "planners": list(PLANNERS), "obstacles": 2})
+    return _batch(vehicles, repeat, size, {"scene": "paper_fig7", "planners": list(PAPER_PLANNERS), "obstacles": 2})
 
 
 def batch_clutter_vehicle_steps_per_s(repeat: int = 3, size: Sizes = FULL) -> Figure:
     """1024 vehicles: 256 random clutter scenes of 15 obstacles (seeds 0-255), each
     flown by every planner; obstacle and virtual-obstacle lists padded to the longest."""
-    count = size.batch // len(PLANNERS)
+    count = size.batch // len(PAPER_PLANNERS)
     clutter = [scenes.random_clutter(seed, 15) for seed in range(count)]
-    vehicles = [make_vehicle(s, p) for s in clutter for p in PLANNERS]
+    vehicles = [make_vehicle(s, p) for s in clutter for p in PAPER_PLANNERS]
     discs = Simulation(vehicles).model.disc_radii.shape[1]
-    conditions = {"scenes": f"random_clutter seeds 0-{count - 1}", "planners": list(PLANNERS), "obstacles": 15,
+    conditions = {"scenes": f"random_clutter seeds 0-{count - 1}", "planners": list(PAPER_PLANNERS), "obstacles": 15,
                   "discs_padded": discs}  # fmt: skip
     return _batch(vehicles, repeat, size, conditions)
 
@@ -278,8 +279,8 @@ def sweep_flights_per_s(repeat: int = 1, size: Sizes = FULL) -> Figure:
     overrides = {} if size.t_max is None else {"sim": {"t_max": size.t_max}}
     workers = os.cpu_count() or 1
     t0 = time.perf_counter()
-    result = sweep.sweep(families=list(families.DEFAULT_FAMILIES), seeds=seeds, overrides=overrides,
-                         workers=workers if size == FULL else 1)  # fmt: skip
+    result = sweep.sweep(families=list(families.DEFAULT_FAMILIES), seeds=seeds, planners=list(PAPER_PLANNERS),
+                         overrides=overrides, workers=workers if size == FULL else 1)  # fmt: skip
     wall = time.perf_counter() - t0
     steps = sum(round(r["time_s"] / SimParams().dt) for r in result.runs)
     return {
@@ -288,7 +289,7 @@ def sweep_flights_per_s(repeat: int = 1, size: Sizes = FULL) -> Figure:
         "conditions": {
             "families": list(families.DEFAULT_FAMILIES),
             "scenes": len(result.items),
-            "planners": list(PLANNERS),
+            "planners": list(PAPER_PLANNERS),
             "flights": len(result.runs),
             "workers": workers if size == FULL else 1,
             "cores": os.cpu_count(),
@@ -296,6 +297,81 @@ def sweep_flights_per_s(repeat: int = 1, size: Sizes = FULL) -> Figure:
             "vehicle_steps_per_s": round(steps / wall),
             "solvable": sum(1 for i in result.items if not any(u["scene"] == i for u in result.unsolvable)),
             "batch_vehicles": sweep.BATCH_VEHICLES,
+        },
+    }
+
+
+def _period_us(planner: str, sim: SimParams, repeat: int) -> tuple[float, float, str]:
+    """Wall time per control period of one vehicle flying ``planner`` on paper_fig7, us
+    (best of ``repeat`` flights), its simulated time, s, and its outcome."""
+    vehicle = make_vehicle(_fig7(), planner)
+    result = simulate([vehicle], sim)[0]  # untimed: compiles, warms the caches
+    walls, _cpus = _timings(lambda: simulate([vehicle], sim), repeat)
+    periods = max(1, round(result.time_s / sim.control_dt))
+    return 1e6 * min(walls) / periods, result.time_s, result.outcome.value
+
+
+def _period_ratio(planner: str, repeat: int, size: Sizes) -> Figure:
+    sim = _sim(size)
+    base, base_s, base_outcome = _period_us("modified", sim, repeat)
+    cost, flown_s, outcome = _period_us(planner, sim, repeat)
+    return {
+        "value": cost / base,
+        "unit": "x modified's cost per control period",
+        "conditions": {
+            "scene": "paper_fig7",
+            "vehicles": 1,
+            f"{planner}_us_per_period": round(cost, 1),
+            "modified_us_per_period": round(base, 1),
+            f"{planner}_simulated_s": flown_s,
+            "modified_simulated_s": base_s,
+            f"{planner}_outcome": outcome,
+            "modified_outcome": base_outcome,
+            "control_dt_s": sim.control_dt,
+            "physics_dt_s": sim.dt,
+            "timing": "whole flights (sensing, planner, control, physics), best of repeat, one run for both",
+        },
+    }
+
+
+def harmonic_period_ratio(repeat: int = 3, size: Sizes = FULL) -> Figure:
+    """Wall time per control period of ``harmonic`` over ``modified``'s, one vehicle on
+    paper_fig7, measured in one run; its harmonic solve (once: it senses the whole
+    world at the start) is included."""
+    return _period_ratio("harmonic", repeat, size)
+
+
+def escape_period_ratio(repeat: int = 3, size: Sizes = FULL) -> Figure:
+    """The same for ``escape``: the modified field until trapped, then its sensed map's
+    geodesic field (computed again whenever it senses a new obstacle)."""
+    return _period_ratio("escape", repeat, size)
+
+
+def harmonic_solve_ms(repeat: int = 3, size: Sizes = FULL) -> Figure:
+    """Wall time of one harmonic solve (:func:`apf_viz.navigation.harmonic`, a sparse LU
+    factorisation and solve) at the default resolution (``nav_cell``) over a 100 x 100 m
+    world of 40 random obstacles (clutter:count=40, seed 0); TINY: a 4 m grid."""
+    from apf_viz import navigation as nav
+    from apf_viz.families import generate, parse_spec
+    from apf_viz.quadrotor import QuadrotorParams
+
+    params = get_planner("harmonic").defaults
+    cell = params.nav_cell if size == FULL else 4.0
+    scene = generate(parse_spec("clutter:count=40"), 0)
+    grid = nav.nav_grid(scene.bounds, scene.obstacle_array(), QuadrotorParams().body_radius + params.nav_margin, cell)
+    nav.harmonic(grid, scene.goal)
+    walls, _cpus = _timings(lambda: nav.harmonic(grid, scene.goal), max(repeat, 3))
+    ny, nx = grid.shape
+    return {
+        "value": 1e3 * float(np.median(walls)),
+        "unit": "ms",
+        "conditions": {
+            "scene": scene.name,
+            "obstacles": len(scene.obstacles),
+            "grid": f"{nx} x {ny}",
+            "cell_m": cell,
+            "free_nodes": int((~grid.blocked).sum()),
+            "spread_ms": [round(1e3 * min(walls), 1), round(1e3 * max(walls), 1)],
         },
     }
 
@@ -314,6 +390,9 @@ FIGURES: dict[str, Measure] = {
     "surface_ms_small": surface_ms_small,
     "surface_ms_virtual": surface_ms_virtual,
     "sweep_flights_per_s": sweep_flights_per_s,
+    "harmonic_period_ratio": harmonic_period_ratio,
+    "escape_period_ratio": escape_period_ratio,
+    "harmonic_solve_ms": harmonic_solve_ms,
 }
 """Every figure of ``apf-viz bench`` by name: a :data:`Measure` giving a :data:`Figure`."""
 

@@ -104,6 +104,23 @@ def _pull(params: PlannerParams, goal: np.ndarray, xy: np.ndarray, gx: float, gy
     return np.array([magnitude * ux, magnitude * uy])
 
 
+def track(params: PlannerParams, pull: np.ndarray, velocity: np.ndarray, room: float) -> np.ndarray:
+    """The force, N, that flies along ``pull``'s direction at the speed the pull would
+    reach against the damping (``|pull| / xi``), or slower where the room ahead, m, is
+    too short to stop in at ``brake`` (``sqrt(2 brake room)``): ``xi (v_des - v) +
+    xi v``, the last term cancelling the damping the simulation adds."""
+    xi = params.damping
+    magnitude = float(np.hypot(*pull))
+    if magnitude == 0 or xi <= 0:
+        return pull
+    speed = min(magnitude / xi, math.sqrt(2 * params.brake * max(room, 0.0)))
+    wanted = pull * (speed / magnitude)
+    force = 2 * xi * (wanted - velocity) + xi * velocity
+    limit = 1.5 * magnitude
+    norm = float(np.hypot(*force))
+    return force if norm <= limit else force * (limit / norm)
+
+
 class HarmonicGuide:
     """``harmonic``: the harmonic potential of the sensed map, its direction always."""
 
@@ -112,6 +129,9 @@ class HarmonicGuide:
         self.goal = np.asarray(goal, dtype=float)
         self.map = _Map(bounds, obstacles, goal, body_radius + params.nav_margin, params.nav_cell, nav.harmonic)
         self.mode = Mode(escaping=True)
+        self.room = np.zeros((0, 0))
+        """Distance from each node to the nearest inflated obstacle, m."""
+        self._solves = 0
 
     def pull(self, xy: np.ndarray, velocity: np.ndarray, known: np.ndarray, t: float) -> tuple[np.ndarray, float]:
         """The force, N, and the potential at ``xy``, J: ``-k_a d_l ln psi`` times 1 m, a
@@ -121,7 +141,11 @@ class HarmonicGuide:
         assert grid is not None and psi is not None
         value, gx, gy = nav.sample(psi, grid.x0, grid.y0, grid.cell, float(xy[0]), float(xy[1]))
         potential = -self.params.k_a * self.params.d_l * math.log(max(value, 1e-300))
-        return _pull(self.params, self.goal, xy, gx, gy), potential
+        if self.map.solves != self._solves:  # a new map: the room on it
+            self.room = np.asarray(ndimage.distance_transform_edt(~grid.blocked), dtype=float) * grid.cell
+            self._solves = self.map.solves
+        room = nav.sample(self.room, grid.x0, grid.y0, grid.cell, float(xy[0]), float(xy[1]))[0]
+        return track(self.params, _pull(self.params, self.goal, xy, gx, gy), velocity, room), potential
 
     def route(self, xy: np.ndarray) -> np.ndarray:
         """The route the field leads along from ``xy``, ``(K, 2)``, m (for drawing)."""
@@ -224,23 +248,7 @@ class EscapeGuide:
         potential = 0.5 * ka * value * value if value <= dl else ka * dl * (value - 0.5 * dl)
         assert self.room is not None
         room = nav.sample(self.room, grid.x0, grid.y0, grid.cell, float(xy[0]), float(xy[1]))[0]
-        return self._track(_pull(self.params, self.goal, xy, -gx, -gy), velocity, room), potential
-
-    def _track(self, pull: np.ndarray, velocity: np.ndarray, room: float) -> np.ndarray:
-        """The force, N, that flies along ``pull``'s direction at the speed the pull would
-        reach against the damping (``|pull| / xi``), or slower where the room ahead, m, is
-        too short to stop in at ``brake`` (``sqrt(2 brake room)``): ``xi (v_des - v) +
-        xi v``, the last term cancelling the damping the simulation adds."""
-        xi = self.params.damping
-        magnitude = float(np.hypot(*pull))
-        if magnitude == 0 or xi <= 0:
-            return pull
-        speed = min(magnitude / xi, math.sqrt(2 * self.params.brake * max(room, 0.0)))
-        wanted = pull * (speed / magnitude)
-        force = 2 * xi * (wanted - velocity) + xi * velocity
-        limit = 1.5 * magnitude
-        norm = float(np.hypot(*force))
-        return force if norm <= limit else force * (limit / norm)
+        return track(self.params, _pull(self.params, self.goal, xy, -gx, -gy), velocity, room), potential
 
     def route(self, xy: np.ndarray) -> np.ndarray:
         """The route of the escape from ``xy``, ``(K, 2)``, m (for drawing); empty when not escaping."""

@@ -80,7 +80,7 @@ class PlannerParams:
     brake: float = 1.0
     """While escaping, the vehicle flies its route no faster than it could stop, at this
     deceleration, m/s^2, within the room to the nearest inflated obstacle: nothing else
-    keeps it off one then, and its route turns round them (``escape``)."""
+    keeps it off one then, and its route turns round them (``escape``, ``harmonic``)."""
     edge_guard: float = 3.0
     """Nearer the world's edge than this, m, heading out, the vehicle is trapped at the
     edge and escapes by its map (``escape``)."""
@@ -334,7 +334,7 @@ PLANNERS: dict[str, Planner] = {
             "harmonic",
             "Harmonic potential of the map (Connolly et al. 1990)",
             (148, 103, 189),
-            ("k_a", "d_l", "damping", "sensing_range", "nav_cell", "nav_margin"),
+            ("k_a", "d_l", "damping", "sensing_range", "nav_cell", "nav_margin", "brake"),
             PlannerParams(sensing_range=1000.0),
             khatib_repulsion=False,
             guide="harmonic",
@@ -344,7 +344,7 @@ PLANNERS: dict[str, Planner] = {
             "escape",
             "Modified APF, escaping traps by its sensed map",
             (23, 190, 207),
-            _MODIFIED + ("nav_cell", "nav_margin", "nav_keep_off", "leave_margin", "edge_guard"),
+            _MODIFIED + ("nav_cell", "nav_margin", "nav_keep_off", "leave_margin", "edge_guard", "brake"),
             _MODIFIED_DEFAULTS,
             khatib_repulsion=False,
             guide="escape",

@@ -92,15 +92,14 @@ def test_escape_reaches_the_goal_in_a_trap_of_every_family():
 
 
 def test_neither_new_planner_collides_or_leaves_the_world_on_random_scenes():
-    scenes = [generate(parse_spec(f), seed) for f in ("clutter", "clutter:count=40", "pair", "row", "cup",
-                                                       "corridor", "zigzag") for seed in (21, 22)]  # fmt: skip
-    results = _fly(scenes, ("harmonic", "escape"))
-    for r in results:
-        assert r.outcome in (Outcome.GOAL, Outcome.NO_PATH, Outcome.TIMEOUT), (
-            f"{r.vehicle.planner} in {r.vehicle.scene.name}: {r.outcome.value}"
-        )
-        assert r.min_clearance_m > 0
-    assert sum(r.outcome is Outcome.GOAL for r in results) >= len(results) - 1
+    """A seed of each family (the sweep flies hundreds: see the README's table)."""
+    families = ("clutter", "clutter:count=40", "pair", "row", "cup", "wall", "corridor", "zigzag")
+    scenes = [generate(parse_spec(f), 21) for f in families]
+    solvable = {s.name: check(s).solvable for s in scenes}
+    for r in _fly(scenes, ("harmonic", "escape")):
+        where = f"{r.vehicle.planner} in {r.vehicle.scene.name}"
+        assert r.min_clearance_m > 0, where
+        assert r.outcome is (Outcome.GOAL if solvable[r.vehicle.scene.name] else Outcome.NO_PATH), where
 
 
 def _enclosed_goal() -> Scene:

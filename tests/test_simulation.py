@@ -12,7 +12,7 @@ import pytest
 
 from apf_viz import scene as sc
 from apf_viz.params import SimParams
-from apf_viz.planners import PLANNERS
+from apf_viz.planners import PAPER_PLANNERS, PLANNERS
 from apf_viz.quadrotor import QuadrotorParams, S
 from apf_viz.simulation import Outcome, Simulation, make_vehicle, simulate
 from apf_viz.trajectory import COLUMNS
@@ -56,7 +56,7 @@ def test_each_scene_ends_as_its_description_states(shipped):
 def test_the_paper_experiments_come_out_as_published(shipped):
     for name, table in PAPER.items():
         scene, results = shipped[name]
-        assert {p: r.outcome.value for p, r in results.items()} == table, name
+        assert {p: r.outcome.value for p, r in results.items() if p in PAPER_PLANNERS} == table, name
         for r in results.values():
             assert r.outcome not in (Outcome.COLLISION, Outcome.DIVERGED)
             assert r.min_clearance_m > 0 and r.max_tilt_deg < 45
