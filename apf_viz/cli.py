@@ -262,7 +262,8 @@ def _fly(scene_ref: str, vehicles: list[Vehicle], sim: SimParams) -> list[RunRes
         simulation = Simulation(vehicles, sim)  # every field is built here, before a step
     except ParamError as e:
         culprit = next((v.planner for v in vehicles if not _buildable(v)), "")
-        raise UsageError(f"{brief(scene_ref)}: planner.{e.key}: {e.problem} (planner {culprit})") from None
+        named = f" (planner {culprit})" if culprit else ""
+        raise UsageError(f"{brief(scene_ref)}: planner.{e.key}: {e.problem}{named}") from None
     return simulation.run()
 
 

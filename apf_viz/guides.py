@@ -32,6 +32,7 @@ import numpy as np
 from scipy import ndimage
 
 from apf_viz import navigation as nav
+from apf_viz.checks import ParamError
 from apf_viz.planners import PlannerParams
 
 MAX_NODES = 4_000_000
@@ -69,8 +70,8 @@ class _Map:
         xmin, xmax, ymin, ymax = bounds
         nodes = (math.floor((xmax - xmin) / cell) + 1) * (math.floor((ymax - ymin) / cell) + 1)
         if nodes > MAX_NODES:
-            raise ValueError(f"nav_cell {cell} m over a {xmax - xmin:g} x {ymax - ymin:g} m world makes {nodes:,} grid"
-                             f" nodes (at most {MAX_NODES:,}): raise nav_cell")  # fmt: skip
+            raise ParamError("nav_cell", f"{cell:g} m over a {xmax - xmin:g} x {ymax - ymin:g} m world makes {nodes:,}"
+                                         f" grid nodes (at most {MAX_NODES:,}): raise nav_cell")  # fmt: skip
         self.bounds, self.obstacles, self.goal = bounds, obstacles, goal
         self.inflate, self.cell, self._solve = inflate, cell, solve
         self.known: np.ndarray | None = None
