@@ -61,6 +61,23 @@ class Mode:
     """Escapes begun."""
 
 
+@dataclass(frozen=True)
+class Guidance:
+    """What a guided vehicle's navigation field is doing, for the app and the status."""
+
+    force: np.ndarray | None
+    """The pull it flies by now, N ``(2,)`` (in place of the attraction and repulsion);
+    None while ``escape`` flies the modified field."""
+    potential: float
+    """Its navigation potential there, J (nan when none)."""
+    text: str
+    """In words: "escaping by its map since t = 31.2 s; trapped at (44.0, 32.1) m"."""
+    route: np.ndarray
+    """The route its field leads along from where it is, ``(K, 2)``, m (empty: none)."""
+    trapped_at: tuple[float, float] | None
+    """Where it was trapped last, m (``escape``)."""
+
+
 class _Map:
     """A navigation field on the grid of the known obstacles, computed again when the
     set of known obstacles changes."""
@@ -130,6 +147,8 @@ class HarmonicGuide:
         self.goal = np.asarray(goal, dtype=float)
         self.map = _Map(bounds, obstacles, goal, body_radius + params.nav_margin, params.nav_cell, nav.harmonic)
         self.mode = Mode(escaping=True)
+        self.last: tuple[np.ndarray, float] | None = None
+        """The last pull, N, and potential, J, it gave."""
         self.room = np.zeros((0, 0))
         """Distance from each node to the nearest inflated obstacle, m."""
         self._solves = 0
@@ -147,6 +166,13 @@ class HarmonicGuide:
             self._solves = self.map.solves
         room = nav.sample(self.room, grid.x0, grid.y0, grid.cell, float(xy[0]), float(xy[1]))[0]
         return track(self.params, _pull(self.params, self.goal, xy, gx, gy), velocity, room), potential
+
+    def guidance(self, xy: np.ndarray) -> Guidance:
+        known = 0 if self.map.known is None else int(self.map.known.sum())
+        solves = "once" if self.map.solves == 1 else f"{self.map.solves} times"
+        text = f"climbing the harmonic field of {known} known obstacles (solved {solves})"
+        force, potential = self.last if self.last is not None else (None, math.nan)
+        return Guidance(force, potential, text, self.route(xy), None)
 
     def route(self, xy: np.ndarray) -> np.ndarray:
         """The route the field leads along from ``xy``, ``(K, 2)``, m (for drawing)."""
@@ -169,6 +195,8 @@ class EscapeGuide:
         """Distance from each node to the nearest inflated obstacle or edge, m."""
         self.map = _Map(bounds, obstacles, goal, body_radius + params.nav_margin, params.nav_cell, self._solve)
         self.mode = Mode()
+        self.last: tuple[np.ndarray, float] | None = None
+        """The last pull, N, and potential, J, it gave (None: the modified field flies)."""
 
     def _free(self, grid: nav.NavGrid) -> nav.NavGrid:
         """``grid`` with the nodes within the airframe's half-size of the world's edge blocked too."""
@@ -250,6 +278,24 @@ class EscapeGuide:
         assert self.room is not None
         room = nav.sample(self.room, grid.x0, grid.y0, grid.cell, float(xy[0]), float(xy[1]))[0]
         return track(self.params, _pull(self.params, self.goal, xy, -gx, -gy), velocity, room), potential
+
+    def guidance(self, xy: np.ndarray) -> Guidance:
+        m = self.mode
+        where = "" if m.trapped_at is None else f"trapped at ({m.trapped_at[0]:.1f}, {m.trapped_at[1]:.1f}) m"
+        why = {"local_minimum": "a local minimum", "limit_cycle": "a limit cycle", "edge": "the world's edge"}
+        if m.escaping:
+            rule = (
+                "until the goal"
+                if m.keep
+                else f"until {m.trap_distance - self.params.leave_margin:.1f} m from the goal"
+            )
+            text = f"escaping by its map since t = {m.since:.1f} s, {rule}; {where} by {why.get(m.why, m.why)}"
+        elif m.escapes:
+            text = f"on the modified field again after {m.escapes} escape{'s' if m.escapes > 1 else ''}; last {where}"
+        else:
+            text = "on the modified field"
+        force, potential = self.last if (self.last is not None and m.escaping) else (None, math.nan)
+        return Guidance(force, potential, text, self.route(xy), m.trapped_at)
 
     def route(self, xy: np.ndarray) -> np.ndarray:
         """The route of the escape from ``xy``, ``(K, 2)``, m (for drawing); empty when not escaping."""

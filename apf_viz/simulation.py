@@ -30,7 +30,7 @@ import numpy as np
 from apf_viz import quadrotor, trajectory
 from apf_viz import scene as scenes
 from apf_viz.controller import ControllerParams, Gains, control
-from apf_viz.guides import EscapeGuide, Guide, make_guide
+from apf_viz.guides import EscapeGuide, Guidance, Guide, make_guide
 from apf_viz.params import SimParams, override
 from apf_viz.planners import (
     PLANNERS,
@@ -428,6 +428,7 @@ class Simulation:
                 self._escape(w, row, vid, guide, xy[row], "edge")
             solves = guide.map.solves
             pulled = guide.pull(xy[row], vel_xy[row], known, t)
+            guide.last = pulled
             if pulled is None:
                 continue
             if isinstance(guide, EscapeGuide) and guide.map.solves != solves and not guide.connected(xy[row]):
@@ -626,6 +627,14 @@ class Simulation:
         out = self.final_state.copy()
         out[self._w.ids] = self._w.state
         return out
+
+    def guidance(self, i: int) -> Guidance | None:
+        """What vehicle ``i``'s navigation field is doing (``harmonic``, ``escape``), at
+        its position now or at its end; None for the other planners."""
+        guide = self.guides.get(i)
+        if guide is None:
+            return None
+        return guide.guidance(self.snapshot_state()[i, S.XY])
 
     def known(self) -> np.ndarray:
         """Which obstacles each vehicle has sensed ``(N, M)``: running vehicles now,
