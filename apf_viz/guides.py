@@ -307,6 +307,21 @@ class EscapeGuide:
 Guide = HarmonicGuide | EscapeGuide
 
 
+def harmonic_surface(bounds, obstacles: np.ndarray, goal, params: PlannerParams, body_radius: float,
+                     x: np.ndarray, y: np.ndarray) -> np.ndarray:  # fmt: skip
+    """``harmonic``'s potential, J, at the points ``x``, ``y`` (m, any equal shapes):
+    ``-k_a d_l ln psi`` of the harmonic field of ``obstacles`` (``(M, 3)``, those the
+    vehicle knows), as :meth:`HarmonicGuide.pull` gives it; infinite where ``psi`` is 0
+    (inside the inflated obstacles, on the world's edge, cut off from the goal)."""
+    m = _Map(bounds, np.asarray(obstacles, dtype=float).reshape(-1, 3), goal, body_radius + params.nav_margin,
+             params.nav_cell, nav.harmonic)  # fmt: skip
+    m.update(np.ones(len(m.obstacles), dtype=bool))
+    assert m.grid is not None and m.field is not None
+    psi = nav.sample_many(m.field, m.grid, x, y)
+    with np.errstate(divide="ignore"):
+        return -params.k_a * params.d_l * np.log(psi)
+
+
 def make_guide(planner_guide: str, bounds, obstacles: np.ndarray, goal, params: PlannerParams,
                body_radius: float) -> Guide:  # fmt: skip
     """The guide of a vehicle flying a planner whose :attr:`~apf_viz.planners.Planner.guide`

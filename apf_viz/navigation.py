@@ -187,6 +187,17 @@ def sample(field, x0, y0, cell, x, y):
     return value, gx, gy
 
 
+def sample_many(field: np.ndarray, grid: NavGrid, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """:func:`sample`'s value at every point of ``x``, ``y`` (any equal shapes, m), at once."""
+    ny, nx = field.shape
+    u, v = (np.asarray(x, dtype=float) - grid.x0) / grid.cell, (np.asarray(y, dtype=float) - grid.y0) / grid.cell
+    j = np.clip(np.floor(u).astype(np.int64), 0, nx - 2)
+    i = np.clip(np.floor(v).astype(np.int64), 0, ny - 2)
+    fu, fv = u - j, v - i
+    a, b, c, d = field[i, j], field[i, j + 1], field[i + 1, j], field[i + 1, j + 1]
+    return a * (1 - fu) * (1 - fv) + b * fu * (1 - fv) + c * (1 - fu) * fv + d * fu * fv
+
+
 def route(
     field: np.ndarray, grid: NavGrid, start: tuple[float, float], ascending: bool, steps: int = 4000
 ) -> np.ndarray:
