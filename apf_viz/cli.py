@@ -292,6 +292,7 @@ def _describe(r: RunResult) -> str:
         "out_of_bounds": f"out_of_bounds: left the world at {where} after {r.time_s:.2f} s",
         "diverged": f"diverged at {where} after {r.time_s:.2f} s",
         "timeout": f"timeout: still flying at {r.time_s:.2f} s, at {where}",
+        "no_path": f"no_path: no way to the goal on its map, found at {where} after {r.time_s:.2f} s",
         "running": "running",
     }[r.outcome.value]
 

@@ -167,6 +167,15 @@ class HarmonicGuide:
         room = nav.sample(self.room, grid.x0, grid.y0, grid.cell, float(xy[0]), float(xy[1]))[0]
         return track(self.params, _pull(self.params, self.goal, xy, gx, gy), velocity, room), potential
 
+    def connected(self, xy: np.ndarray) -> bool:
+        """Is there a free path on the map from ``xy`` to the goal (``psi > 0`` there)?"""
+        assert self.map.grid is not None
+        grid = self.map.grid
+        blocked = grid.blocked.copy()
+        blocked[0, :] = blocked[-1, :] = blocked[:, 0] = blocked[:, -1] = True
+        edged = nav.NavGrid(grid.x0, grid.y0, grid.cell, blocked)
+        return nav.connected(edged, (float(xy[0]), float(xy[1])), (float(self.goal[0]), float(self.goal[1])))
+
     def guidance(self, xy: np.ndarray) -> Guidance:
         known = 0 if self.map.known is None else int(self.map.known.sum())
         solves = "once" if self.map.solves == 1 else f"{self.map.solves} times"

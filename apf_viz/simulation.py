@@ -431,8 +431,8 @@ class Simulation:
             guide.last = pulled
             if pulled is None:
                 continue
-            if isinstance(guide, EscapeGuide) and guide.map.solves != solves and not guide.connected(xy[row]):
-                self._no_path(vid, xy[row])
+            if guide.map.solves != solves and vid not in self._pending and not guide.connected(xy[row]):
+                self._no_path(vid, xy[row])  # a new map on which the goal cannot be reached
             pull, potential = pulled
             ev.attraction[row] = pull
             ev.repulsion[row] = 0.0

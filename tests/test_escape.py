@@ -113,11 +113,13 @@ def _enclosed_goal() -> Scene:
 def test_an_unreachable_goal_ends_in_no_path_not_a_timeout():
     scene = _enclosed_goal()
     assert not check(scene).solvable
-    (escape,) = _fly([scene], ("escape",))
-    assert escape.outcome is Outcome.NO_PATH
+    escape, harmonic = _fly([scene], ("escape", "harmonic"))
+    assert escape.outcome is Outcome.NO_PATH and harmonic.outcome is Outcome.NO_PATH
     assert escape.time_s < 0.5 * sim_params(scene).t_max
-    assert escape.min_clearance_m > 0
-    assert [e.kind for e in escape.events][-1] == "no_path"
+    assert harmonic.time_s == 0.0  # it knows the whole map at the start
+    for r in (escape, harmonic):
+        assert r.min_clearance_m > 0
+        assert [e.kind for e in r.events][-1] == "no_path"
 
 
 def test_six_planners_the_paper_s_four_first():
