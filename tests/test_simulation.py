@@ -33,11 +33,11 @@ def expected_outcomes(scene: sc.Scene) -> dict[str, str]:
     return dict(pair.strip().split("=") for pair in match.group(1).strip().rstrip(".").split(","))
 
 
-def fly_all(scenes_: list[sc.Scene], **sim) -> list[dict[str, object]]:
-    """Every planner on every scene, in one batch; results by scene."""
-    vehicles = [make_vehicle(s, p) for s in scenes_ for p in PLANNERS]
+def fly_all(scenes_: list[sc.Scene], planners=tuple(PLANNERS), **sim) -> list[dict[str, object]]:
+    """Every planner (or ``planners``) on every scene, in one batch; results by scene."""
+    vehicles = [make_vehicle(s, p) for s in scenes_ for p in planners]
     results = simulate(vehicles, SimParams(**sim))
-    n = len(PLANNERS)
+    n = len(planners)
     return [{r.vehicle.planner: r for r in results[i * n : (i + 1) * n]} for i in range(len(scenes_))]
 
 
@@ -124,7 +124,7 @@ def test_outcomes_hold_when_the_scene_is_moved_or_the_start_is_off_axis():
         }.items():
             variants.append(s)
             names.append((name, label))
-    for (name, label), results in zip(names, fly_all(variants), strict=True):
+    for (name, label), results in zip(names, fly_all(variants, PAPER_PLANNERS), strict=True):
         assert {p: r.outcome.value for p, r in results.items()} == PAPER[name], f"{name}, {label}"
 
 
