@@ -13,6 +13,8 @@ from pathlib import Path
 
 import pytest
 
+from apf_viz.planners import PLANNERS
+
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGE = ROOT / "apf_viz"
 
@@ -139,7 +141,7 @@ def test_the_readme_example_runs_as_written(tmp_path):
     assert proc.returncode == 0, proc.stderr
     lines = proc.stdout.splitlines()
     assert lines[0].startswith("goal"), proc.stdout
-    assert {line.split()[0] for line in lines[1:]} == {"khatib", "modified", "zhu", "virtual"}
+    assert {line.split()[0] for line in lines[1:]} == set(PLANNERS)
 
 
 @pytest.mark.slow
