@@ -8,6 +8,7 @@ read-only, so a reader on another thread never sees it change.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,6 +16,7 @@ import numpy as np
 from apf_viz.app.flightlog import Flight, HistorySample, Track
 from apf_viz.app.world import World
 from apf_viz.controller import ControllerParams
+from apf_viz.guides import Guidance
 from apf_viz.planners import PLANNERS, PlannerParams, evaluate
 from apf_viz.quadrotor import S
 from apf_viz.scene import Scene
@@ -60,6 +62,9 @@ class VehicleView:
     trail: np.ndarray
     """Past positions, m, ``(T, 3)``, one every :data:`~apf_viz.app.flightlog.TRAIL_DT`
     of simulated time."""
+    guidance: Guidance | None = None
+    """What its navigation field is doing (``harmonic``, ``escape``; None for the others):
+    the mode in words, the route, where it was trapped, the pull while it flies by it."""
 
     @property
     def xy(self) -> np.ndarray:
@@ -162,6 +167,8 @@ def message(outcome: Outcome, t: float, xy: np.ndarray, events: tuple[Event, ...
         return f"Diverged at ({x:.1f}, {y:.1f}) m"
     if outcome is Outcome.TIMEOUT:
         return f"Timed out after {t:.1f} s"
+    if outcome is Outcome.NO_PATH:
+        return f"No path to the goal on its map: found at ({x:.1f}, {y:.1f}) m"
     return "Flying"
 
 
@@ -183,7 +190,14 @@ def _flying_views(world: World, flight: Flight) -> dict[int, VehicleView]:
         discs = np.column_stack([sim.model.virtual_centres[i][on], sim.model.virtual_radii[i][on]])
         text = message(outcome, t, s[S.XY], events)
         forces = (ev.attraction[i], ev.repulsion[i, :m], ev.virtual[i].sum(axis=0), ev.total[i])
-        views[id(tr)] = _view(tr, s, *forces, float(ev.potential[i]), known[i, :m], discs, outcome, text, m)
+        potential = float(ev.potential[i])
+        guidance = sim.guidance(i)
+        if guidance is not None and guidance.force is not None:  # it flies by its map's field now
+            damping = tr.vehicle.params.damping * s[S.VXY]
+            forces = (guidance.force, np.zeros((m, 2)), np.zeros(2), guidance.force - damping)
+            potential = guidance.potential
+        view = _view(tr, s, *forces, potential, known[i, :m], discs, outcome, text, m)
+        views[id(tr)] = dataclasses.replace(view, guidance=guidance) if guidance is not None else view
     return views
 
 
