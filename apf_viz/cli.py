@@ -264,7 +264,8 @@ def _fly(scene_ref: str, vehicles: list[Vehicle], sim: SimParams) -> list[RunRes
         simulation = Simulation(vehicles, sim)  # every field is built here, before a step
     except ParamError as e:
         culprit = next((v.planner for v in vehicles if not _buildable(v)), "")
-        raise UsageError(f"{brief(scene_ref)}: planner.{e.key}: {e.problem} (planner {culprit})") from None
+        named = f" (planner {culprit})" if culprit else ""
+        raise UsageError(f"{brief(scene_ref)}: planner.{e.key}: {e.problem}{named}") from None
     return simulation.run()
 
 
@@ -293,6 +294,7 @@ def _describe(r: RunResult) -> str:
         "out_of_bounds": f"out_of_bounds: left the world at {where} after {r.time_s:.2f} s",
         "diverged": f"diverged at {where} after {r.time_s:.2f} s",
         "timeout": f"timeout: still flying at {r.time_s:.2f} s, at {where}",
+        "no_path": f"no_path: no way to the goal on its map, found at {where} after {r.time_s:.2f} s",
         "running": "running",
     }[r.outcome.value]
 

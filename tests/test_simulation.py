@@ -12,7 +12,7 @@ import pytest
 
 from apf_viz import scene as sc
 from apf_viz.params import SimParams
-from apf_viz.planners import PLANNERS
+from apf_viz.planners import PAPER_PLANNERS, PLANNERS
 from apf_viz.quadrotor import QuadrotorParams, S
 from apf_viz.simulation import Outcome, Simulation, make_vehicle, simulate
 from apf_viz.trajectory import COLUMNS
@@ -33,11 +33,11 @@ def expected_outcomes(scene: sc.Scene) -> dict[str, str]:
     return dict(pair.strip().split("=") for pair in match.group(1).strip().rstrip(".").split(","))
 
 
-def fly_all(scenes_: list[sc.Scene], **sim) -> list[dict[str, object]]:
-    """Every planner on every scene, in one batch; results by scene."""
-    vehicles = [make_vehicle(s, p) for s in scenes_ for p in PLANNERS]
+def fly_all(scenes_: list[sc.Scene], planners=tuple(PLANNERS), **sim) -> list[dict[str, object]]:
+    """Every planner (or ``planners``) on every scene, in one batch; results by scene."""
+    vehicles = [make_vehicle(s, p) for s in scenes_ for p in planners]
     results = simulate(vehicles, SimParams(**sim))
-    n = len(PLANNERS)
+    n = len(planners)
     return [{r.vehicle.planner: r for r in results[i * n : (i + 1) * n]} for i in range(len(scenes_))]
 
 
@@ -56,7 +56,7 @@ def test_each_scene_ends_as_its_description_states(shipped):
 def test_the_paper_experiments_come_out_as_published(shipped):
     for name, table in PAPER.items():
         scene, results = shipped[name]
-        assert {p: r.outcome.value for p, r in results.items()} == table, name
+        assert {p: r.outcome.value for p, r in results.items() if p in PAPER_PLANNERS} == table, name
         for r in results.values():
             assert r.outcome not in (Outcome.COLLISION, Outcome.DIVERGED)
             assert r.min_clearance_m > 0 and r.max_tilt_deg < 45
@@ -124,7 +124,7 @@ def test_outcomes_hold_when_the_scene_is_moved_or_the_start_is_off_axis():
         }.items():
             variants.append(s)
             names.append((name, label))
-    for (name, label), results in zip(names, fly_all(variants), strict=True):
+    for (name, label), results in zip(names, fly_all(variants, PAPER_PLANNERS), strict=True):
         assert {p: r.outcome.value for p, r in results.items()} == PAPER[name], f"{name}, {label}"
 
 
