@@ -23,7 +23,7 @@ import numpy as np
 from apf_viz import scene as scenes
 from apf_viz.controller import MAX_TILT_DEG
 from apf_viz.params import SimParams
-from apf_viz.planners import PLANNERS
+from apf_viz.planners import PAPER_PLANNERS
 from apf_viz.simulation import Outcome, RunResult, Vehicle, make_vehicle, simulate
 
 MARGIN_DEG = 5.0
@@ -45,7 +45,7 @@ def random_flight(rng: np.random.Generator) -> Vehicle:
     goal = (float(rng.uniform(10, 90)), float(rng.uniform(80, 98)))
     scene = scenes.random_clutter(int(rng.integers(0, 2**31)), count, start=start, goal=goal,
                                   keep_clear=float(rng.uniform(1.5, 8.0)))  # fmt: skip
-    planner = str(rng.choice(list(PLANNERS)))
+    planner = str(rng.choice(list(PAPER_PLANNERS)))  # the four the study was measured with (seeded)
     gains: dict[str, float] = {
         "k_a": _log_uniform(rng, 0.01, 100.0),
         "d_o": float(rng.uniform(1.0, 40.0)),
