@@ -188,7 +188,7 @@ def test_bench_prints_its_figures():
     assert doc["machine"]["cores"] >= 1
     assert doc["details"]["sweep_flights_per_s"]["conditions"]["flights"] == 9 * 4  # one scene of each family
     for key in ("command_rtf", "cold_run_s", "batch_vehicle_steps_per_s", "surface_ms", "surface_ms_small",
-                "sweep_flights_per_s"):  # fmt: skip
+                "sweep_flights_per_s", "harmonic_period_ratio", "escape_period_ratio", "harmonic_solve_ms"):  # fmt: skip
         assert doc[key] > 0 and doc["details"][key]["unit"], key
     assert doc["details"]["batch_vehicle_steps_per_s"]["conditions"]["vehicles"] == bench.TINY.batch
     assert doc["details"]["surface_ms"]["conditions"]["grid"] == f"{bench.TINY.grid}x{bench.TINY.grid}"
@@ -197,6 +197,8 @@ def test_bench_prints_its_figures():
         doc["details"]["surface_ms_small"]["conditions"]["grid"] == f"{bench.TINY.small_grid}x{bench.TINY.small_grid}"
     )
     assert (bench.FULL.batch, bench.FULL.grid, bench.FULL.small_grid) == (1024, 256, 128)  # the figures' sizes
+    assert doc["details"]["harmonic_period_ratio"]["conditions"]["modified_us_per_period"] > 0
+    assert doc["details"]["harmonic_solve_ms"]["conditions"]["cell_m"] == 4.0
     flips = doc["details"]["flip_study"]["conditions"]
     assert flips["flights"] == bench.TINY.flip_flights and doc["flip_study"] == 0 and flips["non_finite"] == 0
     soak = doc["details"]["soak"]["conditions"]
