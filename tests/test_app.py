@@ -162,6 +162,92 @@ def test_dragging_an_obstacle_destroys_a_local_minimum_and_the_vehicle_flies_on(
     assert [e.kind for e in result.events][-1] == "local_minimum"
 
 
+def test_an_ended_vehicle_keeps_the_forces_and_discs_of_its_final_state(fig7):
+    """Stuck in Fig. 7's minimum the modified APF's pull and push balance: the arrows
+    that show it stay (they vanished when the flight ended); at the goal, the virtual
+    planner keeps its disc."""
+    runner = Runner(fig7, planner="modified")
+    while runner.snapshot.primary.outcome is Outcome.RUNNING:
+        runner.advance(10.0)
+    v = runner.snapshot.primary
+    assert v.outcome is Outcome.LOCAL_MINIMUM
+    push = np.hypot(*v.repulsion.T)
+    assert (push > 1.0).all(), "both obstacles push the stuck vehicle back"
+    field = v.attraction + v.repulsion.sum(axis=0) + v.virtual
+    assert np.hypot(*v.attraction) > 5.0 and np.hypot(*field) < 0.1 * np.hypot(*v.attraction), "they balance"
+    again = evaluate(surfaces.model_of(fig7, "modified"), v.state[S.XY][None], velocity=v.state[S.VXY][None])
+    np.testing.assert_allclose(v.total, again.total[0], atol=1e-9)  # the field at its final state
+    virtual = Runner(fig7, planner="virtual")
+    while virtual.snapshot.primary.outcome is Outcome.RUNNING:
+        virtual.advance(20.0)
+    done = virtual.snapshot.primary
+    assert done.outcome is Outcome.GOAL and done.discs.tolist() == [[50.0, 50.0, 7.0]]
+
+
+def test_the_stuck_message_says_where_the_vehicle_is_as_apf_viz_run_does(fig7):
+    """The app named the point the stall test's descent reached, (50.0, 39.3), while
+    `apf-viz run` prints the vehicle's final position, (50.00, 38.87)."""
+    from apf_viz.cli import _describe
+
+    runner = Runner(fig7, planner="modified")
+    while runner.snapshot.primary.outcome is Outcome.RUNNING:
+        runner.advance(10.0)
+    (result,) = simulate([make_vehicle(fig7, "modified")], SimParams())
+    run_x, run_y = map(float, re.search(r"stuck at \(([-\d.]+), ([-\d.]+)\)", _describe(result)).groups())
+    app_x, app_y = map(float, re.search(r"at \(([-\d.]+), ([-\d.]+)\) m", runner.snapshot.primary.message).groups())
+    assert (app_x, app_y) == (round(run_x, 1), round(run_y, 1))
+    assert runner.snapshot.primary.xy == pytest.approx(result.final_position[:2])
+
+
+def test_edits_are_undone_and_redone_in_order_and_a_drag_is_one_step(fig7):
+    runner = Runner(fig7, planner="modified")
+    runner.advance(1.0)
+    first = runner.snapshot
+    for k in range(10):  # one drag: ten moves
+        runner.submit(cmd.MoveObstacle(0, 43.0 - k, 50.0, gesture=7))
+    runner.submit(cmd.AddObstacle(20.0, 70.0, 2.0))
+    runner.submit(cmd.SetParam("k_r", 1200.0))
+    runner.advance(0.0)
+    assert runner.snapshot.undo == 3 and runner.snapshot.redo == 0
+    runner.submit(cmd.Undo())
+    runner.advance(0.0)
+    assert runner.snapshot.params.k_r == 900.0 and len(runner.snapshot.scene.obstacles) == 3
+    runner.submit(cmd.Undo())
+    runner.submit(cmd.Undo())
+    runner.advance(0.0)
+    back = runner.snapshot
+    assert back.scene.obstacles == first.scene.obstacles and back.obstacle_ids == first.obstacle_ids
+    assert back.undo == 0 and back.redo == 3 and back.t == first.t > 0, "the vehicle flies on: no restart"
+    runner.submit(cmd.Redo())
+    runner.advance(0.0)
+    assert runner.snapshot.scene.obstacles[0].x == 34.0, "the whole drag again"
+    runner.submit(cmd.Redo())
+    runner.advance(0.0)
+    added = runner.snapshot.obstacle_ids[-1]
+    runner.submit(cmd.AddObstacle(80.0, 80.0, 1.0))  # a new edit: nothing left to redo, and a new id
+    runner.advance(0.0)
+    assert runner.snapshot.redo == 0 and runner.snapshot.obstacle_ids[-1] > added
+    runner.submit(cmd.MoveStart(40.0, 10.0))
+    runner.advance(1.0)
+    runner.submit(cmd.Undo())
+    runner.advance(0.0)
+    assert runner.snapshot.scene.start == fig7.start and runner.snapshot.t == 0.0, "a start moved back: a new flight"
+    runner.submit(cmd.LoadScene(fig7))
+    runner.advance(0.0)
+    assert runner.snapshot.undo == 0 and runner.snapshot.redo == 0, "a scene loaded: a new history"
+
+
+def test_undo_keeps_the_planner_and_compare_mode(fig7):
+    runner = Runner(fig7, planner="modified")
+    runner.submit(cmd.MoveGoal(60.0, 90.0))
+    runner.submit(cmd.SetCompare(True))
+    runner.submit(cmd.SetPlanner("zhu"))
+    runner.submit(cmd.Undo())
+    runner.advance(0.0)
+    snap = runner.snapshot
+    assert snap.scene.goal == fig7.goal and snap.compare and snap.planner == "zhu"
+
+
 def test_a_gain_change_reaches_the_field(fig7):
     runner = Runner(fig7, planner="modified")
     runner.advance(15.0)

@@ -112,6 +112,8 @@ class MoveObstacle(Command):
     id: int
     x: float
     y: float
+    gesture: int | None = field(default=None, kw_only=True)
+    """The drag this move belongs to: the moves of one drag are one step to undo."""
 
 
 @dataclass(frozen=True)
@@ -131,6 +133,20 @@ class MoveStart(Command):
 class MoveGoal(Command):
     x: float
     y: float
+    gesture: int | None = field(default=None, kw_only=True)
+    """The drag this move belongs to (see :class:`MoveObstacle`)."""
+
+
+@dataclass(frozen=True)
+class Undo(Command):
+    """Go back to the world before the last edit (an obstacle added, moved or deleted,
+    the start or the goal moved, a gain changed); the vehicles fly on from where they
+    are, or from the start if the start moved."""
+
+
+@dataclass(frozen=True)
+class Redo(Command):
+    """Make again the edit the last :class:`Undo` took back."""
 
 
 @dataclass(frozen=True)

@@ -24,7 +24,7 @@ import numpy as np
 
 from apf_viz.app.world import World
 from apf_viz.params import SimParams
-from apf_viz.planners import evaluate
+from apf_viz.planners import FieldModel, build_model, evaluate, get_planner
 from apf_viz.quadrotor import S
 from apf_viz.simulation import Outcome, RunResult, Simulation, Vehicle
 from apf_viz.trajectory import COLUMNS, Col
@@ -73,6 +73,43 @@ class HistorySample:
     """|F|, N: the resultant the planner asks for."""
 
 
+@dataclass(frozen=True)
+class FieldAt:
+    """The field acting on a vehicle at one state, broken down as the view draws it:
+    what an ended vehicle keeps showing (at a local minimum, the balance of the pull
+    and the push is the lesson). Arrays are read-only."""
+
+    attraction: np.ndarray
+    """N, ``(2,)``."""
+    repulsion: np.ndarray
+    """Each real obstacle's repulsion, N, ``(M, 2)``, in the world's obstacle order."""
+    virtual: np.ndarray
+    """The virtual obstacles' (or Zhu's agents') repulsion summed, N, ``(2,)``."""
+    total: np.ndarray
+    """The resultant the planner asks for (field and damping), N, ``(2,)``."""
+    potential: float
+    """J."""
+    discs: np.ndarray
+    """The virtual obstacles (or agents) that count, ``(K, 3)``: x, y, radius in m."""
+
+    @staticmethod
+    def of(model: FieldModel, state: np.ndarray, known: np.ndarray) -> list[FieldAt]:
+        """The field of each vehicle of ``model`` at its ``state`` ``(N, 12)`` with
+        the obstacles it has sensed, ``known`` ``(N, M)``."""
+        m = known.shape[1]
+        ev = evaluate(model, state[:, S.XY], known, state[:, S.VXY])
+        active = model.virtual_active(known)
+        out = []
+        for i in range(len(state)):
+            on = active[i]
+            discs = np.column_stack([model.virtual_centres[i][on], model.virtual_radii[i][on]])
+            arrays = [ev.attraction[i], ev.repulsion[i, :m], ev.virtual[i].sum(axis=0), ev.total[i], discs]
+            for a in arrays:
+                a.flags.writeable = False
+            out.append(FieldAt(*arrays[:4], float(ev.potential[i]), arrays[4]))
+        return out
+
+
 @dataclass
 class Track:
     """One vehicle's flight across rebuilds of the simulation."""
@@ -87,6 +124,9 @@ class Track:
     """State at the end of the last finished segment, ``(12,)``."""
     known_ids: frozenset[int] = frozenset()
     """Ids of the obstacles sensed by the end of the last finished segment."""
+    at_end: FieldAt | None = None
+    """The field at :attr:`final_state` in the world as it is now (the view shows it
+    while the track is not flying)."""
     trail: Trail = field(default_factory=Trail)
     history: deque[HistorySample] = field(default_factory=lambda: deque(maxlen=HISTORY_LEN))
 
@@ -169,6 +209,9 @@ class Flight:
                 if not world.compare:
                     tr.planner = world.planner
                 tr.vehicle = world.vehicle(tr.planner)
+        for tr in self.tracks:
+            if not tr.live and tr.final_state is not None:  # it stays where it ended, in the edited world
+                tr.at_end = self._field_at(world, tr)
         live = [tr for tr in self.tracks if tr.live]
         if not live:
             self._start(world, None, None)
@@ -195,12 +238,24 @@ class Flight:
         if sim is None:
             return
         state, known = sim.snapshot_state(), sim.known()
+        fields = FieldAt.of(sim.model, state, known)
         for i, (tr, r) in enumerate(zip(self.live, sim.results(), strict=True)):
             tr.segments.append(shifted(r, self.offset))
             tr.final_state = state[i]
             tr.known_ids = frozenset(oid for j, oid in enumerate(self.sim_ids) if known[i, j])
+            tr.at_end = fields[i]
         self.offset += sim.t
         self.sim = None
+
+    @staticmethod
+    def _field_at(world: World, tr: Track) -> FieldAt:
+        """The field of ``tr``'s planner in ``world`` at its final state, with what it
+        had sensed."""
+        assert tr.final_state is not None
+        v = world.vehicle(tr.planner)
+        model = build_model(get_planner(tr.planner), v.params, world.scene.obstacle_array(), world.scene.goal)
+        known = np.array([[oid in tr.known_ids for oid in world.obstacle_ids]], dtype=bool)
+        return FieldAt.of(model, tr.final_state[None, :], known.reshape(1, len(world.obstacle_ids)))[0]
 
     @staticmethod
     def _resumes(tr: Track, world: World) -> bool:

@@ -32,12 +32,14 @@ from apf_viz.app.commands import (
     MoveStart,
     Pause,
     Play,
+    Redo,
     Reset,
     SetCompare,
     SetParam,
     SetPlanner,
     SetSpeed,
     Step,
+    Undo,
 )
 from apf_viz.app.flightlog import Flight
 from apf_viz.app.snapshot import Snapshot
@@ -49,6 +51,11 @@ log = logging.getLogger(__name__)
 
 FRAME_S = 1 / 60
 """The loop's period, s: it steps what is due and publishes at up to 60 Hz."""
+GESTURE_S = 1.0
+"""Edits of one gesture (the moves of one drag, a slider dragged through values of
+one gain) at most this far apart, s, are one step to undo."""
+UNDO_DEPTH = 200
+"""Edits that can be undone, at most."""
 
 
 class Runner:
@@ -84,6 +91,12 @@ class Runner:
         """Something changed since the last publication."""
         self.world = World.open(scene, planner, compare=compare, source=source)
         """The world as it is now (replaced, never changed, by an edit)."""
+        self._undo: list[World] = []
+        """The worlds before each edit, oldest first (an undo goes back to the last)."""
+        self._redo: list[World] = []
+        """The worlds undone, newest last."""
+        self._gesture: tuple[Any, float] | None = None
+        """The gesture of the last edit recorded, and when (perf_counter s)."""
         self.flight = Flight(self.world)
         """Every vehicle's flight in it."""
         self._snapshot: Snapshot = self._build()
@@ -150,7 +163,7 @@ class Runner:
     def _build(self) -> Snapshot:
         self._seq += 1
         return snapshots.build(self._seq, self.world, self.flight, playing=self.playing, speed=self.speed,
-                               rate=self.rate)  # fmt: skip
+                               rate=self.rate, undo=len(self._undo), redo=len(self._redo))  # fmt: skip
 
     def _publish(self) -> None:
         self._dirty = False
@@ -258,6 +271,9 @@ class Runner:
                            after=self.world)  # fmt: skip
         flight = Flight(world)  # raises if the scene cannot be flown: nothing has changed yet
         self.world, self.flight = world, flight
+        self._undo.clear()
+        self._redo.clear()
+        self._gesture = None
         self._dirty = True
 
     def _edit(self, world: World, *, restart: bool = False) -> None:
@@ -272,6 +288,32 @@ class Runner:
             flight.rebuild(world)
         self.world, self.flight = world, flight
         self._dirty = True
+
+    def _edited(self, world: World, *, gesture: Any = None, restart: bool = False) -> None:
+        """Make ``world`` the world, as an edit the user can undo: the world before it
+        is kept (once per ``gesture``: the moves of one drag are one step)."""
+        before = self.world
+        self._edit(world, restart=restart)
+        if self.world is before:
+            return
+        now = time.perf_counter()
+        last = self._gesture
+        if not (gesture is not None and last is not None and last[0] == gesture and now - last[1] < GESTURE_S):
+            self._undo.append(before)
+            del self._undo[:-UNDO_DEPTH]
+        self._gesture = (gesture, now) if gesture is not None else None
+        self._redo.clear()
+
+    def _go_back(self, source: list[World], target: list[World]) -> None:
+        """Undo (``source`` the undo list) or redo (the redo list): the world goes to
+        the edits of the last world of ``source``; the present goes on ``target``."""
+        if not source:
+            return
+        past = source.pop()
+        target.append(self.world)
+        restored = self.world.restored(past)
+        self._edit(restored, restart=restored.scene.start != self.world.scene.start)
+        self._gesture = None
 
     def _apply(self, cmd: Command) -> None:
         world = self.world
@@ -307,19 +349,23 @@ class Runner:
             case SetCompare(on=on):
                 self._edit(world.with_compare(on), restart=True)
             case SetParam(key=key, value=value):
-                self._edit(world.with_param(key, value))
+                self._edited(world.with_param(key, value), gesture=("param", key))
             case LoadScene(scene=scene, source=source):
                 self.load(scene, source)
             case AddObstacle(x=x, y=y, radius=r):
-                self._edit(world.with_obstacle(x, y, r))
-            case MoveObstacle(id=oid, x=x, y=y):
-                self._edit(world.with_obstacle_moved(oid, x, y))
+                self._edited(world.with_obstacle(x, y, r))
+            case MoveObstacle(id=oid, x=x, y=y, gesture=g):
+                self._edited(world.with_obstacle_moved(oid, x, y), gesture=None if g is None else ("drag", g))
             case DeleteObstacle(id=oid):
-                self._edit(world.without_obstacle(oid))
-            case MoveGoal(x=x, y=y):
-                self._edit(world.with_goal(x, y))
+                self._edited(world.without_obstacle(oid))
+            case MoveGoal(x=x, y=y, gesture=g):
+                self._edited(world.with_goal(x, y), gesture=None if g is None else ("drag", g))
             case MoveStart(x=x, y=y):
-                self._edit(world.with_start(x, y), restart=True)
+                self._edited(world.with_start(x, y), restart=True)
+            case Undo():
+                self._go_back(self._undo, self._redo)
+            case Redo():
+                self._go_back(self._redo, self._undo)
             case Call(fn=fn, result=result):
                 try:
                     result.append(fn(self))

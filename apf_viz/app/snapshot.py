@@ -18,8 +18,7 @@ from apf_viz.controller import ControllerParams
 from apf_viz.planners import PLANNERS, PlannerParams, evaluate
 from apf_viz.quadrotor import S
 from apf_viz.scene import Scene
-from apf_viz.simulation import Event, Outcome
-from apf_viz.trajectory import COLUMNS, F_ATT, F_VIRTUAL, Col, F
+from apf_viz.simulation import Outcome
 
 
 def _frozen(a: np.ndarray | list | tuple, dtype: type = float) -> np.ndarray:
@@ -136,6 +135,12 @@ class Snapshot:
     """Name of the scene file loaded last, without suffix ("" if uploaded or built)."""
     history: History
     """Status plots of the chosen planner's vehicle."""
+    flying: bool = True
+    """Some vehicle is still flying (else the flight is over until an edit or Reset)."""
+    undo: int = 0
+    """Edits that can be undone."""
+    redo: int = 0
+    """Edits undone that can be made again."""
 
     @property
     def primary(self) -> VehicleView:
@@ -143,18 +148,22 @@ class Snapshot:
         return next((v for v in self.vehicles if v.planner == self.planner), self.vehicles[0])
 
 
-def message(outcome: Outcome, t: float, xy: np.ndarray, events: tuple[Event, ...]) -> str:
-    """The outcome of a vehicle at ``xy``, m, at ``t``, s, in words for the status."""
+def message(outcome: Outcome, t: float, xy: np.ndarray) -> str:
+    """The outcome of a vehicle at ``xy``, m, at ``t``, s, in words for the status. A
+    position is where the vehicle is, the final position ``apf-viz run`` prints
+    (``stuck at (50.00, 38.87)``, here to a decimetre: ``(50.0, 38.9)``), not the
+    point the stall test's descent of the field found: a vehicle stuck in a minimum can
+    swing round it within the stall radius, metres from that point."""
     x, y = float(xy[0]), float(xy[1])
+    where = f"({x:.1f}, {y:.1f}) m"
     if outcome is Outcome.GOAL:
         return f"Goal reached in {t:.1f} s"
     if outcome is Outcome.LOCAL_MINIMUM:
-        where = next((e.position for e in reversed(events) if e.kind == "local_minimum"), (x, y))
-        return f"Stuck in a local minimum at ({where[0]:.1f}, {where[1]:.1f}) m"
+        return f"Stuck in a local minimum at {where}"
     if outcome is Outcome.COLLISION:
-        return f"Collided with an obstacle at ({x:.1f}, {y:.1f}) m"
+        return f"Collided with an obstacle at {where}"
     if outcome is Outcome.DIVERGED:
-        return f"Diverged at ({x:.1f}, {y:.1f}) m"
+        return f"Diverged at {where}"
     if outcome is Outcome.TIMEOUT:
         return f"Timed out after {t:.1f} s"
     return "Flying"
@@ -173,25 +182,28 @@ def _flying_views(world: World, flight: Flight) -> dict[int, VehicleView]:
     views = {}
     for i, tr in enumerate(flight.live):
         s, on = state[i], active[i]
-        outcome, events = outcomes[i], tuple(sim.events[i])
+        outcome = outcomes[i]
         t = flight.t if outcome is Outcome.RUNNING else flight.offset + sim.end_tick[i] * sim.params.control_dt
         discs = np.column_stack([sim.model.virtual_centres[i][on], sim.model.virtual_radii[i][on]])
-        text = message(outcome, t, s[S.XY], events)
+        text = message(outcome, t, s[S.XY])
         forces = (ev.attraction[i], ev.repulsion[i, :m], ev.virtual[i].sum(axis=0), ev.total[i])
         views[id(tr)] = _view(tr, s, *forces, float(ev.potential[i]), known[i, :m], discs, outcome, text, m)
     return views
 
 
 def _ended_view(world: World, flight: Flight, tr: Track) -> VehicleView:
-    """The view of a track that ended before the last rebuild: as its last segment ended."""
+    """The view of a track that ended before the last rebuild: where its last segment
+    ended, with the field acting on it there (its arrows and discs stay drawn)."""
     m = len(world.scene.obstacles)
     r = tr.segments[-1] if tr.segments else flight.result(tr)
-    row = r.trajectory[-1] if len(r.trajectory) else np.zeros(len(COLUMNS))
     s = tr.final_state if tr.final_state is not None else np.zeros(S.SIZE)
     known = np.array([oid in tr.known_ids for oid in world.obstacle_ids], dtype=bool)
-    text = message(r.outcome, r.time_s, s[S.XY], r.events)
-    forces = (row[F_ATT], np.zeros((m, 2)), row[F_VIRTUAL], row[F])
-    return _view(tr, s, *forces, float(row[Col.potential]), known, np.zeros((0, 3)), r.outcome, text, m)
+    text = message(r.outcome, r.time_s, s[S.XY])
+    f = tr.at_end
+    if f is None:  # never flown (no segment yet): nothing acts on it
+        zero = np.zeros(2)
+        return _view(tr, s, zero, np.zeros((m, 2)), zero, zero, 0.0, known, np.zeros((0, 3)), r.outcome, text, m)
+    return _view(tr, s, f.attraction, f.repulsion, f.virtual, f.total, f.potential, known, f.discs, r.outcome, text, m)
 
 
 def _view(
@@ -226,7 +238,8 @@ def _view(
     )
 
 
-def build(seq: int, world: World, flight: Flight, *, playing: bool, speed: float, rate: float) -> Snapshot:
+def build(seq: int, world: World, flight: Flight, *, playing: bool, speed: float, rate: float, undo: int = 0,
+          redo: int = 0) -> Snapshot:  # fmt: skip
     """The snapshot of ``world`` and ``flight`` now; ``seq`` numbers it. Reads both,
     changes neither."""
     flying = _flying_views(world, flight)
@@ -250,4 +263,7 @@ def build(seq: int, world: World, flight: Flight, *, playing: bool, speed: float
         loads=world.loads,
         source=world.source,
         history=History.of(list(primary.history)),
+        flying=flight.flying,
+        undo=undo,
+        redo=redo,
     )

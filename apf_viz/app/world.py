@@ -162,6 +162,14 @@ class World:
     def with_start(self, x: float, y: float) -> World:
         return self._edited(dataclasses.replace(self.scene, start=(float(x), float(y))))
 
+    def restored(self, past: World) -> World:
+        """This world with the edits of ``past`` (its obstacles, start, goal and
+        gains): what an undo goes back to. The planner, compare mode and the scene
+        loaded stay; ids carry on, so an id is never given twice."""
+        return dataclasses.replace(self, scene=past.scene, obstacle_ids=past.obstacle_ids,
+                                   planner_edits=past.planner_edits, controller_edits=past.controller_edits,
+                                   next_id=max(self.next_id, past.next_id), version=self.version + 1)  # fmt: skip
+
     def with_planner(self, name: str) -> World:
         get_planner(name)
         return self if name == self.planner else dataclasses.replace(self, planner=name, version=self.version + 1)
