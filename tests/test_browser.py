@@ -107,9 +107,12 @@ def choose(page, label: str, option: str) -> None:
 
 
 def number_box(page, label: str):
-    """The number box beside the slider labelled ``label``."""
-    target = page.locator("label", has_text=label).first.get_attribute("for")
-    return page.locator(f"[id='{target}']").locator("xpath=..").locator("input.mantine-NumberInput-input")
+    """The box where the value labelled ``label`` is typed: a slider's number box, or a
+    gain's own box (the row of the label holds it)."""
+    row = page.locator("label", has_text=label).first.locator(
+        "xpath=ancestor::div[contains(@class, 'mantine-Flex-root')][1]"
+    )
+    return row.locator("input:not([type=hidden])").first
 
 
 def test_the_page_connects_and_the_canvas_shows_the_rendered_world(page):

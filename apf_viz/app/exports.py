@@ -38,10 +38,12 @@ class Exporter:
         snapshot: the newest snapshot.
     """
 
-    def __init__(self, folder: Path, call: Callable[[Callable[[Any], Any]], Any], snapshot: Callable[[], Snapshot]):
+    def __init__(self, folder: Path, call: Callable[[Callable[[Any], Any]], Any], snapshot: Callable[[], Snapshot],
+                 view_size: Callable[[Any], tuple[int, int] | None] | None = None):  # fmt: skip
         self.folder = Path(folder)
         self._call = call
         self._snapshot = snapshot
+        self._view_size = view_size
 
     @staticmethod
     def slug(scene: Scene) -> str:
@@ -86,11 +88,13 @@ class Exporter:
 
     def screenshot(self, client: Any, width: int | None = None, height: int | None = None) -> tuple[Path, bytes]:
         """A PNG of ``client``'s view from its browser's renderer, written under
-        :attr:`folder`; by default the size of the view in that browser, px (1280 x 720
-        if it has not reported one)."""
+        :attr:`folder`; by default the size of the view in that browser, px: its canvas
+        times the device pixel ratio, whatever its frame rate (1280 x 720 if it has not
+        reported one)."""
         from matplotlib.image import imsave
 
-        view_w, view_h = _view_size(client)
+        size = self._view_size(client) if self._view_size is not None else None
+        view_w, view_h = size or _view_size(client)
         width, height = width or view_w, height or view_h
         image = client.get_render(height=height, width=width, transport_format="png", timeout=RENDER_TIMEOUT_S)
         buf = io.BytesIO()
@@ -122,7 +126,8 @@ class Exporter:
 
 def _view_size(client: Any) -> tuple[int, int]:
     """The width and height of ``client``'s 3D view, px, as its camera last reported them
-    (1280 x 720 before it has)."""
+    (1280 x 720 before it has). A slow browser reports a smaller size (see
+    :meth:`apf_viz.app.camera.Cameras.view_size`, which the app uses)."""
     try:
         w, h = int(client.camera.image_width), int(client.camera.image_height)
     except (AssertionError, AttributeError):  # viser asserts that the camera has reported

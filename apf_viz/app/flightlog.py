@@ -99,14 +99,18 @@ class FieldAt:
         m = known.shape[1]
         ev = evaluate(model, state[:, S.XY], known, state[:, S.VXY])
         active = model.virtual_active(known)
+
+        def frozen(a: np.ndarray) -> np.ndarray:
+            a = np.array(a)
+            a.flags.writeable = False
+            return a
+
         out = []
         for i in range(len(state)):
             on = active[i]
             discs = np.column_stack([model.virtual_centres[i][on], model.virtual_radii[i][on]])
-            arrays = [ev.attraction[i], ev.repulsion[i, :m], ev.virtual[i].sum(axis=0), ev.total[i], discs]
-            for a in arrays:
-                a.flags.writeable = False
-            out.append(FieldAt(*arrays[:4], float(ev.potential[i]), arrays[4]))
+            out.append(FieldAt(frozen(ev.attraction[i]), frozen(ev.repulsion[i, :m]), frozen(ev.virtual[i].sum(axis=0)),
+                               frozen(ev.total[i]), float(ev.potential[i]), frozen(discs)))  # fmt: skip
         return out
 
 

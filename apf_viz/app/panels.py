@@ -7,13 +7,17 @@ runner's ``call``, which runs on the runner's thread. Values set here from a sna
 ignored, so the GUI never echoes a stale value back to the runner.
 
 :class:`Panels` is given the few things it needs (the GUI, the runner's ``submit``
-and ``call``, the newest snapshot, the view's state and surface, the exporter); it
-knows nothing of the server that wires them.
+and ``call``, the newest snapshot, the view's state and map, the exporter, the
+cameras, the upload toasts); it knows nothing of the server that wires them.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import html
 import math
+import re
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -25,13 +29,16 @@ import viser
 
 from apf_viz import scene as scenes
 from apf_viz.app import commands as cmd
+from apf_viz.app.camera import PRESETS, Cameras
 from apf_viz.app.commands import Command, Reply, reply_to
 from apf_viz.app.exports import Exporter
 from apf_viz.app.snapshot import Snapshot
-from apf_viz.app.surface import Surface
-from apf_viz.app.view import ARROW_COLORS, ground_point
-from apf_viz.app.viewstate import ViewState
+from apf_viz.app.surface import EDGE_COLOR, TRAP_COLORS, Drawn
+from apf_viz.app.toasts import UploadToasts
+from apf_viz.app.view import ARROW_COLORS, MINIMUM_COLOR, SADDLE_COLOR, ground_point
+from apf_viz.app.viewstate import ViewOptions, ViewState
 from apf_viz.planners import PLANNERS
+from apf_viz.quadrotor import S
 from apf_viz.scene import Scene, SceneError
 
 
@@ -57,11 +64,19 @@ SLIDERS: tuple[SliderSpec, ...] = (
     SliderSpec("damping", "damping xi", 0.0, 10.0, 0.1, "N s/m"),
     SliderSpec("sensing_range", "sensing range", 1.0, 100.0, 1.0, "m"),
 )
-"""The planner sliders; each is shown while the chosen planner uses its key."""
+"""The planner's gains; each is shown while the chosen planner uses its key."""
+TILT = SliderSpec("max_tilt_deg", "max tilt", 1.0, 79.0, 1.0, "deg")
+"""The controller's tilt limit, in the Gains panel too."""
 
 MODES = ("Drag", "Add obstacle", "Delete")
 """Edit modes: drag obstacles, start and goal (a click selects); a click on the
 ground adds an obstacle; a click on an obstacle deletes it."""
+MAP_FORMS = ("Heat map", "3D surface")
+"""How the potential is drawn: on the ground, or as a surface hung below it."""
+NOT_A_NUMBER_S = 1.0
+"""A gain's box holding something that is not a number this long, s, after the last
+keystroke is reported and shows the gain again (a number being typed, "-" or "1e",
+is not interrupted)."""
 
 
 def _plot(gui, title: str, *curves: tuple[str, str]) -> viser.GuiUplotHandle:
@@ -75,6 +90,119 @@ def _swatch(rgb: tuple[int, int, int]) -> str:
     return f'<span style="color: rgb{rgb}; font-size: 1.2em">&#9632;</span>'
 
 
+def _count(n: int, one: str, many: str) -> str:
+    """``n`` and the noun, singular or plural: "1 local minimum", "2 saddles"."""
+    return f"{n} {one if n == 1 else many}"
+
+
+def _text(s: str) -> str:
+    """``s`` safe to show in markdown: no HTML, no markdown syntax (a scene's name and
+    description come from its file, which anyone may upload)."""
+    return re.sub(r"([\\`*_{}\[\]()#+\-!|~>])", r"\\\1", html.escape(s, quote=False))
+
+
+def _number(value: float) -> str:
+    """A gain as its box shows it."""
+    return f"{value:g}" if math.isfinite(value) else str(value)
+
+
+def scene_info(scene: Scene, source: str) -> str:
+    """The Scene panel: the scene's name, description and stated outcomes (markdown),
+    and the page's title, which names the app and the scene."""
+    name = scene.name or source or "scene"
+    lines = [f"<title>apf-viz: {html.escape(name)}</title>", "", f"**{_text(name)}**", ""]
+    body = re.sub(r"Expected outcomes:.*", "", scene.description).strip()
+    if body:
+        lines += [" ".join(_text(p) for p in body.split()), ""]
+    stated = scenes.stated_outcomes(scene)
+    if stated:
+        outcomes = ", ".join(f"{_text(p)} {_text(o.replace('_', ' '))}" for p, o in stated.items())
+        lines.append(f"Stated outcomes: {outcomes}.")
+    if source:
+        lines.append(f"  \nFrom {_text(source)}.")
+    return "\n".join(lines)
+
+
+def status_text(snap: Snapshot, drawn: Drawn | None, map_shown: bool = True) -> str:
+    """The status panel's text (markdown) for ``snap`` and the map last ``drawn``."""
+    p = snap.primary
+    goal = np.asarray(snap.scene.goal)
+    if not snap.flying:
+        clock = "flight over"
+    elif snap.playing:
+        clock = f"playing, x{snap.rate:.1f} achieved"
+    else:
+        clock = "paused"
+    title = PLANNERS[snap.planner].title
+    head = f"**Compare mode**, details of **{snap.planner}** ({title})  " if snap.compare else f"**{title}**  "
+    lines = [
+        head,
+        f"t = {snap.t:.1f} s ({clock})  ",
+        f"distance to goal {math.hypot(*(p.xy - goal)):.1f} m, |F| = {p.force:.2f} N, "
+        f"U = {p.potential:.1f} J, speed {p.speed:.2f} m/s  ",
+    ]
+    for v in snap.vehicles:
+        lines.append(f"{_swatch(v.color)} {v.planner}: {v.message}  ")
+    if drawn is not None and map_shown:
+        s, b = drawn.surface, drawn.basins
+        where = ", ".join(f"({x:.1f}, {y:.1f})" for x, y in s.minima[:4])
+        whose = f"Map, basins and plots of **{snap.planner}**" if snap.compare else "Map"
+        share = b.trapped_share * 100
+        trapped = f"{share:.0f} % of starts end in a minimum" if len(b.sinks) else "every start reaches the goal"
+        lines.append(f"{whose}: {_count(len(s.minima), 'local minimum', 'local minima')}"
+                     f"{' at ' + where if where else ''}, {_count(len(s.saddles), 'saddle', 'saddles')}; "
+                     f"{trapped}  ")  # fmt: skip
+    return "\n".join(lines)
+
+
+def colour_bar_html(drawn: Drawn, options: ViewOptions) -> str:
+    """The map's legend (HTML): the colour bar with values in J and the display
+    transform, the basins' tints."""
+    bar = drawn.colour_bar
+    gradient = ", ".join(bar.stops)
+    ticks = "".join(
+        f'<span style="position:absolute; left:{100 * pos:.1f}%; transform:translateX(-{100 * pos:.0f}%)">'
+        f"{value:,.0f}</span>"
+        for pos, value in bar.ticks
+    )
+    parts = [
+        '<div style="font-size:0.8em; padding:0 0.75em 0.5em 0.75em">',
+        "<div>Potential U [J]</div>",
+        f'<div style="height:0.9em; border-radius:2px; background:linear-gradient(to right, {gradient})"></div>',
+        f'<div style="position:relative; height:1.3em">{ticks}</div>',
+        f'<div style="opacity:0.75">{html.escape(bar.note)}</div>',
+    ]
+    if options.basins:
+        tints = TRAP_COLORS[: max(1, min(len(drawn.basins.sinks), len(TRAP_COLORS)))]
+        swatches = " ".join(f'<span style="color:rgb{c}">&#9632;</span>' for c in tints)
+        parts.append(f"<div>{swatches} starts that end in a local minimum (its basin); "
+                     f'<span style="color:rgb{EDGE_COLOR}">&#9632;</span> leave the map</div>')  # fmt: skip
+    parts.append("</div>")
+    return "".join(parts)
+
+
+@dataclass
+class _Gain:
+    """One gain in the Gains panel: a box that shows and takes its value (typed text
+    reaches the app, which says when it is not a number) and a slider to drag it."""
+
+    spec: SliderSpec
+    box: viser.GuiTextHandle
+    slider: viser.GuiMultiSliderHandle
+    timer: threading.Timer | None = None
+
+    @property
+    def value(self) -> float:
+        return float(self.slider.value[0])
+
+    def show(self, value: float) -> float:
+        """Show ``value`` (within the slider's range: the value applied); returns it."""
+        inside = min(max(value if math.isfinite(value) else self.spec.high, self.spec.low), self.spec.high)
+        self.slider.value = (inside,)
+        self.box.value = _number(inside)
+        return inside
+
+
 class Panels:
     """The GUI of one app (shared by every client: ``server.gui``).
 
@@ -84,8 +212,10 @@ class Panels:
         call: runs a function on the runner's thread and returns its result.
         snapshot: the newest snapshot.
         state: the view's options and selection.
-        surface: the surface the view shows now, if any.
+        drawn: the map the view shows now, if any.
         exporter: writes and sends the exports.
+        cameras: the clients' cameras (the View panel's presets).
+        toasts: the upload toasts (a scene uploaded is reported in its toast).
         scene_path: the file the app opened, listed in the scene dropdown.
     """
 
@@ -97,26 +227,43 @@ class Panels:
         call: Callable[[Callable[[Any], Any]], Any],
         snapshot: Callable[[], Snapshot],
         state: ViewState,
-        surface: Callable[[], Surface | None],
+        drawn: Callable[[], Drawn | None],
         exporter: Exporter,
+        cameras: Cameras | None = None,
+        toasts: UploadToasts | None = None,
         scene_path: Path | None = None,
     ):
         self._submit = submit
         self._call = call
+        self._snapshot = snapshot
         self._state = state
-        self._surface = surface
+        self._drawn = drawn
         self._exporter = exporter
+        self._cameras = cameras or Cameras()
+        self._toasts = toasts
         snap = snapshot()
         self._planner_synced: tuple | None = None
         self._status_seq = -1
         self._plotted, self._plotted_at = 0, 0.0
         self._status_messages: tuple[str, ...] = ()
         self._status_at = 0.0
+        self._status_map: Drawn | None = None
+        self._legend = ""
+        self._scene_shown: tuple | None = None
+        self._history: tuple[int, int] | None = None
+
+        with gui.add_folder("Scene"):
+            self.scene_info = gui.add_markdown(scene_info(snap.scene, snap.source))
 
         with gui.add_folder("Simulation"):
             self.transport = gui.add_button_group("Run", ("Play", "Pause", "Step", "Reset"))
             self.speed = gui.add_slider("Speed (x real time)", 0.1, 20.0, 0.1, snap.speed)
-            self.planner = gui.add_dropdown("Planner", tuple(PLANNERS), initial_value=snap.planner)
+            self.planner = gui.add_dropdown("Planner", tuple(PLANNERS), initial_value=snap.planner,
+                                            visible=not snap.compare)  # fmt: skip
+            self.surface_of = gui.add_dropdown(
+                "Surface of", tuple(PLANNERS), initial_value=snap.planner, visible=snap.compare,
+                hint="Whose map, basins, plots and sensing circle are shown, and whose gains the sliders show",
+            )  # fmt: skip
             self.compare = gui.add_checkbox("Compare all planners", snap.compare)
 
         with gui.add_folder("Status"):
@@ -125,41 +272,59 @@ class Panels:
             self.plot_speed = _plot(gui, "Speed and force", ("speed [m/s]", "#2ecc71"), ("|F| [N]", "#f1c40f"))
 
         with gui.add_folder("Gains"):
-            self.sliders: dict[str, viser.GuiSliderHandle] = {}
-            for spec in SLIDERS:
-                value = getattr(snap.params, spec.key)
+            self.gains: dict[str, _Gain] = {}
+            for spec in (*SLIDERS, TILT):
+                value = getattr(snap.controller if spec is TILT else snap.params, spec.key)
                 label = f"{spec.label} [{spec.unit}]" if spec.unit else spec.label
-                value = min(max(value if math.isfinite(value) else spec.high, spec.low), spec.high)
-                self.sliders[spec.key] = gui.add_slider(label, spec.low, spec.high, spec.step, value)
-            self.tilt = gui.add_slider("max tilt [deg]", 1.0, 79.0, 1.0, snap.controller.max_tilt_deg)
+                inside = min(max(value if math.isfinite(value) else spec.high, spec.low), spec.high)
+                box = gui.add_text(label, _number(inside), hint="A number; the slider below drags it")
+                slider = gui.add_multi_slider("", spec.low, spec.high, spec.step, (inside,))
+                self.gains[spec.key] = _Gain(spec, box, slider)
+            self.tilt = self.gains[TILT.key]
 
         with gui.add_folder("Edit"):
             self.mode = gui.add_dropdown("Click mode", MODES, initial_value=MODES[0])
             self.radius = gui.add_slider("New obstacle radius [m]", 0.2, 10.0, 0.1, 0.5)
             self.delete = gui.add_button("Delete selected obstacle", disabled=True)
+            self.undo = gui.add_button("Undo", icon=viser.Icon.ARROW_BACK_UP, disabled=True,
+                                       hint="Undo the last edit (Ctrl+Z, or Cmd+Z)")  # fmt: skip
+            self.redo = gui.add_button("Redo", icon=viser.Icon.ARROW_FORWARD_UP, disabled=True,
+                                       hint="Make the edit undone again (Ctrl+Shift+Z or Ctrl+Y)")  # fmt: skip
             self.scene_names: dict[str, Path | Scene] = dict(scenes.shipped())
             """The scenes to pick, by entry: a file, or a scene uploaded in this session."""
             if scene_path is not None and scene_path.stem not in self.scene_names:
                 self.scene_names[scene_path.stem] = scene_path
             initial = scene_path.stem if scene_path is not None else next(iter(self.scene_names))
             self.scene_pick = gui.add_dropdown("Scene", tuple(self.scene_names), initial_value=initial)
-            self.reload = gui.add_button("Reload scene", icon=viser.Icon.REFRESH)
+            reload_hint = "The picked scene as its file has it, edits undone; the planner stays"
+            self.reload = gui.add_button("Reload scene", icon=viser.Icon.REFRESH, hint=reload_hint)
             self.upload = gui.add_upload_button("Upload scene (TOML)", icon=viser.Icon.UPLOAD, mime_type=".toml")
             self.download = gui.add_button("Download scene (TOML)", icon=viser.Icon.DOWNLOAD)
+        self.commands = {
+            "undo": gui.add_command("Undo the last edit", hotkey="Z", modifier="cmd/ctrl"),
+            "redo": gui.add_command("Redo the edit undone", hotkey="Z", modifier="cmd/ctrl+shift"),
+            "redo_y": gui.add_command("Redo (Y)", hotkey="Y", modifier="cmd/ctrl"),
+        }
 
         with gui.add_folder("View"):
+            opt = state.options
+            self.camera = gui.add_button_group("Camera", PRESETS)
+            self.surface = gui.add_checkbox("Potential map", opt.surface)
+            self.map_form = gui.add_dropdown("Drawn as", MAP_FORMS, initial_value=MAP_FORMS[int(opt.relief)])
+            self.legend = gui.add_html("")
+            self.contours = gui.add_checkbox("Contour lines", opt.contours)
+            self.basins = gui.add_checkbox("Basins of attraction", opt.basins)
+            self.field_arrows = gui.add_checkbox("Field arrows", opt.field_arrows)
+            self.depth = gui.add_slider("Surface depth [m]", 2.0, 60.0, 1.0, opt.surface_depth)
+            self.resolution = gui.add_slider("Surface grid", 21, 251, 10, opt.surface_resolution)
+            gui.add_markdown(f"Marks: {_swatch(MINIMUM_COLOR)} local minimum {_swatch(SADDLE_COLOR)} saddle")
             legend = " ".join(f"{_swatch(c)} {k}" for k, c in ARROW_COLORS.items())
             gui.add_markdown(f"Force arrows: {legend}")
             self.arrow_boxes = {k: gui.add_checkbox(f"{k} arrows", True) for k in ARROW_COLORS}
-            opt = state.options
             self.arrow_scale = gui.add_slider("Arrow length [m/N]", 0.05, 5.0, 0.05, opt.arrow_scale)
             self.vehicle_scale = gui.add_slider("Vehicle drawn x", 1.0, 20.0, 0.5, opt.vehicle_scale)
-            self.surface = gui.add_checkbox("Potential surface", opt.surface)
-            self.depth = gui.add_slider("Surface depth [m]", 2.0, 60.0, 1.0, opt.surface_depth)
-            self.resolution = gui.add_slider("Surface grid", 21, 251, 10, opt.surface_resolution)
             self.sensing = gui.add_checkbox("Sensing range", opt.sensing)
             self.trails = gui.add_checkbox("Trails", opt.trails)
-            gui.add_markdown(f"Surface marks: {_swatch((220, 20, 60))} local minimum {_swatch((255, 165, 0))} saddle")
 
         with gui.add_folder("Export"):
             self.export_csv = gui.add_button("Trajectory CSV", icon=viser.Icon.FILE_SPREADSHEET)
@@ -197,13 +362,13 @@ class Panels:
 
         self.speed.on_update(from_user(lambda e: submit(cmd.SetSpeed(bounded(self.speed), reply=self.reply(e)))))
         self.planner.on_update(from_user(lambda e: submit(cmd.SetPlanner(self.planner.value, reply=self.reply(e)))))
+        self.surface_of.on_update(
+            from_user(lambda e: submit(cmd.SetPlanner(self.surface_of.value, reply=self.reply(e))))
+        )
         self.compare.on_update(from_user(lambda e: submit(cmd.SetCompare(self.compare.value))))
-        for key, slider in self.sliders.items():
-            slider.on_update(
-                from_user(lambda e, k=key, s=slider: submit(cmd.SetParam(k, bounded(s), reply=self.reply(e))))
-            )
-        self.tilt.on_update(from_user(lambda e: submit(cmd.SetParam("max_tilt_deg", bounded(self.tilt),
-                                                                     reply=self.reply(e)))))  # fmt: skip
+        for gain in self.gains.values():
+            gain.box.on_update(from_user(lambda e, g=gain: self._typed(g, e)))
+            gain.slider.on_update(from_user(lambda e, g=gain: self._dragged(g, e)))
 
         @self.mode.on_update
         def _(event) -> None:
@@ -217,20 +382,25 @@ class Panels:
                 submit(cmd.DeleteObstacle(selected, reply=self.reply(event)))
                 self.select(None)
 
-        def open_scene(scene: Scene, source: str, what: str, event: Any) -> bool:
+        self.undo.on_click(lambda e: submit(cmd.Undo()))
+        self.redo.on_click(lambda e: submit(cmd.Redo()))
+        self.commands["undo"].on_trigger(lambda e: submit(cmd.Undo()))
+        self.commands["redo"].on_trigger(lambda e: submit(cmd.Redo()))
+        self.commands["redo_y"].on_trigger(lambda e: submit(cmd.Redo()))
+
+        def open_scene(scene: Scene, source: str, what: str, say: Reply | None) -> bool:
             """Open ``scene`` in the runner now; a scene that cannot be flown is reported
             (``what`` names it) and the world stays as it was."""
             try:
                 self._call(lambda r: r.load(scene, source))
             except (ValueError, OverflowError, MemoryError, TimeoutError, RuntimeError) as e:
-                say = self.reply(event)
                 if say is not None:
                     say("Scene not loaded", f"{what}: cannot be flown: {e}")
                 return False
             self.select(None)
             return True
 
-        def load_picked(event: Any) -> None:
+        def load_picked(event: Any, keep_planner: bool) -> None:
             entry = self.scene_names[self.scene_pick.value]
             try:
                 scene = entry if isinstance(entry, Scene) else scenes.load(entry)
@@ -239,15 +409,25 @@ class Panels:
                 if say is not None:
                     say("Scene not loaded", str(e))
                 return
-            open_scene(scene, self.scene_pick.value, str(entry if isinstance(entry, Path) else scene.name), event)
+            if keep_planner:  # a reload undoes the edits, not the choice of planner
+                scene = dataclasses.replace(scene, planner=self._snapshot().planner)
+            what = str(entry if isinstance(entry, Path) else scene.name)
+            open_scene(scene, self.scene_pick.value, what, self.reply(event))
 
-        self.scene_pick.on_update(from_user(load_picked))
-        self.reload.on_click(load_picked)  # the picked scene as its file has it, edits undone
+        self.scene_pick.on_update(from_user(lambda e: load_picked(e, keep_planner=False)))
+        self.reload.on_click(lambda e: load_picked(e, keep_planner=True))
 
         @self.upload.on_upload
         def _(event) -> None:
             file = self.upload.value
-            say = self.reply(event) or (lambda title, message: None)
+            client = event.client
+
+            def say(title: str, message: str) -> None:  # in the upload's own toast
+                if self._toasts is not None:
+                    self._toasts.tell(client, title, message, error=True)
+                elif client is not None:
+                    client.add_notification(title, message, color="red", auto_close_seconds=8.0)
+
             try:
                 text = file.content.decode("utf-8")
                 scene = scenes.loads(text, source=file.name)
@@ -258,12 +438,14 @@ class Panels:
                 say("Scene not loaded", str(e))
                 return
             entry = f"{Path(file.name).stem} (uploaded)"
-            if not open_scene(scene, entry, file.name, event):
+            if not open_scene(scene, entry, file.name, say):
                 return
             self.scene_names[entry] = scene
             self.scene_pick.options = tuple(self.scene_names)
-            if event.client is not None:
-                event.client.add_notification("Scene loaded", f"{file.name}: {scene.name}", auto_close_seconds=4.0)
+            if self._toasts is not None:
+                self._toasts.tell(client, "Scene loaded", f"{file.name}: {scene.name}", error=False, seconds=4.0)
+            elif client is not None:
+                client.add_notification("Scene loaded", f"{file.name}: {scene.name}", auto_close_seconds=4.0)
 
         @self.download.on_click
         def _(event) -> None:
@@ -283,6 +465,12 @@ class Panels:
         def _(event) -> None:
             self._exporter.send_screenshot(event.client)
 
+        @self.camera.on_click
+        def _(event) -> None:
+            if event.client is not None:
+                snap = self._snapshot()
+                self._cameras.preset(event.client, self.camera.value, snap.scene.bounds, snap.primary.state[S.POS])
+
         for kind, box in self.arrow_boxes.items():
             box.on_update(lambda e, k=kind, b=box: state.show_arrow(k, bool(b.value)))
 
@@ -295,10 +483,54 @@ class Panels:
         setter("arrow_scale", self.arrow_scale)
         setter("vehicle_scale", self.vehicle_scale)
         toggle("surface", self.surface)
+        self.map_form.on_update(lambda e: state.update(relief=self.map_form.value == MAP_FORMS[1]))
+        toggle("contours", self.contours)
+        toggle("basins", self.basins)
+        toggle("field_arrows", self.field_arrows)
         setter("surface_depth", self.depth)
         setter("surface_resolution", self.resolution, int)
         toggle("sensing", self.sensing)
         toggle("trails", self.trails)
+
+    def _set_gain(self, gain: _Gain, value: float, event: Any) -> None:
+        self._submit(cmd.SetParam(gain.spec.key, value, reply=self.reply(event)))
+
+    def _dragged(self, gain: _Gain, event: Any) -> None:
+        """The slider of ``gain`` moved: its box follows, and the gain is set."""
+        value = gain.show(gain.value)
+        self._set_gain(gain, value, event)
+
+    def _typed(self, gain: _Gain, event: Any) -> None:
+        """Text typed in the box of ``gain``: a number is applied at once (beyond the
+        slider's range, the range's end, which the box then shows); anything else, if it
+        stays for :data:`NOT_A_NUMBER_S`, is reported and the box shows the gain again."""
+        text = gain.box.value
+        if gain.timer is not None:
+            gain.timer.cancel()
+            gain.timer = None
+        try:
+            value = float(text.strip().replace(",", ""))
+        except ValueError:
+            value = math.nan
+        if math.isfinite(value):
+            inside = gain.show(value)
+            if inside != value or text.strip() != _number(inside):
+                gain.box.value = _number(inside)
+            self._set_gain(gain, inside, event)
+            return
+
+        def refuse() -> None:
+            if gain.box.value != text:
+                return  # typed on meanwhile
+            say = self.reply(event)
+            label = f"{gain.spec.label} [{gain.spec.unit}]" if gain.spec.unit else gain.spec.label
+            if say is not None:
+                say("Not applied", f"{label}: {text.strip()[:40]!r} is not a number; it stays {_number(gain.value)}")
+            gain.box.value = _number(gain.value)
+
+        gain.timer = threading.Timer(NOT_A_NUMBER_S, refuse)
+        gain.timer.daemon = True
+        gain.timer.start()
 
     def ground_clicked(self, origin: np.ndarray, direction: np.ndarray, client: Any) -> None:
         """A click on the scene along the ray ``origin + s direction``: in add-obstacle
@@ -328,46 +560,51 @@ class Panels:
     # Snapshot -> status -------------------------------------------------------------------
 
     def update(self, snap: Snapshot) -> None:
-        """Status text, plots, and (after a load or a planner change) the inputs."""
+        """Status text, plots, legend, and (after a load or a planner change) the inputs."""
         sync = (snap.planner, snap.compare, snap.loads)
         if sync != self._planner_synced:
             self._planner_synced = sync
             uses = set(PLANNERS[snap.planner].uses)
-            for key, slider in self.sliders.items():
-                slider.visible = key in uses
-                value = getattr(snap.params, key)
-                if math.isfinite(value):
-                    slider.value = min(max(value, slider.min), slider.max)
-            self.tilt.value = min(max(snap.controller.max_tilt_deg, self.tilt.min), self.tilt.max)
+            for key, gain in self.gains.items():
+                gain.box.visible = gain.slider.visible = key in uses or gain.spec is TILT
+                value = snap.controller.max_tilt_deg if gain.spec is TILT else getattr(snap.params, key)
+                if math.isfinite(value) or gain.spec is TILT:
+                    gain.show(value)
             self.planner.value = snap.planner
+            self.surface_of.value = snap.planner
+            self.planner.visible = not snap.compare
+            self.surface_of.visible = snap.compare
             self.compare.value = snap.compare
             name = snap.source
             if name in self.scene_names:
                 self.scene_pick.value = name
-        if snap.seq == self._status_seq:
+        shown = (snap.scene.name, snap.scene.description, snap.source, snap.loads)
+        if shown != self._scene_shown:
+            self._scene_shown = shown
+            self.scene_info.content = scene_info(snap.scene, snap.source)
+        history = (snap.undo, snap.redo)
+        if history != self._history:
+            self._history = history
+            self.undo.disabled = snap.undo == 0
+            self.redo.disabled = snap.redo == 0
+            for name, command in self.commands.items():
+                command.disabled = (snap.undo if name == "undo" else snap.redo) == 0
+        drawn = self._drawn()
+        options = self._state.options
+        if drawn is not None:
+            legend = colour_bar_html(drawn, options) if options.surface else ""
+            if legend != self._legend:
+                self._legend = legend
+                self.legend.content = legend
+        if snap.seq == self._status_seq and drawn is self._status_map:
             return
         self._status_seq = snap.seq
         now = time.monotonic()
         messages = tuple(v.message for v in snap.vehicles)
-        if messages == self._status_messages and now - self._status_at < 0.1:
+        if messages == self._status_messages and drawn is self._status_map and now - self._status_at < 0.1:
             return  # the text at 10 Hz (an outcome at once): each change re-renders it in every browser
-        self._status_messages, self._status_at = messages, now
-        p = snap.primary
-        goal = np.asarray(snap.scene.goal)
-        lines = [
-            f"**{PLANNERS[snap.planner].title}**  ",
-            f"t = {snap.t:.1f} s ({'playing' if snap.playing else 'paused'}, x{snap.rate:.1f} achieved)  ",
-            f"distance to goal {math.hypot(*(p.xy - goal)):.1f} m, |F| = {p.force:.2f} N, "
-            f"U = {p.potential:.1f} J, speed {p.speed:.2f} m/s  ",
-        ]
-        for v in snap.vehicles:
-            lines.append(f"{_swatch(v.color)} {v.planner}: {v.message}  ")
-        s = self._surface()
-        if s is not None and self._state.options.surface:
-            where = ", ".join(f"({x:.1f}, {y:.1f})" for x, y in s.minima[:4])
-            lines.append(f"Surface: {len(s.minima)} local minima{' at ' + where if where else ''}, "
-                         f"{len(s.saddles)} saddles  ")  # fmt: skip
-        self.status.content = "\n".join(lines)
+        self._status_messages, self._status_at, self._status_map = messages, now, drawn
+        self.status.content = status_text(snap, drawn, options.surface)
         h = snap.history
         shrank = len(h) < self._plotted  # a reset or a new scene: clear the old curves at once
         if len(h) != self._plotted and (shrank or now - self._plotted_at >= 0.2):  # plots at 5 Hz at most

@@ -22,13 +22,16 @@ import numpy as np
 import viser
 
 from apf_viz import scene as scenes
+from apf_viz.app.camera import PRESETS, Cameras
 from apf_viz.app.commands import Play
 from apf_viz.app.exports import Exporter
 from apf_viz.app.panels import Panels
 from apf_viz.app.runner import Runner
 from apf_viz.app.snapshot import Snapshot
-from apf_viz.app.view import SceneView
+from apf_viz.app.toasts import UploadToasts
+from apf_viz.app.view import OBSTACLE_HEIGHT, SceneView
 from apf_viz.app.viewstate import ViewOptions, ViewState
+from apf_viz.quadrotor import S
 from apf_viz.scene import Scene
 
 log = logging.getLogger(__name__)
@@ -70,6 +73,9 @@ class App:
         check_host(host)
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.server.gui.configure_theme(control_width="large", dark_mode=False)
+        # The panel docked to the right: the 3D view is the canvas left of it, and the
+        # world is framed in that (a floating panel covered the world's right side).
+        self.server.gui.main_panel.dock_right()
         # Plain lighting: no shadows (the quadrotor's on the ground read as more vehicles)
         # and no environment map (a browser without a GPU freezes for 10 s or more to
         # prepare one, for every page it opens).
@@ -77,7 +83,10 @@ class App:
         self.server.scene.configure_environment_map(None)
         self.state = ViewState(options)
         """What the view shows and what is selected."""
-        self.exporter = Exporter(Path(exports), self.runner.call, lambda: self.runner.snapshot)
+        self.cameras = Cameras(height=OBSTACLE_HEIGHT)
+        """The clients' cameras: presets, following, true view sizes."""
+        self.exporter = Exporter(Path(exports), self.runner.call, lambda: self.runner.snapshot,
+                                 view_size=self.cameras.view_size)  # fmt: skip
         self.view = SceneView(
             self.server,
             self.runner.submit,
@@ -90,8 +99,10 @@ class App:
             call=self.runner.call,
             snapshot=lambda: self.runner.snapshot,
             state=self.state,
-            surface=lambda: self.view.surface,
+            drawn=lambda: self.view.drawn,
             exporter=self.exporter,
+            cameras=self.cameras,
+            toasts=UploadToasts(self.server),
             scene_path=scene_path,
         )
         self.runner.subscribe(self.view.notify)
@@ -106,13 +117,14 @@ class App:
 
         @self.server.on_client_connect
         def _(client: viser.ClientHandle) -> None:
-            xmin, xmax, ymin, ymax = self.runner.snapshot.scene.bounds
-            span = max(xmax - xmin, ymax - ymin)
-            centre = np.array([(xmin + xmax) / 2, (ymin + ymax) / 2, 0.0])
-            client.camera.up_direction = (0.0, 0.0, 1.0)
-            client.camera.position = tuple(centre + np.array([0.0, -0.8 * span, 0.65 * span]))
-            client.camera.look_at = tuple(centre)
+            self.cameras.watch(client)
+            snap = self.runner.snapshot
+            self.cameras.preset(client, PRESETS[0], snap.scene.bounds)  # the world framed in the view
             self.runner.submit(Play(unless_touched=True))  # the flight starts when someone watches
+
+        @self.server.on_client_disconnect
+        def _(client: viser.ClientHandle) -> None:
+            self.cameras.forget(client)
 
     @property
     def port(self) -> int:
@@ -144,6 +156,7 @@ class App:
         snap = snap or self.runner.snapshot
         self.view.update(snap)
         self.panels.update(snap)
+        self.cameras.follow(list(self.server.get_clients().values()), snap.primary.state[S.POS])
 
     def _frame_loop(self) -> None:
         period = 1.0 / self.fps

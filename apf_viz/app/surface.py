@@ -1,25 +1,90 @@
-"""The potential surface: a planner's potential on a grid over the world, its local
-minima and saddles, and the height field the view draws. Pure numpy (no viser).
+"""The potential map: a planner's potential on a grid over the world, its local minima
+and saddles, the basins of attraction, and what the view draws of them (a heat map
+on the ground with contour lines, an optional 3D surface, a sparse grid of field
+arrows). Pure numpy and scipy (no viser); :func:`draw` runs in the surface worker.
 
-The surface shows the field over the whole map (every obstacle known, every virtual
-obstacle active), which is where the vehicle's field is heading as it senses the world.
+The map shows the field over the whole world (every obstacle known, every virtual
+obstacle active), which is where the vehicle's field is heading as it senses it.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import functools
+import io
+import math
+import time
+from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import KDTree
 
-from apf_viz.planners import FieldModel, build_model, get_planner, potential_grid
+from apf_viz.planners import FieldModel, build_model, evaluate, get_planner, potential_grid
 from apf_viz.scene import Scene
 from apf_viz.simulation import make_vehicle
 
 _RING = ((-1, -1), (-1, 0), (-1, 1), (0, 1), (1, 1), (1, 0), (1, -1), (0, -1))
 """The 8 neighbours of a cell in cyclic order (row, column offsets)."""
+
+COLORMAP = "viridis"
+"""The colours of the potential, low to high (the colour bar shows them)."""
+SATURATION = 0.85
+"""The display level given to the potential's 90th percentile: the rest of the range,
+the repulsion's peaks, shares the top 15 % of the colours and of the 3D surface's
+height, rising smoothly into them (a soft clip, not a plateau)."""
+TRAP_COLORS: tuple[tuple[int, int, int], ...] = ((220, 20, 60), (255, 0, 255), (255, 140, 0), (140, 40, 200))
+"""Tints of the basins of the local minima, in turn (the goal's basin is not tinted)."""
+EDGE_COLOR = (150, 150, 150)
+"""Tint of starts whose descent runs off the map."""
+TRAP_ALPHA = 0.55
+"""How strongly a basin's tint covers the heat map."""
+PIXELS_PER_CELL = 3
+"""Pixels of the ground map per grid cell (the texture is smoothed between them)."""
+MAX_PIXELS = 512
+"""Largest side of the ground map, px."""
+
+
+@dataclass(frozen=True)
+class Display:
+    """How a potential becomes a display level in [0, 1] (colour and height): a soft
+    clip. ``level(U) = (1 - exp(-(U - lo) / scale)) / (1 - exp(-(hi - lo) / scale))``:
+    linear near the lowest potential ``lo``, saturating smoothly towards the highest
+    ``hi`` (the repulsion reaches ``K_r / RHO_MIN`` inside obstacles, far above the rest:
+    a linear scale would flatten everything else, a hard clip makes a plateau)."""
+
+    lo: float
+    """The lowest potential, J (level 0)."""
+    hi: float
+    """The highest potential, J (level 1)."""
+    scale: float
+    """J: the 90th percentile of the potential sits at level :data:`SATURATION`."""
+
+    @staticmethod
+    def of(u: np.ndarray) -> Display:
+        lo, hi = float(u.min()), float(u.max())
+        q90 = float(np.quantile(u, 0.9))
+        scale = max((q90 - lo) / -math.log(1.0 - SATURATION), 1e-9)
+        return Display(lo, max(hi, lo + 1e-9), scale)
+
+    @property
+    def _norm(self) -> float:
+        return -math.expm1(-(self.hi - self.lo) / self.scale)
+
+    def level(self, u: np.ndarray) -> np.ndarray:
+        """Display levels of potentials ``u``, J: 0 at :attr:`lo`, 1 at :attr:`hi`."""
+        return np.clip(-np.expm1(-(np.asarray(u, dtype=float) - self.lo) / self.scale) / self._norm, 0.0, 1.0)
+
+    def value(self, level: np.ndarray | float) -> np.ndarray:
+        """The potential, J, at display ``level`` (the inverse of :meth:`level`)."""
+        level = np.clip(np.asarray(level, dtype=float), 0.0, 1.0)
+        return self.lo - self.scale * np.log1p(-np.minimum(level * self._norm, 1.0 - 1e-16))
+
+    def describe(self) -> str:
+        """The transform in words, for the colour bar."""
+        return (f"colour = 1 - exp(-(U - U_min) / {self.scale:,.0f} J), scaled to 1 at U_max = {self.hi:,.0f} J: "
+                "a soft clip, the repulsion's peaks saturate smoothly")  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -36,16 +101,17 @@ class Surface:
     """Local minima away from the goal, m, ``(K, 2)``: where a vehicle can be trapped."""
     saddles: np.ndarray
     """Saddles, m, ``(S, 2)``."""
-    range: tuple[float, float] = (0.0, 1.0)
-    """Potential range ``(lo, hi)``, J, the height field spans (see :func:`clip_range`)."""
+    display: Display = field(default_factory=lambda: Display(0.0, 1.0, 1.0))
+    """How the potential is shown (colours, heights)."""
 
+    @property
+    def cell(self) -> float:
+        """The grid's spacing, m (the larger of x and y)."""
+        return float(max(self.xs[1] - self.xs[0], self.ys[1] - self.ys[0]))
 
-def clip_range(u: np.ndarray, quantile: float = 0.9) -> tuple[float, float]:
-    """From the lowest potential of ``u`` to its ``quantile``, J: the repulsion's peaks
-    near obstacles (up to ``K_r / RHO_MIN``) are clipped so they do not flatten the rest."""
-    lo = float(u.min())
-    hi = float(np.quantile(u, quantile))
-    return lo, max(hi, lo + 1e-9)
+    def level(self) -> np.ndarray:
+        """The display level of every grid point, ``(ny, nx)``."""
+        return self.display.level(self.potential)
 
 
 def model_of(scene: Scene, planner: str, overrides: dict | None = None) -> FieldModel:
@@ -78,14 +144,28 @@ def critical_points(u: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> tuple[np.n
     return out[0], out[1]
 
 
+def _clusters(points: np.ndarray, radius: float) -> tuple[int, np.ndarray]:
+    """The clusters of ``points`` ``(K, 2)`` linked by distances within ``radius``: how
+    many, and each point's cluster."""
+    if len(points) < 2:
+        return len(points), np.zeros(len(points), dtype=np.intp)
+    if len(points) <= 256:  # a few: all the pairs at once is quicker than a tree
+        d = np.hypot(*(points[:, None, :] - points[None, :, :]).transpose(2, 0, 1))
+        i, j = np.nonzero(np.triu(d <= radius, k=1))
+        pairs = np.column_stack([i, j])
+    else:
+        pairs = KDTree(points).query_pairs(radius, output_type="ndarray")
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(points), len(points)))
+    n, label = connected_components(graph, directed=False)
+    return n, label
+
+
 def _merged(points: np.ndarray, radius: float) -> np.ndarray:
     """``points`` ``(K, 2)`` with every cluster of points within ``radius`` of one
     another replaced by its mean position."""
     if len(points) < 2:
         return points.reshape(-1, 2)
-    pairs = KDTree(points).query_pairs(radius, output_type="ndarray")
-    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(points), len(points)))
-    n, label = connected_components(graph, directed=False)
+    n, label = _clusters(points, radius)
     counts = np.bincount(label, minlength=n)
     return np.column_stack([np.bincount(label, points[:, k], n) / counts for k in range(2)])
 
@@ -106,67 +186,368 @@ def compute(
     if len(minima):
         away = np.hypot(*(minima - np.asarray(scene.goal)).T) > goal_cells * cell + scene.goal_tolerance
         minima = minima[away]
-    return Surface(xs, ys, u, minima, saddles, clip_range(u))
+    return Surface(xs, ys, u, minima, saddles, Display.of(u))
+
+
+# Basins of attraction -------------------------------------------------------------------
+
+BLOCKED, GOAL, OFF_MAP = -1, 0, -2
+"""Labels of :attr:`Basins.label` other than a minimum's (``k >= 1``: the basin of
+:attr:`Basins.sinks` ``[k - 1]``)."""
+
+
+@dataclass(frozen=True)
+class Basins:
+    """Where a vehicle starting at rest at each grid point ends if it follows the
+    field downhill (a kinematic descent, without the quadrotor's inertia)."""
+
+    label: np.ndarray
+    """``(ny, nx)`` int: :data:`GOAL`, ``k >= 1`` (trapped in the minimum
+    ``sinks[k - 1]``), :data:`OFF_MAP` (the descent leaves the grid) or :data:`BLOCKED`
+    (inside an obstacle: no start)."""
+    sinks: np.ndarray
+    """The minima the trapped basins drain to, m, ``(K, 2)``."""
+
+    @property
+    def trapped_share(self) -> float:
+        """The share of the free starts (outside obstacles) that end in a minimum."""
+        free = self.label != BLOCKED
+        return float((self.label[free] > 0).sum() / max(int(free.sum()), 1))
+
+
+def descent(u: np.ndarray, dx: float, dy: float) -> np.ndarray:
+    """Where steepest descent on the grid ``u`` ``(ny, nx)`` (spacing ``dx``, ``dy``,
+    m) ends from every cell at once: the flat index of the cell each cell drains to,
+    ``(ny, nx)``.
+
+    Each cell points to the neighbour (of 8) with the steepest downward slope
+    ``(u_n - u) / distance`` (of equal slopes, the first round the ring), or to itself
+    if none is lower; following the pointers, each cell's path is walked once and
+    every cell on it is given the sink at its end. Compiled (numba): 10,000 cells in
+    well under a millisecond."""
+    u = np.ascontiguousarray(u, dtype=np.float64)
+    return _descend(u, float(dx), float(dy), np.array(_RING, dtype=np.int64)).reshape(u.shape)
+
+
+@numba.njit(cache=True, nogil=True)
+def _descend(u, dx, dy, ring):
+    ny, nx = u.shape
+    n = ny * nx
+    nxt = np.empty(n, dtype=np.int64)
+    for i in range(ny):
+        for j in range(nx):
+            best, target = 0.0, i * nx + j
+            for k in range(8):
+                ii, jj = i + ring[k, 0], j + ring[k, 1]
+                if 0 <= ii < ny and 0 <= jj < nx:
+                    slope = (u[ii, jj] - u[i, j]) / np.sqrt((ring[k, 0] * dy) ** 2 + (ring[k, 1] * dx) ** 2)
+                    if slope < best:
+                        best, target = slope, ii * nx + jj
+            nxt[i * nx + j] = target
+    sink = np.full(n, -1, dtype=np.int64)
+    path = np.empty(n, dtype=np.int64)
+    for start in range(n):
+        length, c = 0, start
+        while sink[c] < 0 and nxt[c] != c:
+            path[length] = c
+            length += 1
+            c = nxt[c]
+            if length > n:  # a cycle cannot happen on strictly falling slopes; guard anyway
+                break
+        end = sink[c] if sink[c] >= 0 else c
+        sink[c] = end
+        for k in range(length):
+            sink[path[k]] = end
+    return sink
+
+
+def basins(surface: Surface, scene: Scene, goal_cells: float = 2.0) -> Basins:
+    """The basins of attraction of ``surface`` (:func:`descent` from every grid point):
+    a sink within ``goal_cells`` cells of the goal (and its tolerance) is the goal; one
+    on the grid's edge is a descent that leaves the map; any other is a local minimum.
+    Sinks within two cells of one another (a minimum between grid points ties two)
+    are one."""
+    xs, ys, u = surface.xs, surface.ys, surface.potential
+    ny, nx = u.shape
+    sink = descent(u, float(xs[1] - xs[0]), float(ys[1] - ys[0]))
+    cells, where = np.unique(sink, return_inverse=True)
+    si, sj = np.divmod(cells, nx)
+    points = np.column_stack([xs[sj], ys[si]])
+    n, cluster = _clusters(points, 2.0 * surface.cell)
+    near_goal = np.hypot(*(points - np.asarray(scene.goal)).T) <= goal_cells * surface.cell + scene.goal_tolerance
+    on_edge = (si == 0) | (si == ny - 1) | (sj == 0) | (sj == nx - 1)
+    kind = np.zeros(n, dtype=np.intp)  # per cluster: goal 0, trap index >= 1, off the map -2
+    goal_clusters = np.zeros(n, dtype=bool)
+    goal_clusters[cluster[near_goal]] = True
+    edge_clusters = np.zeros(n, dtype=bool)
+    edge_clusters[cluster[on_edge]] = True
+    traps = np.flatnonzero(~goal_clusters & ~edge_clusters)
+    kind[traps] = np.arange(1, len(traps) + 1)
+    kind[edge_clusters & ~goal_clusters] = OFF_MAP
+    counts = np.bincount(cluster, minlength=n)
+    centres = np.column_stack([np.bincount(cluster, points[:, k], n) / counts for k in range(2)])
+    label = kind[cluster][where].reshape(ny, nx)
+    for o in scene.obstacles:  # each on the window of rows and columns it covers
+        i0, i1 = np.searchsorted(ys, o.y - o.radius), np.searchsorted(ys, o.y + o.radius, side="right")
+        j0, j1 = np.searchsorted(xs, o.x - o.radius), np.searchsorted(xs, o.x + o.radius, side="right")
+        inside = np.hypot(xs[None, j0:j1] - o.x, ys[i0:i1, None] - o.y) <= o.radius
+        label[i0:i1, j0:j1][inside] = BLOCKED
+    return Basins(label, centres[traps].reshape(-1, 2))
+
+
+# What the view draws --------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class MapOptions:
+    """What to draw of a map, and at what scale."""
+
+    resolution: int = 101
+    """Grid points along each side of the bounds."""
+    heat: bool = True
+    """Colour the ground by the potential (else a plain ground, for the basins alone)."""
+    relief: bool = False
+    """Draw the potential as a 3D surface below the ground (instead of the ground map)."""
+    depth: float = 20.0
+    """Height span of the 3D surface, m."""
+    contours: bool = True
+    basins: bool = True
+    """Tint the starts that end in a local minimum."""
+    arrows: bool = False
+    """A sparse grid of arrows along the field's force."""
+    glb: bool = True
+    """Build the 3D surface's mesh (the view may keep the last one while it is hidden)."""
+
+
+@dataclass(frozen=True)
+class ColourBar:
+    """The colour bar of a map, for the GUI."""
+
+    stops: tuple[str, ...]
+    """Colours from the lowest potential to the highest, ``#rrggbb``, evenly spaced."""
+    ticks: tuple[tuple[float, float], ...]
+    """``(position in [0, 1], potential in J)`` of each labelled value."""
+    note: str
+    """The display transform in words."""
+
+
+@dataclass(frozen=True)
+class Drawn:
+    """A map ready to send: the grid, its critical points and basins, and what the
+    view puts on the scene."""
+
+    surface: Surface
+    basins: Basins
+    image: np.ndarray
+    """The ground map, ``(H, W, 3)`` uint8, row 0 at the bounds' ``ymin`` (as viser
+    lays an image out in its plane), covering the bounds exactly."""
+    contours: np.ndarray
+    """Contour lines, ``(K, 2, 3)`` float32 segments, m (on the ground, or on the 3D
+    surface when it is drawn)."""
+    arrows: np.ndarray
+    """The field's directions on a sparse grid, ``(A, 2, 3)`` float32 segments, m."""
+    glb: bytes | None
+    """The 3D surface as GLB bytes, if it was built."""
+    minima: np.ndarray
+    """``(K, 3)``: where the minima's marks go (on the ground, or just above the 3D surface)."""
+    saddles: np.ndarray
+    """``(S, 3)``."""
+    colour_bar: ColourBar
+    options: MapOptions
+    timings: dict[str, float]
+    """Wall time of each stage, ms: ``potential`` (grid, minima, saddles), ``basins``,
+    ``heat_map``, ``contours``, ``arrows``, ``glb``."""
+
+
+def _hex(rgb: np.ndarray) -> str:
+    return "#" + "".join(f"{int(c):02x}" for c in rgb[:3])
+
+
+def colour_bar(surface: Surface, n_stops: int = 11) -> ColourBar:
+    from matplotlib import colormaps
+
+    cmap = colormaps[COLORMAP]
+    stops = tuple(_hex(np.asarray(cmap(x)) * 255) for x in np.linspace(0, 1, n_stops))
+    positions = (0.0, 0.25, 0.5, 0.75, SATURATION, 0.97)
+    values = surface.display.value(np.array(positions))
+    return ColourBar(stops, tuple(zip(positions, values.tolist(), strict=True)), surface.display.describe())
+
+
+@functools.cache
+def _colour_table(name: str = COLORMAP) -> np.ndarray:
+    """``(256, 3)`` float32: the colour map's colours, 0-255."""
+    from matplotlib import colormaps
+
+    return (colormaps[name](np.linspace(0.0, 1.0, 256))[:, :3] * 255.0).astype(np.float32)
+
+
+def _weights(f: np.ndarray, n: int) -> np.ndarray:
+    """``(len(f), n)`` float32: linear interpolation at the fractional indices ``f``."""
+    i0 = np.minimum(f.astype(np.intp), n - 2)
+    t = (f - i0).astype(np.float32)
+    w = np.zeros((len(f), n), dtype=np.float32)
+    rows = np.arange(len(f))
+    w[rows, i0] = 1 - t
+    w[rows, i0 + 1] = t
+    return w
+
+
+def ground_map(surface: Surface, basins: Basins | None, heat: bool = True) -> np.ndarray:
+    """The ground map, ``(H, W, 3)`` uint8: each grid point coloured by its display
+    level (:data:`COLORMAP`; a plain light ground if not ``heat``), the trapped basins'
+    points tinted, then interpolated bilinearly onto pixel centres inside the bounds
+    (the image covers them exactly, row 0 at ``ymin``)."""
+    xs, ys = surface.xs, surface.ys
+    if heat:
+        rgb = _colour_table()[np.rint(surface.level() * 255.0).astype(np.intp)]
+    else:
+        rgb = np.full((len(ys), len(xs), 3), 235.0, dtype=np.float32)
+    if basins is not None and (len(basins.sinks) or (basins.label == OFF_MAP).any()):
+        label = basins.label
+        tints = np.array([EDGE_COLOR, *TRAP_COLORS], dtype=np.float32)
+        which = np.where(label > 0, 1 + (label - 1) % len(TRAP_COLORS), 0)
+        alpha = np.where(label > 0, TRAP_ALPHA, np.where(label == OFF_MAP, 0.4, 0.0)).astype(np.float32)
+        rgb = rgb + alpha[..., None] * (tints[which] - rgb)
+    width = min(PIXELS_PER_CELL * (len(xs) - 1), MAX_PIXELS)
+    height = min(PIXELS_PER_CELL * (len(ys) - 1), MAX_PIXELS)
+    fx = np.interp(xs[0] + (np.arange(width) + 0.5) * (xs[-1] - xs[0]) / width, xs, np.arange(len(xs)))
+    fy = np.interp(ys[0] + (np.arange(height) + 0.5) * (ys[-1] - ys[0]) / height, ys, np.arange(len(ys)))
+    wy, wx = _weights(fy, len(ys)), _weights(fx, len(xs)).T
+    out = np.empty((height, width, 3), dtype=np.uint8)
+    for k in range(3):  # bilinear: the grid's colours weighed by two interpolation matrices
+        np.clip(np.rint(wy @ np.ascontiguousarray(rgb[..., k]) @ wx), 0, 255, out=out[..., k], casting="unsafe")
+    return out
+
+
+def contour_lines(surface: Surface, levels: int = 16, depth: float | None = None) -> np.ndarray:
+    """Contour lines of the display level at ``levels`` evenly spaced levels, as
+    ``(K, 2, 3)`` float32 segments, m: on the ground (z = 0), or at the 3D surface's
+    height if ``depth`` is given (a level ``v`` lies at ``(v - 1) depth``)."""
+    from contourpy import LineType, contour_generator
+
+    gen = contour_generator(surface.xs, surface.ys, surface.level(), line_type=LineType.ChunkCombinedOffset)
+    out = []
+    for v in np.linspace(0, 1, levels + 2)[1:-1]:
+        points, offsets = gen.lines(v)  # type: ignore[misc]  # ChunkCombinedOffset: two lists
+        for chunk, cut in zip(points, offsets, strict=True):
+            if chunk is None or cut is None or len(chunk) < 2:
+                continue
+            joins = np.ones(len(chunk) - 1, dtype=bool)  # a segment joins two points of one line
+            joins[cut[1:-1] - 1] = False
+            seg = np.empty((int(joins.sum()), 2, 3), dtype=np.float32)
+            seg[:, 0, :2], seg[:, 1, :2] = chunk[:-1][joins], chunk[1:][joins]
+            seg[:, :, 2] = 0.0 if depth is None else (v - 1.0) * depth
+            out.append(seg)
+    return np.concatenate(out) if out else np.zeros((0, 2, 3), dtype=np.float32)
+
+
+def field_arrows(surface: Surface, model: FieldModel, scene: Scene, spacing: float | None = None) -> np.ndarray:
+    """Arrows along the field's force (attraction and repulsion, every obstacle known)
+    on a grid ``spacing`` m apart (default: 20 arrows along the longer side), each 0.6
+    of the spacing long, as ``(A, 2, 3)`` float32 segments (a shaft and two barbs each);
+    none inside an obstacle or where the force vanishes."""
+    xmin, xmax, ymin, ymax = scene.bounds
+    spacing = spacing or max(xmax - xmin, ymax - ymin) / 20
+    gx, gy = np.meshgrid(np.arange(xmin + spacing / 2, xmax, spacing), np.arange(ymin + spacing / 2, ymax, spacing))
+    points = np.stack([gx.ravel(), gy.ravel()], axis=1)
+    for o in scene.obstacles:
+        points = points[np.hypot(points[:, 0] - o.x, points[:, 1] - o.y) > o.radius]
+    force = evaluate(model, points).field
+    norm = np.hypot(force[:, 0], force[:, 1])
+    keep = norm > 1e-9
+    points, unit = points[keep], force[keep] / norm[keep, None]
+    half = 0.3 * spacing * unit
+    tail, tip = points - half, points + half
+    side = np.column_stack([-unit[:, 1], unit[:, 0]])
+    barb = 0.35 * 0.6 * spacing
+    left, right = tip - barb * (unit - 0.6 * side), tip - barb * (unit + 0.6 * side)
+    segs = np.stack([np.stack([tail, tip], 1), np.stack([tip, left], 1), np.stack([tip, right], 1)], 1)
+    out = np.zeros((len(points) * 3, 2, 3), dtype=np.float32)
+    out[:, :, :2] = segs.reshape(-1, 2, 2)
+    out[:, :, 2] = 0.1
+    return out
 
 
 def height_field(
-    surface: Surface, depth: float, colormap: str = "viridis"
+    surface: Surface, depth: float, colormap: str = COLORMAP, basins: Basins | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Vertices ``(V, 3)`` m, faces ``(F, 3)`` and vertex colours ``(V, 4)`` uint8 of the
-    surface drawn below the ground: height ``-depth`` at the lowest potential up to 0 at
-    the top of :meth:`Surface.clipped`, coloured by the same clipped value."""
+    3D surface drawn below the ground: height ``-depth`` at the lowest potential up to 0
+    at the highest, by the display level (:class:`Display`), coloured by the same
+    level, trapped basins tinted."""
     from matplotlib import colormaps
 
-    lo, hi = surface.range
-    level = (np.clip(surface.potential, lo, hi) - lo) / (hi - lo)
+    level = surface.level()
     gx, gy = np.meshgrid(surface.xs, surface.ys)
     vertices = np.column_stack([gx.ravel(), gy.ravel(), (level.ravel() - 1.0) * depth])
     ny, nx = level.shape
     idx = np.arange(ny * nx).reshape(ny, nx)
     a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, 1:].ravel(), idx[1:, :-1].ravel()
     faces = np.concatenate([np.column_stack([a, b, c]), np.column_stack([a, c, d])])
-    colors = (colormaps[colormap](level.ravel()) * 255).astype(np.uint8)
-    return vertices, faces, colors
+    colors = colormaps[colormap](level.ravel()) * 255
+    if basins is not None:
+        label = basins.label.ravel()
+        for k in range(1, len(basins.sinks) + 1):
+            tint = np.array([*TRAP_COLORS[(k - 1) % len(TRAP_COLORS)], 255.0])
+            colors[label == k] = (1 - TRAP_ALPHA) * colors[label == k] + TRAP_ALPHA * tint
+    return vertices, faces, colors.astype(np.uint8)
 
 
 def height_at(surface: Surface, depth: float, points: np.ndarray) -> np.ndarray:
-    """Heights of the drawn surface, m, at ``points`` ``(K, 2)`` (nearest grid point)."""
-    lo, hi = surface.range
+    """Heights of the 3D surface, m, at ``points`` ``(K, 2)``, interpolated between
+    grid points as the mesh's triangles are (bilinear is within a hair of them)."""
     points = np.asarray(points, dtype=float).reshape(-1, 2)
-    j = np.clip(np.searchsorted(surface.xs, points[:, 0]), 0, len(surface.xs) - 1)
-    i = np.clip(np.searchsorted(surface.ys, points[:, 1]), 0, len(surface.ys) - 1)
-    level = (np.clip(surface.potential[i, j], lo, hi) - lo) / (hi - lo)
-    return (level - 1.0) * depth
+    level = surface.level()
+    fx = np.interp(points[:, 0], surface.xs, np.arange(len(surface.xs)))
+    fy = np.interp(points[:, 1], surface.ys, np.arange(len(surface.ys)))
+    j0 = np.minimum(fx.astype(int), len(surface.xs) - 2)
+    i0 = np.minimum(fy.astype(int), len(surface.ys) - 2)
+    tx, ty = fx - j0, fy - i0
+    v = (level[i0, j0] * (1 - tx) + level[i0, j0 + 1] * tx) * (1 - ty) + (
+        level[i0 + 1, j0] * (1 - tx) + level[i0 + 1, j0 + 1] * tx
+    ) * ty
+    return (v - 1.0) * depth
 
 
-@dataclass(frozen=True)
-class Drawn:
-    """A surface ready to send: the grid and its critical points, the height field as
-    GLB bytes, and the marks' positions on it, m."""
-
-    surface: Surface
-    glb: bytes
-    minima: np.ndarray
-    """``(K, 3)``, just above the drawn surface."""
-    saddles: np.ndarray
-    """``(S, 3)``."""
-
-
-def draw(scene: Scene, planner: str, overrides: dict | None, resolution: int, depth: float) -> Drawn:
-    """Everything the view sends for a surface, computed in one call (the app runs it in
+def draw(scene: Scene, planner: str, overrides: dict | None, options: MapOptions) -> Drawn:
+    """Everything the view sends for a map, computed in one call (the app runs it in
     a worker process, so the server's threads never wait on it)."""
-    import io
+    timings: dict[str, float] = {}
+    clock = time.perf_counter()
 
-    import trimesh
+    def lap(name: str) -> None:
+        nonlocal clock
+        now = time.perf_counter()
+        timings[name] = (now - clock) * 1e3
+        clock = now
 
-    surf = compute(scene, planner, overrides, resolution=resolution)
-    vertices, faces, colors = height_field(surf, depth)
-    buf = io.BytesIO()
-    trimesh.Trimesh(vertices, faces, vertex_colors=colors, process=False).export(buf, file_type="glb")
+    surf = compute(scene, planner, overrides, resolution=options.resolution)
+    lap("potential")
+    basin = basins(surf, scene)
+    lap("basins")
+    shown = basin if options.basins else None
+    image = ground_map(surf, shown, heat=options.heat) if not options.relief else np.zeros((1, 1, 3), np.uint8)
+    lap("heat_map")
+    depth = options.depth if options.relief else None
+    contours = contour_lines(surf, depth=depth) if options.contours else np.zeros((0, 2, 3), np.float32)
+    lap("contours")
+    arrows = field_arrows(surf, model_of(scene, planner, overrides), scene) if options.arrows else np.zeros((0, 2, 3))
+    lap("arrows")
+    glb = None
+    if options.glb or options.relief:
+        import trimesh
 
-    def lifted(points: np.ndarray) -> np.ndarray:
+        vertices, faces, colors = height_field(surf, options.depth, basins=shown)
+        buf = io.BytesIO()
+        trimesh.Trimesh(vertices, faces, vertex_colors=colors, process=False).export(buf, file_type="glb")
+        glb = buf.getvalue()
+    lap("glb")
+
+    def placed(points: np.ndarray) -> np.ndarray:
         if not len(points):
             return np.zeros((0, 3))
-        return np.column_stack([points, height_at(surf, depth, points) + 0.6])
+        z = height_at(surf, options.depth, points) + 0.6 if options.relief else np.full(len(points), 0.6)
+        return np.column_stack([points, z])
 
-    return Drawn(surf, buf.getvalue(), lifted(surf.minima), lifted(surf.saddles))
+    return Drawn(surf, basin, image, contours, np.asarray(arrows, dtype=np.float32), glb, placed(surf.minima),
+                 placed(surf.saddles), colour_bar(surf), options, timings)  # fmt: skip

@@ -31,8 +31,12 @@ from apf_viz.app import surface as surfaces
 
 log = logging.getLogger(__name__)
 
-PERIOD_S = 0.1
-"""At most one surface is computed per period, s, while requests keep coming (a drag)."""
+PERIOD_S = 0.0
+"""At least this long, s, from the start of one computation to the start of the next
+while requests keep coming (a drag). None: the worker, a process of its own, takes the
+newest request as soon as it is free, so a move made while it computes waits only for
+that computation, not for a period (a limit of 100 ms held a drag's moves back by up to
+that much); the server's threads only put the result on the scene."""
 WORKER_TIMEOUT_S = 30.0
 """A surface the worker has not returned within this long, s, is computed here instead."""
 

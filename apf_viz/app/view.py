@@ -35,7 +35,18 @@ ARROW_COLORS: dict[str, tuple[int, int, int]] = {
     "virtual": (155, 89, 182),
     "total": (241, 196, 15),
 }
-"""Colours of the force arrows, by force (the legend shows them)."""
+"""Colours of the force arrows as they show in the view, by force (the legend shows them)."""
+ARROW_PAINT: dict[str, tuple[int, int, int]] = {
+    "attraction": (0, 150, 20),
+    "repulsion": (205, 10, 0),
+    "virtual": (110, 30, 160),
+    "total": (235, 160, 0),
+}
+"""The colours given to the arrows' material: lit from above and tone-mapped (ACES) by
+the browser's renderer, they come out as :data:`ARROW_COLORS` (a red given as the
+legend's red renders pink). Measured in headless Chromium on the arrows' lit tops."""
+ARROW_RADIUS: dict[str, float] = {"attraction": 0.35, "repulsion": 0.35, "virtual": 0.35, "total": 0.5}
+"""Shaft radius of each arrow, m (the head is 2.5 times as wide and 6 times as long)."""
 OBSTACLE_COLOR = (120, 120, 130)
 UNKNOWN_COLOR = (185, 185, 195)
 """Obstacles the chosen planner's vehicle has not sensed yet."""
@@ -48,29 +59,52 @@ OBSTACLE_HEIGHT = 10.0
 """Drawn height of the obstacle cylinders, m."""
 TRAIL_CHUNK = 128
 """Trail points per line-segments node; only the newest node changes as it grows."""
+ROTOR_COLOR = (40, 40, 40)
+CONTOUR_COLOR = (25, 25, 25)
+FIELD_ARROW_COLOR = (250, 250, 250)
+STEM_COLOR = (60, 60, 60)
+"""The thin vertical lines that join a mark on the 3D surface to the ground."""
+MAP_Z = -0.05
+"""Height of the ground map, m: just below the ground's grid lines and the markers."""
+LABEL_HEIGHT = 9.0
+"""Height of an ended vehicle's label above the ground, m; labels of vehicles that
+ended close together are stacked :data:`LABEL_STEP` apart so none hides another."""
+LABEL_STEP = 4.0
+OUTCOME_WORDS = {
+    "goal": "goal reached",
+    "local_minimum": "stuck in a local minimum",
+    "collision": "collided",
+    "diverged": "diverged",
+    "timeout": "timed out",
+}
 
 
-def quadrotor_mesh(params: QuadrotorParams, color: tuple[int, int, int]) -> trimesh.Trimesh:
-    """A quadrotor of ``params``' size, m, built with trimesh: a body, four arms along
-    +-x and +-y (Corke's '+' layout) and four rotor discs, in the body frame (z up)."""
+def quadrotor_parts(params: QuadrotorParams) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    """A quadrotor of ``params``' size, m, built with trimesh, in the body frame (z up):
+    the airframe (a body and four arms along +-x and +-y, Corke's '+' layout) and the
+    four rotor discs, each as ``(vertices (V, 3), faces (F, 3))``. Two meshes of one
+    colour each: the airframe takes its planner's colour."""
     d, r = params.arm_length, params.rotor_radius
-    parts = [trimesh.creation.box((0.16, 0.16, 0.06))]
+    frame = [trimesh.creation.box((0.16, 0.16, 0.06))]
     for angle in (0.0, math.pi / 2):
         arm = trimesh.creation.box((2 * d, 0.03, 0.02))
         arm.apply_transform(trimesh.transformations.rotation_matrix(angle, (0, 0, 1)))
-        parts.append(arm)
+        frame.append(arm)
+    rotors = []
     for x, y in ((d, 0.0), (0.0, d), (-d, 0.0), (0.0, -d)):
         disc = trimesh.creation.cylinder(radius=r, height=0.01, sections=24)
         disc.apply_translation((x, y, 0.04))
-        parts.append(disc)
-    vertices, faces, offset = [], [], 0
-    for part in parts:  # one mesh of the parts (trimesh.util.concatenate, without its loose typing)
-        vertices.append(part.vertices)
-        faces.append(part.faces + offset)
-        offset += len(part.vertices)
-    colors = np.tile(np.array([*color, 255], dtype=np.uint8), (sum(len(f) for f in faces), 1))
-    colors[-sum(len(f) for f in faces[-4:]) :] = (40, 40, 40, 255)  # the rotor discs dark
-    return trimesh.Trimesh(np.concatenate(vertices), np.concatenate(faces), face_colors=colors, process=False)
+        rotors.append(disc)
+
+    def joined(parts: list) -> tuple[np.ndarray, np.ndarray]:
+        vertices, faces, offset = [], [], 0
+        for part in parts:  # one mesh of the parts (trimesh.util.concatenate, without its loose typing)
+            vertices.append(np.asarray(part.vertices))
+            faces.append(np.asarray(part.faces) + offset)
+            offset += len(part.vertices)
+        return np.concatenate(vertices).astype(np.float32), np.concatenate(faces).astype(np.uint32)
+
+    return joined(frame), joined(rotors)
 
 
 def wxyz_from_euler(roll: float, pitch: float, yaw: float) -> np.ndarray:
@@ -117,11 +151,17 @@ def _force_arrows(origin: np.ndarray, forces: np.ndarray, scale: float, cap: flo
 @dataclass
 class _VehicleNodes:
     frame: viser.FrameHandle
-    body: viser.GlbHandle
+    body: viser.MeshHandle
+    """The airframe, in the planner's colour."""
+    rotors: viser.MeshHandle
     marker: viser.IcosphereHandle
-    """The vehicle's point on the potential surface."""
+    """The vehicle's point on the 3D surface."""
+    stem: viser.LineSegmentsHandle
+    """The line from :attr:`marker` up to the ground below the vehicle."""
     sensing: viser.LineSegmentsHandle
     sensing_radius: float
+    label: viser.LabelHandle
+    """The outcome, once the vehicle has ended."""
     arrows: dict[str, viser.ArrowsHandle | None] = field(default_factory=dict)
     trails: list[viser.LineSegmentsHandle] = field(default_factory=list)
     trail_len: int = 0
@@ -170,7 +210,13 @@ class SceneView:
         self._bounds: tuple[float, float, float, float] | None = None
         self._last: Snapshot | None = None
         self._surface: surfaces.Surface | None = None
-        self._surface_handles: list = []
+        self._drawn: surfaces.Drawn | None = None
+        self._map: dict[str, Any] = {}
+        """The map's handles by part: ``ground``, ``minima``, ``saddles`` and the line nodes by name."""
+        self._glb: viser.GlbHandle | None = None
+        """The 3D surface (kept, hidden, while the heat map is shown)."""
+        self._relief_drawn = False
+        """The map last drawn is the 3D surface."""
         self._surface_lock = threading.Lock()
         """Held while the surface's handles are replaced or shown."""
         self._surface_snap: Snapshot | None = None
@@ -205,22 +251,22 @@ class SceneView:
                 self._world = world
             if {v.planner for v in snap.vehicles} != set(self._vehicles):
                 self._drop_vehicles()
+            labels = _label_heights(snap)
             for v in snap.vehicles:
-                self._draw_vehicle(v, opt)
+                self._draw_vehicle(v, opt, v.planner == snap.planner, labels.get(v.planner))
             self._last = snap
         self.notify(snap)
         if opt.surface != self._surface_shown:
             with self._surface_lock:
-                for h in self._surface_handles:
-                    h.visible = opt.surface
                 self._surface_shown = opt.surface
+                self._show_map_handles()
 
     def notify(self, snap: Snapshot) -> None:
-        """Ask for the surface of ``snap`` if its world (or the surface options) differ
-        from the last one asked for. Cheap, from any thread: the runner calls it as it
+        """Ask for the map of ``snap`` if its world (or the map options) differ from the
+        last one asked for. Cheap, from any thread: the runner calls it as it
         publishes, so a rebuild does not wait for the next frame. A snapshot older than
         the one last asked for (a frame drawn while the runner published) stands for
-        the newer one: the surface never goes back to an older world."""
+        the newer one: the map never goes back to an older world."""
         opt = self.state.options
         if not opt.surface:
             return
@@ -228,9 +274,13 @@ class SceneView:
             if self._surface_snap is not None and snap.seq < self._surface_snap.seq:
                 snap = self._surface_snap
             self._surface_snap = snap
-        key = (snap.world_version, snap.planner, opt.surface_resolution, opt.surface_depth)
-        args = (snap.scene, snap.planner, {"planner": dataclasses.asdict(snap.params)}, opt.surface_resolution,
-                opt.surface_depth)  # fmt: skip
+            build_glb = opt.relief or self._glb is None  # the first map has one, so the 3D surface is ready
+        options = surfaces.MapOptions(
+            resolution=opt.surface_resolution, heat=opt.heat, relief=opt.relief, depth=opt.surface_depth,
+            contours=opt.contours, basins=opt.basins, arrows=opt.field_arrows, glb=build_glb,
+        )  # fmt: skip
+        key = (snap.world_version, snap.planner, dataclasses.replace(options, glb=False))
+        args = (snap.scene, snap.planner, {"planner": dataclasses.asdict(snap.params)}, options)
         self.surfaces.request(key, snap.world_version, args)
 
     def _draw_bounds(self, scene: Scene) -> None:
@@ -332,28 +382,35 @@ class SceneView:
 
     def _drop_vehicles(self) -> None:
         for nodes in self._vehicles.values():
-            nodes.frame.remove()
-            nodes.marker.remove()
-            nodes.sensing.remove()
-            for h in [*nodes.arrows.values(), *nodes.trails, *nodes.discs]:
+            for h in [nodes.frame, nodes.marker, nodes.stem, nodes.sensing, nodes.label, *nodes.arrows.values(),
+                      *nodes.trails, *nodes.discs]:  # fmt: skip
                 if h is not None:
                     h.remove()
         self._vehicles.clear()
 
-    def _draw_vehicle(self, v: VehicleView, opt: ViewOptions) -> None:
+    def _vehicle_nodes(self, v: VehicleView, opt: ViewOptions) -> _VehicleNodes:
         name = f"/vehicles/{v.planner}"
+        frame = self.scene.add_frame(name, show_axes=False)
+        (fv, ff), (rv, rf) = quadrotor_parts(QuadrotorParams())
+        body = self.scene.add_mesh_simple(f"{name}/body", fv, ff, color=v.color, scale=opt.vehicle_scale,
+                                          cast_shadow=False, receive_shadow=False)  # fmt: skip
+        rotors = self.scene.add_mesh_simple(f"{name}/rotors", rv, rf, color=ROTOR_COLOR, scale=opt.vehicle_scale,
+                                            cast_shadow=False, receive_shadow=False)  # fmt: skip
+        marker = self.scene.add_icosphere(f"/surface_marks/{v.planner}", radius=0.8, color=v.color, visible=False)
+        stem = self.scene.add_line_segments(f"/surface_stems/{v.planner}", np.zeros((1, 2, 3), np.float32),
+                                            colors=v.color, thickness=1.0, thickness_units="screen",
+                                            visible=False)  # fmt: skip
+        sensing = self.scene.add_line_segments(f"/sensing/{v.planner}", _circle(v.sensing_range),
+                                               colors=v.color, thickness=1.5, thickness_units="screen")  # fmt: skip
+        label = self.scene.add_label(f"/labels/{v.planner}", "", anchor="bottom-center", visible=False)
+        return _VehicleNodes(frame, body, rotors, marker, stem, sensing, v.sensing_range, label)
+
+    def _draw_vehicle(self, v: VehicleView, opt: ViewOptions, primary: bool, label_z: float | None) -> None:
         nodes = self._vehicles.get(v.planner)
         if nodes is None:
-            frame = self.scene.add_frame(name, show_axes=False)
-            body = self.scene.add_mesh_trimesh(f"{name}/body", quadrotor_mesh(QuadrotorParams(), v.color),
-                                               scale=opt.vehicle_scale)  # fmt: skip
-            marker = self.scene.add_icosphere(f"/surface_marks/{v.planner}", radius=0.8, color=v.color)
-            sensing = self.scene.add_line_segments(f"/sensing/{v.planner}", _circle(v.sensing_range),
-                                                   colors=v.color, thickness=1.5, thickness_units="screen")  # fmt: skip
-            nodes = _VehicleNodes(frame, body, marker, sensing, v.sensing_range)
-            self._vehicles[v.planner] = nodes
+            nodes = self._vehicles[v.planner] = self._vehicle_nodes(v, opt)
         key = (v.state.tobytes(), v.total.tobytes(), v.repulsion.tobytes(), len(v.trail), v.discs.tobytes(),
-               v.sensing_range, opt, id(self._surface))  # fmt: skip
+               v.sensing_range, opt, id(self._surface), primary, label_z, v.message)  # fmt: skip
         if key == nodes.shown.get("frame"):
             return  # a vehicle that has ended: nothing to send
         nodes.shown["frame"] = key
@@ -362,18 +419,28 @@ class SceneView:
         nodes.frame.position = pos
         nodes.frame.wxyz = wxyz_from_euler(float(s[S.ROLL]), float(s[S.PITCH]), float(s[S.YAW]))
         nodes.set(nodes.body, "scale", opt.vehicle_scale)
+        nodes.set(nodes.rotors, "scale", opt.vehicle_scale)
         nodes.sensing.position = (pos[0], pos[1], 0.05)
-        nodes.set(nodes.sensing, "visible", opt.sensing)
+        nodes.set(nodes.sensing, "visible", opt.sensing and primary)  # one circle: the chosen planner's
         if v.sensing_range != nodes.sensing_radius:
             nodes.sensing.points = _circle(v.sensing_range).astype(np.float32)
             nodes.sensing_radius = v.sensing_range
         surf = self._surface
-        if surf is not None and opt.surface:
+        on_relief = surf is not None and opt.surface and opt.relief and self._relief_drawn
+        if on_relief:
+            assert surf is not None
             z = float(surfaces.height_at(surf, opt.surface_depth, np.array(pos[:2]))[0])
             nodes.marker.position = (pos[0], pos[1], z + 0.8)
-            nodes.set(nodes.marker, "visible", True)
+            nodes.stem.points = np.array([[[pos[0], pos[1], z + 0.8], [pos[0], pos[1], 0.0]]], dtype=np.float32)
+        nodes.set(nodes.marker, "visible", on_relief)
+        nodes.set(nodes.stem, "visible", on_relief)
+        if label_z is None:
+            nodes.set(nodes.label, "visible", False)
         else:
-            nodes.set(nodes.marker, "visible", False)
+            text = f"{v.planner}: {OUTCOME_WORDS.get(v.outcome.value, v.outcome.value)}"
+            nodes.set(nodes.label, "text", text, key="label.text")
+            nodes.label.position = (pos[0], pos[1], label_z)
+            nodes.set(nodes.label, "visible", True)
         self._draw_arrows(v, nodes, np.array(pos), opt)
         self._draw_trail(v, nodes, opt)
         self._draw_discs(v, nodes)
@@ -397,9 +464,9 @@ class SceneView:
             if handle is None or handle.points.shape != points.shape:
                 if handle is not None:
                     handle.remove()
-                radius = 0.25 if kind == "total" else 0.15
+                radius = ARROW_RADIUS[kind]
                 handle = self.scene.add_arrows(
-                    f"/arrows/{v.planner}/{kind}", points, colors=ARROW_COLORS[kind],
+                    f"/arrows/{v.planner}/{kind}", points, colors=ARROW_PAINT[kind],
                     shaft_radius=radius, head_radius=2.5 * radius, head_length=6 * radius,
                 )  # fmt: skip
                 nodes.arrows[kind] = handle
@@ -454,7 +521,7 @@ class SceneView:
         ]
         nodes.disc_key = key
 
-    # The potential surface -----------------------------------------------------------
+    # The potential map ---------------------------------------------------------------
 
     def _marks(self, name: str, points: np.ndarray, color: tuple[int, int, int], radius: float, visible: bool) -> Any:
         """Spheres of ``radius``, m, at ``points`` ``(K, 3)``, one batched mesh (a point
@@ -468,19 +535,92 @@ class SceneView:
             batched_colors=color, cast_shadow=False, receive_shadow=False, visible=visible,
         )  # fmt: skip
 
+    def _lines(self, name: str, segments: np.ndarray, color: tuple[int, int, int], thickness: float,
+               visible: bool) -> Any:  # fmt: skip
+        """Line segments ``(K, 2, 3)``, m, of ``thickness`` px; ``None`` (the node removed)
+        if there are none."""
+        if not len(segments):
+            old = self._map.get(name)
+            if old is not None:
+                old.remove()
+            return None
+        return self.scene.add_line_segments(name, np.asarray(segments, dtype=np.float32), colors=color,
+                                            thickness=thickness, thickness_units="screen", visible=visible)  # fmt: skip
+
     @property
     def surface(self) -> surfaces.Surface | None:
-        """The surface last drawn."""
+        """The potential grid of the map last drawn."""
         return self._surface
 
+    @property
+    def drawn(self) -> surfaces.Drawn | None:
+        """The map last drawn: its basins, colour bar and timings."""
+        return self._drawn
+
     def _show_surface(self, version: int, drawn: surfaces.Drawn) -> None:
-        """Put a computed surface on the scene (the surface service's thread)."""
+        """Put a computed map on the scene (the surface service's thread)."""
+        opt = drawn.options
+        xmin, xmax, ymin, ymax = drawn.surface.xs[0], drawn.surface.xs[-1], drawn.surface.ys[0], drawn.surface.ys[-1]
         with self._surface_lock, self.server.atomic():
             shown = self._surface_shown
-            handle = self.scene.add_glb(
-                "/surface/mesh", drawn.glb, visible=shown, cast_shadow=False, receive_shadow=False
-            )
-            pm = self._marks("/surface/minima", drawn.minima, MINIMUM_COLOR, 1.0, shown)
-            ps = self._marks("/surface/saddles", drawn.saddles, SADDLE_COLOR, 0.6, shown)
-        self._surface_handles = [handle, pm, ps]
-        self._surface = drawn.surface
+            handles: dict[str, Any] = {}
+            if not opt.relief:  # the ground map: an image lies in its node's xy plane, row 0 at -y
+                handles["ground"] = self.scene.add_image(
+                    "/map/ground", drawn.image, render_width=float(xmax - xmin), render_height=float(ymax - ymin),
+                    format="jpeg", jpeg_quality=90, cast_shadow=False, receive_shadow=False, visible=shown,
+                    position=((xmin + xmax) / 2, (ymin + ymax) / 2, MAP_Z),
+                )  # fmt: skip
+            elif "ground" in self._map:
+                self._map["ground"].visible = False
+            if drawn.glb is not None:
+                self._glb = self.scene.add_glb("/surface/mesh", drawn.glb, visible=shown and opt.relief,
+                                               cast_shadow=False, receive_shadow=False)  # fmt: skip
+            elif self._glb is not None:
+                self._glb.visible = False
+            lifted = drawn.contours + np.array([0.0, 0.0, 0.05 if opt.relief else 0.02], dtype=np.float32)
+            handles["/map/contours"] = self._lines("/map/contours", lifted, CONTOUR_COLOR, 1.0, shown)
+            handles["/map/arrows"] = self._lines("/map/arrows", drawn.arrows, FIELD_ARROW_COLOR, 1.5, shown)
+            handles["minima"] = self._marks("/surface/minima", drawn.minima, MINIMUM_COLOR, 1.0, shown)
+            handles["saddles"] = self._marks("/surface/saddles", drawn.saddles, SADDLE_COLOR, 0.6, shown)
+            marks = np.concatenate([drawn.minima, drawn.saddles])
+            stems = np.stack([marks, marks * np.array([1.0, 1.0, 0.0])], axis=1) if opt.relief else np.zeros((0, 2, 3))
+            handles["/surface/stems"] = self._lines("/surface/stems", stems, STEM_COLOR, 1.0, shown)
+            for name, old in self._map.items():
+                if name not in handles and old is not None and name != "ground":
+                    old.visible = False
+            if "ground" not in handles and "ground" in self._map:
+                handles["ground"] = self._map["ground"]
+            self._map = handles
+            self._relief_drawn = opt.relief
+            self._surface = drawn.surface
+            self._drawn = drawn
+
+    def _show_map_handles(self) -> None:
+        """Show or hide the whole map as :attr:`ViewOptions.surface` says (lock held)."""
+        shown = self._surface_shown
+        for name, h in self._map.items():
+            if h is not None and not (name == "ground" and self._relief_drawn):
+                h.visible = shown
+        if self._glb is not None:
+            self._glb.visible = shown and self._relief_drawn
+
+    @property
+    def _surface_handles(self) -> list:
+        """Every handle of the map on the scene (the tests read their names)."""
+        return [h for h in [*self._map.values(), self._glb] if h is not None]
+
+
+def _label_heights(snap: Snapshot) -> dict[str, float]:
+    """Where each ended vehicle's label goes, m above the ground: vehicles that ended
+    within 8 m of one another (the planners stuck in one minimum) get labels stacked
+    one above the other, so that none hides another."""
+    ended = [v for v in snap.vehicles if v.outcome.value != "running"]
+    out: dict[str, float] = {}
+    placed: list[tuple[np.ndarray, float]] = []
+    for v in ended:
+        z = LABEL_HEIGHT
+        while any(np.hypot(*(v.xy - xy)) < 8.0 and abs(z - pz) < 0.5 for xy, pz in placed):
+            z += LABEL_STEP
+        placed.append((v.xy, z))
+        out[v.planner] = z
+    return out

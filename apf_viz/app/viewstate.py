@@ -30,9 +30,19 @@ class ViewOptions:
     vehicle_scale: float = 6.0
     """The quadrotor is drawn this many times its size (it is 1 m across in a 100 m world)."""
     surface: bool = True
-    """Draw the potential surface."""
+    """Draw the potential map (its form below)."""
+    relief: bool = False
+    """The potential as a 3D surface below the ground, instead of a heat map on it."""
+    heat: bool = True
+    """Colour the ground by the potential (else plain, for the basins and contours alone)."""
+    contours: bool = True
+    """Contour lines of the potential."""
+    basins: bool = True
+    """Tint the starts that end in a local minimum (there is nothing to tint without one)."""
+    field_arrows: bool = False
+    """A sparse grid of arrows along the field's force."""
     surface_depth: float = 20.0
-    """Height span of the potential surface, m (drawn below the ground)."""
+    """Height span of the 3D surface, m (drawn below the ground)."""
     surface_resolution: int = 101
     """Grid points along each side of the bounds."""
     sensing: bool = True
