@@ -74,9 +74,10 @@ ground adds an obstacle; a click on an obstacle deletes it."""
 MAP_FORMS = ("Heat map", "3D surface")
 """How the potential is drawn: on the ground, or as a surface hung below it."""
 NOT_A_NUMBER_S = 1.0
-"""A gain's box holding something that is not a number this long, s, after the last
-keystroke is reported and shows the gain again (a number being typed, "-" or "1e",
-is not interrupted)."""
+"""How long, s, a gain's box must hold the same text before the app corrects it: text
+that is not a number is reported and the box shows the gain again; a number beyond
+the slider's range shows the range's end, which was applied (a number being typed,
+"-" or "0." on the way to "0.5", is not interrupted)."""
 
 
 def _plot(gui, title: str, *curves: tuple[str, str]) -> viser.GuiUplotHandle:
@@ -502,8 +503,10 @@ class Panels:
 
     def _typed(self, gain: _Gain, event: Any) -> None:
         """Text typed in the box of ``gain``: a number is applied at once (beyond the
-        slider's range, the range's end, which the box then shows); anything else, if it
-        stays for :data:`NOT_A_NUMBER_S`, is reported and the box shows the gain again."""
+        slider's range, the range's end); what the box holds is left to the user while
+        they type, and once it has stood for :data:`NOT_A_NUMBER_S` the box shows what
+        was applied (the range's end), or, if it is not a number, the gain as it is, and
+        says so."""
         text = gain.box.value
         if gain.timer is not None:
             gain.timer.cancel()
@@ -513,22 +516,24 @@ class Panels:
         except ValueError:
             value = math.nan
         if math.isfinite(value):
-            inside = gain.show(value)
-            if inside != value or text.strip() != _number(inside):
-                gain.box.value = _number(inside)
+            inside = min(max(value, gain.spec.low), gain.spec.high)
+            gain.slider.value = (inside,)
             self._set_gain(gain, inside, event)
-            return
+            if inside == value:
+                return
 
-        def refuse() -> None:
+        def settle() -> None:
             if gain.box.value != text:
                 return  # typed on meanwhile
-            say = self.reply(event)
-            label = f"{gain.spec.label} [{gain.spec.unit}]" if gain.spec.unit else gain.spec.label
-            if say is not None:
-                say("Not applied", f"{label}: {text.strip()[:40]!r} is not a number; it stays {_number(gain.value)}")
+            if not math.isfinite(value):
+                say = self.reply(event)
+                label = f"{gain.spec.label} [{gain.spec.unit}]" if gain.spec.unit else gain.spec.label
+                if say is not None:
+                    typed = text.strip()[:40]
+                    say("Not applied", f"{label}: {typed!r} is not a number; it stays {_number(gain.value)}")
             gain.box.value = _number(gain.value)
 
-        gain.timer = threading.Timer(NOT_A_NUMBER_S, refuse)
+        gain.timer = threading.Timer(NOT_A_NUMBER_S, settle)
         gain.timer.daemon = True
         gain.timer.start()
 

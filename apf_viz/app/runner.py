@@ -52,8 +52,8 @@ log = logging.getLogger(__name__)
 FRAME_S = 1 / 60
 """The loop's period, s: it steps what is due and publishes at up to 60 Hz."""
 GESTURE_S = 1.0
-"""Edits of one gesture (the moves of one drag, a slider dragged through values of
-one gain) at most this far apart, s, are one step to undo."""
+"""Changes of one gain at most this far apart, s (a slider dragged through its values),
+are one step to undo; the moves of one drag are one step however long it lasts."""
 UNDO_DEPTH = 200
 """Edits that can be undone, at most."""
 
@@ -289,16 +289,18 @@ class Runner:
         self.world, self.flight = world, flight
         self._dirty = True
 
-    def _edited(self, world: World, *, gesture: Any = None, restart: bool = False) -> None:
+    def _edited(self, world: World, *, gesture: Any = None, window: float | None = None, restart: bool = False) -> None:
         """Make ``world`` the world, as an edit the user can undo: the world before it
-        is kept (once per ``gesture``: the moves of one drag are one step)."""
+        is kept, once per ``gesture`` (the moves of one drag are one step; with a
+        ``window``, s, edits of the gesture that far apart are steps of their own)."""
         before = self.world
         self._edit(world, restart=restart)
         if self.world is before:
             return
         now = time.perf_counter()
         last = self._gesture
-        if not (gesture is not None and last is not None and last[0] == gesture and now - last[1] < GESTURE_S):
+        same = gesture is not None and last is not None and last[0] == gesture
+        if not (same and last is not None and (window is None or now - last[1] < window)):
             self._undo.append(before)
             del self._undo[:-UNDO_DEPTH]
         self._gesture = (gesture, now) if gesture is not None else None
@@ -349,7 +351,7 @@ class Runner:
             case SetCompare(on=on):
                 self._edit(world.with_compare(on), restart=True)
             case SetParam(key=key, value=value):
-                self._edited(world.with_param(key, value), gesture=("param", key))
+                self._edited(world.with_param(key, value), gesture=("param", key), window=GESTURE_S)
             case LoadScene(scene=scene, source=source):
                 self.load(scene, source)
             case AddObstacle(x=x, y=y, radius=r):

@@ -11,6 +11,7 @@ thread, so dragging stays live; the view only puts the result on the scene.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 import threading
 from collections.abc import Callable
@@ -29,22 +30,24 @@ from apf_viz.app.viewstate import ViewOptions, ViewState
 from apf_viz.quadrotor import QuadrotorParams, S
 from apf_viz.scene import Scene
 
-ARROW_COLORS: dict[str, tuple[int, int, int]] = {
-    "attraction": (46, 204, 64),
-    "repulsion": (231, 76, 60),
-    "virtual": (155, 89, 182),
-    "total": (241, 196, 15),
-}
-"""Colours of the force arrows as they show in the view, by force (the legend shows them)."""
 ARROW_PAINT: dict[str, tuple[int, int, int]] = {
-    "attraction": (0, 150, 20),
-    "repulsion": (205, 10, 0),
-    "virtual": (110, 30, 160),
-    "total": (235, 160, 0),
+    "attraction": (0, 160, 10),
+    "repulsion": (215, 10, 0),
+    "virtual": (80, 28, 135),
+    "total": (255, 150, 0),
 }
-"""The colours given to the arrows' material: lit from above and tone-mapped (ACES) by
-the browser's renderer, they come out as :data:`ARROW_COLORS` (a red given as the
-legend's red renders pink). Measured in headless Chromium on the arrows' lit tops."""
+"""The colours given to the force arrows' material, by force."""
+ARROW_COLORS: dict[str, tuple[int, int, int]] = {
+    "attraction": (81, 200, 78),
+    "repulsion": (229, 60, 29),
+    "virtual": (158, 97, 191),
+    "total": (225, 199, 70),
+}
+"""The colours the force arrows show, by force (the legend shows them): those of
+:data:`ARROW_PAINT` lit from above and tone-mapped (ACES) by the browser's renderer,
+measured in headless Chromium on the arrows' shafts from the app's first view. Lighting
+lifts every channel (no arrow is darker than about 70 in any channel), so a colour
+given as the legend's came out paler: the red (231, 76, 60) rendered pink."""
 ARROW_RADIUS: dict[str, float] = {"attraction": 0.35, "repulsion": 0.35, "virtual": 0.35, "total": 0.5}
 """Shaft radius of each arrow, m (the head is 2.5 times as wide and 6 times as long)."""
 OBSTACLE_COLOR = (120, 120, 130)
@@ -68,8 +71,9 @@ MAP_Z = -0.05
 """Height of the ground map, m: just below the ground's grid lines and the markers."""
 LABEL_HEIGHT = 9.0
 """Height of an ended vehicle's label above the ground, m; labels of vehicles that
-ended close together are stacked :data:`LABEL_STEP` apart so none hides another."""
-LABEL_STEP = 4.0
+ended close together are set :data:`LABEL_STEP` apart towards -y, each joined to its
+vehicle by a line, so that none hides another from any side or from above."""
+LABEL_STEP = 6.0
 OUTCOME_WORDS = {
     "goal": "goal reached",
     "local_minimum": "stuck in a local minimum",
@@ -162,6 +166,8 @@ class _VehicleNodes:
     sensing_radius: float
     label: viser.LabelHandle
     """The outcome, once the vehicle has ended."""
+    leader: viser.LineSegmentsHandle
+    """The line from the vehicle to its label."""
     arrows: dict[str, viser.ArrowsHandle | None] = field(default_factory=dict)
     trails: list[viser.LineSegmentsHandle] = field(default_factory=list)
     trail_len: int = 0
@@ -222,6 +228,8 @@ class SceneView:
         self._surface_snap: Snapshot | None = None
         """The newest snapshot whose surface was asked for."""
         self._surface_shown = self.state.options.surface
+        self._gestures = itertools.count(1)
+        """Ids of drags (their moves are one step to undo)."""
         self.scene.set_up_direction("+z")
         self._start = self.scene.add_icosphere("/markers/start", radius=1.2, color=(52, 152, 219))
         self._goal = self.scene.add_icosphere("/markers/goal", radius=1.2, color=(46, 204, 64))
@@ -251,7 +259,7 @@ class SceneView:
                 self._world = world
             if {v.planner for v in snap.vehicles} != set(self._vehicles):
                 self._drop_vehicles()
-            labels = _label_heights(snap)
+            labels = label_places(snap)
             for v in snap.vehicles:
                 self._draw_vehicle(v, opt, v.planner == snap.planner, labels.get(v.planner))
             self._last = snap
@@ -325,7 +333,7 @@ class SceneView:
         self._goal.position = (*scene.goal, 0.6)
 
     def _bind_obstacle(self, handle: viser.CylinderHandle, oid: int) -> None:
-        grab: dict[str, np.ndarray] = {}
+        grab: dict[str, Any] = {}
 
         @handle.on_click
         def _(event) -> None:
@@ -339,6 +347,7 @@ class SceneView:
                 point = np.asarray(event.start_position, dtype=float)
                 grab["offset"] = np.asarray(handle.position[:2]) - point[:2]
                 grab["z"] = point[2:3]
+                grab["gesture"] = next(self._gestures)  # the moves of one drag: one step to undo
                 return
             if "offset" not in grab:
                 return
@@ -346,12 +355,13 @@ class SceneView:
             end = event.phase == "end"
             if hit is not None:  # a rejected position is reported once, on release
                 x, y = hit[:2] + grab["offset"]
-                self.submit(MoveObstacle(oid, float(x), float(y), reply=reply_to(event.client) if end else None))
+                reply = reply_to(event.client) if end else None
+                self.submit(MoveObstacle(oid, float(x), float(y), gesture=grab["gesture"], reply=reply))
             if end:
                 grab.clear()
 
     def _drag_marker(self, handle: viser.IcosphereHandle, which: str) -> None:
-        grab: dict[str, np.ndarray] = {}
+        grab: dict[str, Any] = {}
 
         @handle.on_drag
         async def _(event) -> None:
@@ -359,6 +369,7 @@ class SceneView:
             if event.phase == "start":
                 grab["offset"] = np.asarray(handle.position[:2]) - np.asarray(event.start_position[:2])
                 grab["z"] = np.asarray(event.start_position[2:3], dtype=float)
+                grab["gesture"] = next(self._gestures)
                 return
             if "offset" not in grab:
                 return
@@ -371,7 +382,7 @@ class SceneView:
             end = event.phase == "end"
             reply = reply_to(event.client) if end else None  # a rejection is reported once, on release
             if which == "goal":
-                self.submit(MoveGoal(x, y, reply=reply))
+                self.submit(MoveGoal(x, y, gesture=grab["gesture"], reply=reply))
             elif end:  # a new start restarts the flight: only on release
                 self.submit(MoveStart(x, y, reply=reply))
                 self._world = None  # redraw the markers from the world, whether the move is taken or not
@@ -382,8 +393,8 @@ class SceneView:
 
     def _drop_vehicles(self) -> None:
         for nodes in self._vehicles.values():
-            for h in [nodes.frame, nodes.marker, nodes.stem, nodes.sensing, nodes.label, *nodes.arrows.values(),
-                      *nodes.trails, *nodes.discs]:  # fmt: skip
+            for h in [nodes.frame, nodes.marker, nodes.stem, nodes.sensing, nodes.label, nodes.leader,
+                      *nodes.arrows.values(), *nodes.trails, *nodes.discs]:  # fmt: skip
                 if h is not None:
                     h.remove()
         self._vehicles.clear()
@@ -403,14 +414,18 @@ class SceneView:
         sensing = self.scene.add_line_segments(f"/sensing/{v.planner}", _circle(v.sensing_range),
                                                colors=v.color, thickness=1.5, thickness_units="screen")  # fmt: skip
         label = self.scene.add_label(f"/labels/{v.planner}", "", anchor="bottom-center", visible=False)
-        return _VehicleNodes(frame, body, rotors, marker, stem, sensing, v.sensing_range, label)
+        leader = self.scene.add_line_segments(f"/leaders/{v.planner}", np.zeros((1, 2, 3), np.float32),
+                                              colors=v.color, thickness=1.0, thickness_units="screen",
+                                              visible=False)  # fmt: skip
+        return _VehicleNodes(frame, body, rotors, marker, stem, sensing, v.sensing_range, label, leader)
 
-    def _draw_vehicle(self, v: VehicleView, opt: ViewOptions, primary: bool, label_z: float | None) -> None:
+    def _draw_vehicle(self, v: VehicleView, opt: ViewOptions, primary: bool, label_at: np.ndarray | None) -> None:
         nodes = self._vehicles.get(v.planner)
         if nodes is None:
             nodes = self._vehicles[v.planner] = self._vehicle_nodes(v, opt)
         key = (v.state.tobytes(), v.total.tobytes(), v.repulsion.tobytes(), len(v.trail), v.discs.tobytes(),
-               v.sensing_range, opt, id(self._surface), primary, label_z, v.message)  # fmt: skip
+               v.sensing_range, opt, id(self._surface), primary, None if label_at is None else label_at.tobytes(),
+               v.message)  # fmt: skip
         if key == nodes.shown.get("frame"):
             return  # a vehicle that has ended: nothing to send
         nodes.shown["frame"] = key
@@ -434,13 +449,16 @@ class SceneView:
             nodes.stem.points = np.array([[[pos[0], pos[1], z + 0.8], [pos[0], pos[1], 0.0]]], dtype=np.float32)
         nodes.set(nodes.marker, "visible", on_relief)
         nodes.set(nodes.stem, "visible", on_relief)
-        if label_z is None:
+        if label_at is None:
             nodes.set(nodes.label, "visible", False)
+            nodes.set(nodes.leader, "visible", False)
         else:
             text = f"{v.planner}: {OUTCOME_WORDS.get(v.outcome.value, v.outcome.value)}"
             nodes.set(nodes.label, "text", text, key="label.text")
-            nodes.label.position = (pos[0], pos[1], label_z)
+            nodes.label.position = tuple(label_at)
+            nodes.leader.points = np.array([[pos, label_at]], dtype=np.float32)
             nodes.set(nodes.label, "visible", True)
+            nodes.set(nodes.leader, "visible", True)
         self._draw_arrows(v, nodes, np.array(pos), opt)
         self._draw_trail(v, nodes, opt)
         self._draw_discs(v, nodes)
@@ -610,17 +628,16 @@ class SceneView:
         return [h for h in [*self._map.values(), self._glb] if h is not None]
 
 
-def _label_heights(snap: Snapshot) -> dict[str, float]:
-    """Where each ended vehicle's label goes, m above the ground: vehicles that ended
-    within 8 m of one another (the planners stuck in one minimum) get labels stacked
-    one above the other, so that none hides another."""
-    ended = [v for v in snap.vehicles if v.outcome.value != "running"]
-    out: dict[str, float] = {}
-    placed: list[tuple[np.ndarray, float]] = []
-    for v in ended:
-        z = LABEL_HEIGHT
-        while any(np.hypot(*(v.xy - xy)) < 8.0 and abs(z - pz) < 0.5 for xy, pz in placed):
-            z += LABEL_STEP
-        placed.append((v.xy, z))
-        out[v.planner] = z
+def label_places(snap: Snapshot) -> dict[str, np.ndarray]:
+    """Where each ended vehicle's label goes, m: :data:`LABEL_HEIGHT` above it; the
+    labels of vehicles that ended within 8 m of one another (the planners stuck in one
+    minimum) :data:`LABEL_STEP` apart towards -y, so that none hides another."""
+    out: dict[str, np.ndarray] = {}
+    for v in snap.vehicles:
+        if v.outcome.value == "running":
+            continue
+        at = np.array([v.xy[0], v.xy[1], LABEL_HEIGHT])
+        while any(np.hypot(*(at[:2] - p[:2])) < LABEL_STEP - 1e-9 for p in out.values()):
+            at[1] -= LABEL_STEP
+        out[v.planner] = at
     return out
