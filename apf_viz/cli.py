@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import stat
 import sys
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -21,10 +23,11 @@ import tyro
 
 from apf_viz import export, params
 from apf_viz import scene as scenes
-from apf_viz.checks import ParamError
+from apf_viz.checks import ParamError, brief
+from apf_viz.families import load_scene
 from apf_viz.params import SimParams
-from apf_viz.planners import PLANNERS, UnknownPlanner, choose_planner, get_planner
-from apf_viz.simulation import RunResult, Vehicle, make_vehicle, sim_params, simulate
+from apf_viz.planners import PLANNERS, UnknownPlanner, build_model, choose_planner, get_planner
+from apf_viz.simulation import RunResult, Simulation, Vehicle, make_vehicle, sim_params
 
 SceneArg = Annotated[str, tyro.conf.Positional, tyro.conf.arg(metavar="SCENE")]
 """A scene file, or a shipped scene's name (``paper_fig7``)."""
@@ -127,10 +130,58 @@ class Serve:
     """Start in compare mode: every planner flies at once."""
 
 
+@dataclass(frozen=True)
+class Sweep:
+    """Fly many scenes with every planner: which scenes were solvable, how often and where each planner is trapped.
+
+    Scenes are scene files, folders of them, shipped scenes' names, generated scenes' ids (clutter-s0007) and
+    --family NAME[:KEY=VALUE,...] (each --seeds scenes); with none, every family. Families: clutter (count,
+    radius_min, radius_max, spacing, keep_clear), pair (gap, radius, tilt, rotation), row (count, gap, radius,
+    tilt), cup (width, depth, radius, spacing, orientation), wall (opening, radius, spacing, tilt), corridor
+    (width, length, radius, spacing, tilt), zigzag (walls, opening, radius, spacing); a value is a number or
+    LOW..HIGH (apf-viz sweep --families lists the defaults)."""
+
+    scenes: Annotated[tuple[str, ...], tyro.conf.Positional, tyro.conf.arg(metavar="SCENE")] = ()
+    """Scene files, folders of .toml files, shipped scenes' names or generated scenes' ids."""
+    family: Annotated[tuple[str, ...], tyro.conf.UseAppendAction, tyro.conf.arg(metavar="NAME[:KEY=VALUE,...]")] = ()
+    """A generated family, repeatable: clutter:count=40, pair:gap=8..12..."""
+    seeds: int = 20
+    """Scenes per family: seeds FIRST-SEED .. FIRST-SEED + SEEDS - 1."""
+    first_seed: int = 0
+    """The first seed of each family."""
+    planner: Annotated[tuple[str, ...], tyro.conf.UseAppendAction, tyro.conf.arg(metavar="NAME")] = ()
+    """Fly only these planners, repeatable (default: every planner)."""
+    set: Sets = ()
+    """Parameter overrides, repeatable, applied to every planner that uses the key."""
+    margin: float = 0.5
+    """Room kept round the airframe when checking for a collision-free path, m."""
+    workers: int | None = None
+    """Local worker processes (default: the core count; 1 flies in this process)."""
+    scheduler: Annotated[str | None, tyro.conf.arg(metavar="ADDRESS")] = None
+    """A Dask distributed scheduler (tcp://HOST:8786), or 'local' for a LocalCluster here (needs apf-viz[cluster])."""
+    out: Annotated[Path | None, tyro.conf.arg(metavar="FILE")] = None
+    """Write the runs here, .csv or .json, as they finish and at the end."""
+    resume: Annotated[Path | None, tyro.conf.arg(metavar="FILE")] = None
+    """Keep the runs of this file (a sweep's --out) and fly only the others."""
+    figure: Annotated[Path | None, tyro.conf.arg(metavar="FILE.png")] = None
+    """Draw the success rates per family and planner, and the failed scenes of one planner (PNG)."""
+    figure_planner: Annotated[str | None, tyro.conf.arg(metavar="NAME")] = None
+    """The planner whose failed scenes the figure shows (default: the last planner flown)."""
+    scenes_dir: Annotated[Path | None, tyro.conf.arg(metavar="DIR")] = None
+    """Write the generated scenes here as ID.toml (a failure can then be opened in the app)."""
+    strict: bool = False
+    """A scene file that fails to load is an error (exit 2), not a line under the table."""
+    families: bool = False
+    """List the families with their keys and defaults, and stop."""
+    json: bool = False
+    """Print {"schema": 1, "runs": [...], "summary": [...], "errors": [...]} (no progress bar)."""
+
+
 Command = (
     Annotated[Run, tyro.conf.subcommand("run")]
     | Annotated[Compare, tyro.conf.subcommand("compare")]
     | Annotated[Scenes, tyro.conf.subcommand("scenes")]
+    | Annotated[Sweep, tyro.conf.subcommand("sweep")]
     | Annotated[Bench, tyro.conf.subcommand("bench")]
     | Annotated[Clutter, tyro.conf.subcommand("clutter")]
     | Annotated[Serve, tyro.conf.subcommand("serve")]
@@ -204,6 +255,25 @@ def _sim(scene: scenes.Scene, sets: dict[str, dict]) -> SimParams:
         raise UsageError(f"--set sim: {e}") from None
 
 
+def _fly(scene_ref: str, vehicles: list[Vehicle], sim: SimParams) -> list[RunResult]:
+    """Fly ``vehicles`` to their ends; a field too large to build (more discs than
+    :data:`apf_viz.planners.MAX_DISCS`) is refused first, naming its planner."""
+    try:
+        simulation = Simulation(vehicles, sim)  # every field is built here, before a step
+    except ParamError as e:
+        culprit = next((v.planner for v in vehicles if not _buildable(v)), "")
+        raise UsageError(f"{brief(scene_ref)}: planner.{e.key}: {e.problem} (planner {culprit})") from None
+    return simulation.run()
+
+
+def _buildable(v: Vehicle) -> bool:
+    try:
+        build_model(get_planner(v.planner), v.params, v.scene.obstacle_array(), v.scene.goal)
+    except ParamError:
+        return False
+    return True
+
+
 def _planner(name: str | None, scene: scenes.Scene) -> str:
     try:
         return choose_planner(name, scene.planner).name
@@ -215,8 +285,10 @@ def _describe(r: RunResult) -> str:
     where = f"({r.final_position[0]:.2f}, {r.final_position[1]:.2f})"
     return {
         "goal": f"goal: reached in {r.time_s:.2f} s",
-        "local_minimum": f"local_minimum: stuck at {where} after {r.time_s:.2f} s",
+        "local_minimum": f"local_minimum: stuck at {where} after {r.time_s:.2f} s"
+        + (" (a limit cycle)" if r.events and r.events[-1].kind == "limit_cycle" else ""),
         "collision": f"collision at {where} after {r.time_s:.2f} s",
+        "out_of_bounds": f"out_of_bounds: left the world at {where} after {r.time_s:.2f} s",
         "diverged": f"diverged at {where} after {r.time_s:.2f} s",
         "timeout": f"timeout: still flying at {r.time_s:.2f} s, at {where}",
         "running": "running",
@@ -261,22 +333,33 @@ def print_table(results: list[RunResult]) -> None:
         )
 
 
-def _check_output(option: str, path: Path | None, suffixes: tuple[str, ...]) -> None:
-    """Refuse an output path before the simulation rather than after it."""
+def _check_output(option: str, path: Path | None, suffixes: tuple[str, ...] | None) -> None:
+    """Refuse an output path before the simulation rather than after it: an unknown
+    format (``suffixes``; ``None`` takes any), a folder that does not exist, a name the
+    file system refuses (too long), anything but a regular file where the path points
+    (a directory, a FIFO, a device, a socket: refused before it is opened, since a FIFO
+    would block for ever), a symbolic link to nothing, or a file that cannot be written.
+    A link to a regular file is written through, as a shell's ``>`` does."""
     if path is None:
         return
-    if path.suffix.lower() not in suffixes:
-        raise UsageError(f"{option} {path}: unknown format {path.suffix!r} (use {' or '.join(suffixes)})")
-    if not path.parent.is_dir():
-        raise UsageError(f"{option} {path}: no such directory {str(path.parent)!r}")
-    if path.is_dir():
-        raise UsageError(f"{option} {path}: is a directory")
-    existed = path.exists()
-    try:  # can it be written? (opened to append, nothing written; made and removed if new)
-        with path.open("a"):
-            pass
+    shown_path = brief(str(path))
+    if suffixes is not None and path.suffix.lower() not in suffixes:
+        raise UsageError(
+            f"{option} {shown_path}: unknown format {brief(path.suffix, 20)!r} (use {' or '.join(suffixes)})"
+        )
+    try:
+        if path.is_symlink() and not path.exists():
+            raise UsageError(f"{option} {shown_path}: a symbolic link to a missing file ({brief(os.readlink(path))})")
+        if not path.parent.is_dir():
+            raise UsageError(f"{option} {shown_path}: no such directory {brief(str(path.parent))!r}")
+        existed = path.exists()
+        if existed and not stat.S_ISREG(path.stat().st_mode):
+            raise UsageError(f"{option} {shown_path}: {scenes.special_kind(path.stat().st_mode)}, not a regular file")
+        # Can it be written? Opened to append, nothing written (made and removed if new).
+        fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NONBLOCK | os.O_CLOEXEC, 0o666)
+        os.close(fd)
     except OSError as e:
-        raise UsageError(f"{option} {path}: cannot write: {e.strerror or e}") from None
+        raise UsageError(f"{option} {shown_path}: cannot write: {e.strerror or e}") from None
     if not existed:
         path.unlink(missing_ok=True)
 
@@ -285,17 +368,17 @@ def _write(path: Path, results: list[RunResult], sim: SimParams) -> None:
     try:
         export.write_trajectory(path, results, sim)
     except OSError as e:
-        raise UsageError(f"--out {path}: cannot write: {e.strerror or e}") from None
+        raise UsageError(f"--out {brief(str(path))}: cannot write: {e.strerror or e}") from None
 
 
 def run(cmd: Run) -> None:
-    scene = scenes.load(cmd.scene)
+    scene = load_scene(cmd.scene)
     planner = _planner(cmd.planner, scene)
     sets = parse_sets(_flat(cmd.set))
     vehicle = _vehicle(scene, planner, sets, strict=True)
     sim = _sim(scene, sets)
     _check_output("--out", cmd.out, export.TRAJECTORY_FORMATS)
-    (result,) = simulate([vehicle], sim)
+    (result,) = _fly(cmd.scene, [vehicle], sim)
     if cmd.out is not None:
         _write(cmd.out, [result], sim)
     if cmd.json:
@@ -305,7 +388,7 @@ def run(cmd: Run) -> None:
 
 
 def compare(cmd: Compare) -> None:
-    scene = scenes.load(cmd.scene)
+    scene = load_scene(cmd.scene)
     names = list(dict.fromkeys(_planner(name, scene) for name in cmd.planner)) or list(PLANNERS)
     sets = parse_sets(_flat(cmd.set))
     for key in sets.get("planner", {}):
@@ -315,14 +398,14 @@ def compare(cmd: Compare) -> None:
     sim = _sim(scene, sets)
     _check_output("--out", cmd.out, export.TRAJECTORY_FORMATS)
     _check_output("--figure", cmd.figure, (".png",))
-    results = simulate(vehicles, sim)
+    results = _fly(cmd.scene, vehicles, sim)
     if cmd.out is not None:
         _write(cmd.out, results, sim)
     if cmd.figure is not None:
         try:
             export.figure(results, cmd.figure)
         except OSError as e:
-            raise UsageError(f"--figure {cmd.figure}: cannot write: {e.strerror or e}") from None
+            raise UsageError(f"--figure {brief(str(cmd.figure))}: cannot write: {e.strerror or e}") from None
     if cmd.json:
         print(json.dumps([r.summary() for r in results], allow_nan=False))
     else:
@@ -342,6 +425,56 @@ def list_scenes(cmd: Scenes) -> None:
         print(f"{r['name']:<{width}}  {r['title']}")
         stated = ", ".join(f"{p}={o}" for p, o in r["outcomes"].items())
         print(f"{'':<{width}}  {stated}")
+
+
+def run_sweep(cmd: Sweep) -> None:
+    from apf_viz import families as fams
+    from apf_viz import sweep as sweeps
+
+    if cmd.families:
+        print(fams.describe())
+        return
+    if cmd.workers is not None and cmd.workers < 1:
+        raise UsageError(f"--workers: must be >= 1, got {cmd.workers}")
+    if not 0 <= cmd.margin <= 10:
+        raise UsageError(f"--margin: must be in 0..10 m, got {cmd.margin}")
+    if not 0 <= cmd.seeds <= 100_000 or cmd.first_seed < 0:
+        raise UsageError(f"--seeds must be in 0..100000 and --first-seed >= 0, got {cmd.seeds} and {cmd.first_seed}")
+    planners = [_planner(name, _NO_SCENE) for name in cmd.planner] or None
+    sets = parse_sets(_flat(cmd.set))
+    for key in sets.get("planner", {}):
+        if not any(key in PLANNERS[name].uses for name in planners or PLANNERS):
+            raise UsageError(f"--set {key}: no planner flown uses {key}")
+    _check_output("--out", cmd.out, (".csv", ".json"))
+    _check_output("--figure", cmd.figure, (".png",))
+    if cmd.figure_planner is not None:
+        _planner(cmd.figure_planner, _NO_SCENE)
+    try:
+        specs = [fams.parse_spec(text) for text in cmd.family]
+        result = sweeps.sweep(cmd.scenes, [s.label for s in specs], seeds=cmd.seeds, first_seed=cmd.first_seed,
+                              planners=planners, overrides=sets, margin=cmd.margin, workers=cmd.workers,
+                              scheduler=cmd.scheduler, out=cmd.out, resume=cmd.resume, strict=cmd.strict,
+                              progress=not cmd.json)  # fmt: skip
+    except (fams.FamilyError, sweeps.SweepError) as e:
+        raise UsageError(str(e)) from None
+    if cmd.scenes_dir is not None:
+        try:
+            sweeps.write_scenes(result.items.values(), cmd.scenes_dir)
+        except OSError as e:
+            raise UsageError(f"--scenes-dir {cmd.scenes_dir}: cannot write: {e.strerror or e}") from None
+    if cmd.figure is not None:
+        try:
+            sweeps.figure(result, cmd.figure, cmd.figure_planner)
+        except OSError as e:
+            raise UsageError(f"--figure {cmd.figure}: cannot write: {e.strerror or e}") from None
+    if cmd.json:
+        print(json.dumps(result.to_json(), allow_nan=False))
+    else:
+        print(sweeps.table(result))
+
+
+_NO_SCENE = scenes.Scene(name="-", bounds=(0.0, 1.0, 0.0, 1.0), start=(0.0, 0.0), goal=(1.0, 1.0))
+"""A scene that names no planner: :func:`_planner` then checks a name alone."""
 
 
 def bench(cmd: Bench) -> None:
@@ -367,11 +500,12 @@ def clutter(cmd: Clutter) -> None:
         raise UsageError(f"--count: must be in 0..1000 (the 100 m world holds about 300), got {cmd.count}")
     if cmd.seed < 0:
         raise UsageError(f"--seed: must be >= 0, got {cmd.seed}")
+    _check_output("--out", cmd.out, None)
     scene = scenes.random_clutter(cmd.seed, cmd.count)
     try:
         scenes.save(scene, cmd.out)
     except OSError as e:
-        raise UsageError(f"--out {cmd.out}: cannot write: {e.strerror or e}") from None
+        raise UsageError(f"--out {brief(str(cmd.out))}: cannot write: {e.strerror or e}") from None
     print(f"wrote {cmd.out}: {len(scene.obstacles)} obstacles, seed {cmd.seed}")
 
 
@@ -380,10 +514,14 @@ def serve(cmd: Serve) -> None:
         raise UsageError(f"--planner: {UnknownPlanner(cmd.planner)}")
     if not 0 <= cmd.port <= 65535:
         raise UsageError(f"--port: must be in 0..65535, got {cmd.port}")
-    if cmd.exports.exists() and not cmd.exports.is_dir():
-        raise UsageError(f"--exports {cmd.exports}: not a directory")
     scenes.load(cmd.scene or scenes.DEFAULT_SCENE)  # a bad file: one line and exit 2, before the server starts
+    from apf_viz.app.server import check_exports
     from apf_viz.app.server import serve as serve_app
+
+    try:  # at start, not at the first export
+        check_exports(cmd.exports)
+    except OSError as e:
+        raise UsageError(f"--exports {brief(str(cmd.exports))}: exports cannot be written there: {e}") from None
 
     try:
         serve_app(cmd.scene, host=cmd.host, port=cmd.port, exports=cmd.exports, planner=cmd.planner,
@@ -398,7 +536,8 @@ def main(argv: list[str] | None = None) -> None:
     if not argv:
         argv = ["serve"]
     cmd = tyro.cli(Command, args=argv, prog="apf-viz", config=(tyro.conf.FlagCreatePairsOff,))
-    handlers = {Run: run, Compare: compare, Scenes: list_scenes, Bench: bench, Clutter: clutter, Serve: serve}
+    handlers = {Run: run, Compare: compare, Scenes: list_scenes, Sweep: run_sweep, Bench: bench, Clutter: clutter,
+                Serve: serve}  # fmt: skip
     try:
         handlers[type(cmd)](cmd)
     except (scenes.SceneError, UsageError) as e:

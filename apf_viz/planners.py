@@ -66,10 +66,7 @@ class PlannerParams:
     ``2 zhu_agents zhu_agent_radius``."""
 
     def __post_init__(self) -> None:
-        check_numbers(self, may_be_inf=("d_l",))
-        for name in ("d_o", "d_l"):
-            if getattr(self, name) <= 0:
-                raise ParamError(name, f"must be > 0, got {getattr(self, name)!r}")
+        check_numbers(self, may_be_inf=("d_l",), positive=("d_o", "d_l"))
         if self.zhu_agents > MAX_ZHU_AGENTS:
             raise ParamError("zhu_agents", f"must be <= {MAX_ZHU_AGENTS}, got {self.zhu_agents!r}")
 
@@ -91,16 +88,86 @@ class VirtualDiscs:
         return VirtualDiscs(np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2), dtype=np.intp))
 
 
-def close_pairs(obstacles: np.ndarray, width: float) -> np.ndarray:
+MAX_DISCS = 20_000
+"""Most discs in one vehicle's field: real obstacles and virtual ones (the paper's discs
+or Zhu et al.'s agents) together. The field is evaluated on every disc each control
+period, and the stall test on a few hundred points at once, so the cost of a field
+grows with its discs: 20,000 keep a batch of four vehicles within a few hundred MB. A
+planner whose discs would exceed it is refused (:class:`~apf_viz.checks.ParamError`)
+before anything is built. 1,000 obstacles over 300 m x 300 m make some 7,000."""
+
+INDEXED_FROM = 64
+"""From this many obstacles on, :func:`close_pairs` finds its candidates with a k-d
+tree; below, it tests every pair (the same pairs, and cheaper for a few obstacles)."""
+
+
+class TooManyPairs(ValueError):
+    """More close pairs than a caller's :attr:`limit` (the search stops there)."""
+
+    def __init__(self, limit: int):
+        self.limit = limit
+        super().__init__(f"more than {limit:,} close pairs")
+
+
+def close_pairs(
+    obstacles: np.ndarray, width: float, *, open_only: bool = False, limit: int | None = None
+) -> np.ndarray:
     """Pairs ``(i, j)``, ``i < j``, of obstacles whose gap (distance between their
-    surfaces, m) is narrower than ``width``, m. ``obstacles`` is ``(M, 3)``: x, y,
-    radius in m. Returns shape ``(P, 2)``."""
+    surfaces, m) is narrower than ``width``, m (and, if ``open_only``, greater than 0:
+    bodies that touch or overlap leave no gap). ``obstacles`` is ``(M, 3)``: x, y,
+    radius in m. Returns shape ``(P, 2)``, sorted by ``i`` then ``j``.
+
+    Each pair's gap is ``hypot(x_i - x_j, y_i - y_j) - r_i - r_j``, tested exactly. From
+    :data:`INDEXED_FROM` obstacles on only the candidates a k-d tree
+    (:class:`scipy.spatial.KDTree`) finds are tested: the pairs whose centres lie
+    within ``width`` plus the two largest radii of one another, which hold every pair
+    the test can keep. The work then grows with the obstacles and their near
+    neighbours, not with every pair (1,000 obstacles: some 15,000 candidates instead
+    of 500,000 pairs), and is done a block of rows at a time, so memory stays bounded
+    too. Raises :class:`TooManyPairs` as soon as more than ``limit`` pairs are found."""
+    obstacles = np.asarray(obstacles, dtype=float).reshape(-1, 3)
+    found: list[np.ndarray] = []
+    count = 0
+    for i, j in _candidates(obstacles, width):
+        gap = np.hypot(*(obstacles[i, :2] - obstacles[j, :2]).T) - obstacles[i, 2] - obstacles[j, 2]
+        keep = (gap < width) & (gap > 0) if open_only else gap < width
+        count += int(np.count_nonzero(keep))
+        if limit is not None and count > limit:
+            raise TooManyPairs(limit)
+        found.append(np.stack([i[keep], j[keep]], axis=1))
+    return np.concatenate(found) if found else np.zeros((0, 2), dtype=np.intp)
+
+
+_BLOCK = 1 << 20
+"""Candidate pairs tested at once by :func:`close_pairs` (about 50 MB of work arrays)."""
+
+
+def _candidates(obstacles: np.ndarray, width: float):
+    """Blocks ``(i, j)`` of candidate pairs, ``i < j``, in ``(i, j)`` order: every pair
+    for a few obstacles, else those a k-d tree finds (see :func:`close_pairs`)."""
     m = len(obstacles)
-    i, j = np.triu_indices(m, k=1)
-    distance = np.hypot(*(obstacles[i, :2] - obstacles[j, :2]).T)
-    gap = distance - obstacles[i, 2] - obstacles[j, 2]
-    keep = gap < width
-    return np.stack([i[keep], j[keep]], axis=1)
+    if m < INDEXED_FROM:
+        i, j = np.triu_indices(m, k=1)
+        yield i, j
+        return
+    from scipy.spatial import KDTree  # imported here: a run of a few obstacles never needs it
+
+    xy = obstacles[:, :2]
+    largest = float(np.sort(obstacles[:, 2])[-2:].sum())
+    reach = (width + largest) * (1 + 1e-9) + 1e-9  # a margin for the tree's rounding: the test decides
+    tree = KDTree(xy)
+    ends = np.cumsum(tree.query_ball_point(xy, reach, return_length=True))
+    start = 0
+    while start < m:  # rows in blocks of about _BLOCK candidates
+        before = ends[start - 1] if start else 0
+        stop = max(start + 1, int(np.searchsorted(ends, before + _BLOCK, side="right")))
+        near = KDTree(xy[start:stop]).sparse_distance_matrix(tree, reach, output_type="ndarray")
+        i, j = near["i"].astype(np.intp) + start, near["j"].astype(np.intp)
+        later = j > i
+        i, j = i[later], j[later]
+        order = np.lexsort((j, i))
+        yield i[order], j[order]
+        start = stop
 
 
 def virtual_discs(obstacles: np.ndarray, params: PlannerParams) -> VirtualDiscs:
@@ -111,8 +178,19 @@ def virtual_discs(obstacles: np.ndarray, params: PlannerParams) -> VirtualDiscs:
     The disc repels with the same law and gains as a real obstacle (eqs (22), (25),
     (28), (31)), measured from its rim: as a disc it turns the local minimum into a
     saddle the vehicle slides off (notes, section 4), where a point repulsor at the
-    midpoint would only move the minimum back."""
-    pairs = close_pairs(obstacles, params.robot_width)
+    midpoint would only move the minimum back.
+
+    Raises :class:`~apf_viz.checks.ParamError` (key ``robot_width``) if the discs would
+    be more than :data:`MAX_DISCS`, obstacles included."""
+    m = len(obstacles)
+    try:
+        pairs = close_pairs(obstacles, params.robot_width, limit=MAX_DISCS - m)
+    except TooManyPairs as e:
+        raise ParamError(
+            "robot_width",
+            f"{params.robot_width:g} m closes more than {e.limit:,} gaps between these {m:,} obstacles: more discs"
+            f" than the {MAX_DISCS:,} a field may hold",
+        ) from None
     a, b = obstacles[pairs[:, 0], :2], obstacles[pairs[:, 1], :2]
     return VirtualDiscs(0.5 * (a + b), 0.5 * np.hypot(*(b - a).T), pairs)
 
@@ -137,11 +215,22 @@ def zhu_agents(obstacles: np.ndarray, params: PlannerParams) -> VirtualDiscs:
     leave holes too small to trap the vehicle: it stops at Fig. 8 only in a limit cycle
     at the jump of the repulsion at ``d_o``, and from a start 2 m off the axis it
     reaches the goal, so the published outcome would not survive an off-axis start.
+
+    Raises :class:`~apf_viz.checks.ParamError` (key ``zhu_agents``) if the agents would
+    be more than :data:`MAX_DISCS`, obstacles included.
     """
     n, r = params.zhu_agents, params.zhu_agent_radius
-    if n == 0 or len(obstacles) < 2:
+    m = len(obstacles)
+    if n == 0 or m < 2:
         return VirtualDiscs.empty()
-    pairs = close_pairs(obstacles, 2 * n * r)
+    try:
+        pairs = close_pairs(obstacles, 2 * n * r, open_only=True, limit=max(MAX_DISCS - m, 0) // n)
+    except TooManyPairs as e:
+        raise ParamError(
+            "zhu_agents",
+            f"{n} agents of up to {r:g} m span more than {e.limit:,} gaps between these {m:,} obstacles: more"
+            f" discs than the {MAX_DISCS:,} a field may hold",
+        ) from None
     if len(pairs) == 0:
         return VirtualDiscs.empty()
     a, b = obstacles[pairs[:, 0]], obstacles[pairs[:, 1]]
@@ -539,3 +628,134 @@ def _add_repulsion(xs, ys, cx, cy, radii, windows, is_real, a, b, d_o, real, vir
             for j in range(j0, j1):
                 dx = xs[j] - cx[n]
                 out[i, j] += _repulsion_at(np.sqrt(dx * dx + dy * dy), radii[n], a, b, d_o)
+
+
+@dataclass(frozen=True)
+class FieldSums:
+    """What a vehicle flies by, summed over the discs: :func:`field_sums`'s result."""
+
+    potential: np.ndarray
+    """Total potential, J, ``(N,)``."""
+    attraction: np.ndarray
+    """Attraction, N, ``(N, 2)``."""
+    repulsion: np.ndarray
+    """The real obstacles' repulsion summed, N, ``(N, 2)``."""
+    virtual: np.ndarray
+    """The virtual obstacles' repulsion summed, N, ``(N, 2)``."""
+    damping: np.ndarray
+    """Damping ``-xi v``, N, ``(N, 2)``."""
+    total: np.ndarray
+    """Resultant force, N, ``(N, 2)``: attraction, repulsion, virtual repulsion and
+    damping, summed in that order (as :attr:`FieldEval.total`)."""
+    surface: np.ndarray
+    """Distance from each vehicle to each real obstacle's surface, m, ``(N, M)`` (inf
+    for padding): what sensing and the clearance read."""
+
+
+def field_sums(model: FieldModel, points: np.ndarray, velocity: np.ndarray, active: np.ndarray) -> FieldSums:
+    """The field of N vehicles at their ``points`` ``(N, 2)``, m, moving at
+    ``velocity`` ``(N, 2)``, m/s, summed over the discs: what :func:`evaluate` gives
+    (its potential, attraction, ``repulsion_sum``, ``virtual_sum``, damping and total),
+    to the last bit, without the per-disc arrays. The laws (eqs (5)-(17), (44)-(53) as
+    :mod:`apf_viz.fields` has them) run in one compiled loop over vehicles and discs, in
+    the same operations and the same order of summation as numpy's (each force disc
+    after disc; each potential by numpy's pairwise sum), so a vehicle flies the same
+    whichever is used; the simulation uses this one, the arrows and the surfaces
+    :func:`evaluate`. ``active`` ``(N, M + V)`` says which discs count
+    (:meth:`FieldModel.active`)."""
+    n, _ = model.disc_radii.shape
+    m = model.obstacle_radii.shape[1]
+    potential, out, surface = np.empty(n), np.empty((5, n, 2)), np.empty((n, m))
+    _field_sums(np.ascontiguousarray(points, dtype=float), np.ascontiguousarray(velocity, dtype=float), model.goal,
+                model.k_a, model.d_l, model.damping, model.disc_centres, model.disc_radii, active, model.obstacle_valid,
+                model.rep_quadratic, model.rep_linear, model.d_o, m, potential, out, surface)  # fmt: skip
+    return FieldSums(potential, out[0], out[1], out[2], out[3], out[4], surface)
+
+
+@numba.njit(cache=True, nogil=True)
+def _pairwise(a: np.ndarray, lo: int, n: int) -> float:
+    """numpy's pairwise sum of ``a[lo:lo + n]`` (``pairwise_sum`` in its umath loops):
+    a plain sum under 8 terms, 8 running sums up to 128, halves beyond."""
+    if n < 8:
+        res = 0.0
+        for i in range(n):
+            res += a[lo + i]
+        return res
+    if n <= 128:
+        r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+        r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+        i = 8
+        while i < n - (n % 8):
+            r0 += a[lo + i]
+            r1 += a[lo + i + 1]
+            r2 += a[lo + i + 2]
+            r3 += a[lo + i + 3]
+            r4 += a[lo + i + 4]
+            r5 += a[lo + i + 5]
+            r6 += a[lo + i + 6]
+            r7 += a[lo + i + 7]
+            i += 8
+        res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+        while i < n:
+            res += a[lo + i]
+            i += 1
+        return res
+    n2 = n // 2
+    n2 -= n2 % 8
+    return _pairwise(a, lo, n2) + _pairwise(a, lo + n2, n - n2)
+
+
+@numba.njit(cache=True, nogil=True)
+def _field_sums(points, velocity, goal, k_a, d_l, damping, centres, radii, active, valid, quadratic, linear, d_o, m,
+                potential, out, surface):  # fmt: skip
+    """The loop of :func:`field_sums`, in numpy's operations and order: for each vehicle
+    ``i``, the attraction of :func:`apf_viz.fields.attraction`; for each disc ``k`` the
+    law of :func:`apf_viz.fields.repulsion` (``rho = |p - c| - r``, ``u = 1/rho_c -
+    1/d_o``, ``U = (a u / 2 + b) u``, ``|F| = (a u + b) / rho_c^2`` along ``(p - c) / |p -
+    c|``), the real discs' and the virtual discs' summed apart; the damping; the sums.
+    ``out[:, i]`` holds attraction, repulsion, virtual, damping and total;
+    ``surface[i, :m]`` the distances to the real surfaces."""
+    n, k_all = radii.shape
+    pot = np.empty(k_all)
+    for i in range(n):
+        px, py = points[i, 0], points[i, 1]
+        # Attraction (eqs (10)-(12), (44)-(47)).
+        ex, ey = px - goal[i, 0], py - goal[i, 1]
+        d = np.sqrt(ex * ex + ey * ey)
+        ka, dl = k_a[i], d_l[i]
+        if d <= dl:
+            att_u = 0.5 * ka * d * d
+            scale = ka
+        else:
+            att_u = ka * dl * (d - 0.5 * dl)
+            scale = ka * dl / max(d, 1e-12)
+        out[0, i, 0], out[0, i, 1] = -scale * ex, -scale * ey
+        # Repulsion, real discs then virtual ones.
+        a, b, reach = quadratic[i], linear[i], d_o[i]
+        inv_reach = 1.0 / reach
+        sums = np.zeros(2)
+        for part in range(2):
+            lo, hi = (0, m) if part == 0 else (m, k_all)
+            fx, fy = 0.0, 0.0
+            for k in range(lo, hi):
+                dx, dy = px - centres[i, k, 0], py - centres[i, k, 1]
+                dist = np.sqrt(dx * dx + dy * dy)
+                rho = dist - radii[i, k]
+                if part == 0:
+                    surface[i, k] = rho if valid[i, k] else np.inf
+                in_range = active[i, k] and rho <= reach
+                rho_c = max(rho, fields.RHO_MIN)
+                u = 1.0 / rho_c - inv_reach
+                pot[k] = (0.5 * a * u + b) * u if in_range else 0.0
+                magnitude = (a * u + b) / (rho_c * rho_c) if in_range and rho > fields.RHO_MIN else 0.0
+                scale = magnitude / max(dist, 1e-12)
+                fx += scale * dx
+                fy += scale * dy
+            sums[part] = _pairwise(pot, lo, hi - lo)
+            out[1 + part, i, 0], out[1 + part, i, 1] = fx, fy
+        potential[i] = att_u + sums[0] + sums[1]
+        # Damping (eq (6)) and the resultant.
+        xi = -damping[i]
+        out[3, i, 0], out[3, i, 1] = xi * velocity[i, 0], xi * velocity[i, 1]
+        for c in range(2):
+            out[4, i, c] = out[0, i, c] + out[1, i, c] + out[2, i, c] + out[3, i, c]

@@ -28,6 +28,7 @@ from apf_viz.app.flightlog import Flight
 from apf_viz.app.runner import Runner
 from apf_viz.app.viewstate import ViewState
 from apf_viz.app.world import World
+from apf_viz.controller import MAX_TILT_DEG
 from apf_viz.params import SimParams
 from apf_viz.planners import PLANNERS, evaluate
 from apf_viz.quadrotor import S
@@ -696,6 +697,10 @@ def test_clients_connected_at_once_and_one_joining_late_see_the_same_world(tmp_p
         app.runner.submit(cmd.AddObstacle(70.0, 70.0, 3.0))
         app.runner.submit(cmd.Pause())
         snap = app.runner.call(lambda r: r.snapshot)
+        deadline = time.monotonic() + 30  # the map's first drawing compiles its loops in the worker: seconds here
+        while app.view.drawn is None:
+            assert time.monotonic() < deadline, "no map drawn"
+            time.sleep(0.05)
         clients.append(_WireClient(app.url))  # joins late: gets the world as it is now
         worlds = [c.settled() for c in clients]
         assert worlds[1] == worlds[0] and worlds[2] == worlds[0]
@@ -706,7 +711,8 @@ def test_clients_connected_at_once_and_one_joining_late_see_the_same_world(tmp_p
         assert world[f"/obstacles/{added}"]["radius"] == pytest.approx(3.0)
         for v in snap.vehicles:  # each planner's quadrotor where the runner last had it
             assert world[f"/vehicles/{v.planner}"]["position"] == pytest.approx(tuple(v.state[S.POS]), abs=1e-6)
-        assert world["/surface/mesh"]["type"] == "GlbMessage"
+        assert world["/map/ground"]["type"] == "ImageMessage"  # the heat map
+        assert world["/surface/mesh"]["type"] == "GlbMessage"  # the 3D surface, ready while hidden
     finally:
         for c in clients:
             c.close()
@@ -716,10 +722,10 @@ def test_clients_connected_at_once_and_one_joining_late_see_the_same_world(tmp_p
 def test_a_scene_with_any_valid_tilt_limit_opens(tmp_path):
     from apf_viz.app.server import App
 
-    steep = dataclasses.replace(near_obstacle_scene(), overrides={"controller": {"max_tilt_deg": 79.0}})
+    steep = dataclasses.replace(near_obstacle_scene(), overrides={"controller": {"max_tilt_deg": MAX_TILT_DEG}})
     a = App(steep, port=0, exports=tmp_path)
     try:
-        assert a.panels.tilt.value == 79.0 and a.runner.snapshot.controller.max_tilt_deg == 79.0
+        assert a.panels.tilt.value == MAX_TILT_DEG and a.runner.snapshot.controller.max_tilt_deg == MAX_TILT_DEG
     finally:
         a.stop()
 

@@ -34,9 +34,11 @@ from apf_viz.app.commands import Command, Reply, reply_to
 from apf_viz.app.exports import Exporter
 from apf_viz.app.snapshot import Snapshot
 from apf_viz.app.surface import EDGE_COLOR, TRAP_COLORS, Drawn
-from apf_viz.app.toasts import UploadToasts
+from apf_viz.app.toasts import Notice, UploadToasts
 from apf_viz.app.view import ARROW_COLORS, MINIMUM_COLOR, SADDLE_COLOR, ground_point
 from apf_viz.app.viewstate import ViewOptions, ViewState
+from apf_viz.checks import brief
+from apf_viz.controller import MAX_TILT_DEG
 from apf_viz.planners import PLANNERS
 from apf_viz.quadrotor import S
 from apf_viz.scene import Scene, SceneError
@@ -65,7 +67,7 @@ SLIDERS: tuple[SliderSpec, ...] = (
     SliderSpec("sensing_range", "sensing range", 1.0, 100.0, 1.0, "m"),
 )
 """The planner's gains; each is shown while the chosen planner uses its key."""
-TILT = SliderSpec("max_tilt_deg", "max tilt", 1.0, 79.0, 1.0, "deg")
+TILT = SliderSpec("max_tilt_deg", "max tilt", 1.0, MAX_TILT_DEG, 1.0, "deg")
 """The controller's tilt limit, in the Gains panel too."""
 
 MODES = ("Drag", "Add obstacle", "Delete")
@@ -85,6 +87,15 @@ def _plot(gui, title: str, *curves: tuple[str, str]) -> viser.GuiUplotHandle:
     series = ({"label": "t [s]"}, *({"label": label, "stroke": color} for label, color in curves))
     data = tuple(np.zeros(1) for _ in series)
     return gui.add_uplot(data=data, series=series, title=title, aspect=2.0, scales={"x": {"time": False}})
+
+
+MESSAGE_CHARS = 300
+"""A notification's text is cut to this many characters (the file and key come first)."""
+
+
+def readable(text: str) -> str:
+    """``text`` cut to :data:`MESSAGE_CHARS` for a notification."""
+    return text if len(text) <= MESSAGE_CHARS else text[: MESSAGE_CHARS - 3] + "..."
 
 
 def _swatch(rgb: tuple[int, int, int]) -> str:
@@ -389,18 +400,6 @@ class Panels:
         self.commands["redo"].on_trigger(lambda e: submit(cmd.Redo()))
         self.commands["redo_y"].on_trigger(lambda e: submit(cmd.Redo()))
 
-        def open_scene(scene: Scene, source: str, what: str, say: Reply | None) -> bool:
-            """Open ``scene`` in the runner now; a scene that cannot be flown is reported
-            (``what`` names it) and the world stays as it was."""
-            try:
-                self._call(lambda r: r.load(scene, source))
-            except (ValueError, OverflowError, MemoryError, TimeoutError, RuntimeError) as e:
-                if say is not None:
-                    say("Scene not loaded", f"{what}: cannot be flown: {e}")
-                return False
-            self.select(None)
-            return True
-
         def load_picked(event: Any, keep_planner: bool) -> None:
             entry = self.scene_names[self.scene_pick.value]
             try:
@@ -408,12 +407,12 @@ class Panels:
             except SceneError as e:
                 say = self.reply(event)
                 if say is not None:
-                    say("Scene not loaded", str(e))
+                    say("Scene not loaded", readable(str(e)))
                 return
             if keep_planner:  # a reload undoes the edits, not the choice of planner
                 scene = dataclasses.replace(scene, planner=self._snapshot().planner)
             what = str(entry if isinstance(entry, Path) else scene.name)
-            open_scene(scene, self.scene_pick.value, what, self.reply(event))
+            self.open_scene(scene, self.scene_pick.value, what, Notice(getattr(event, "client", None)))
 
         self.scene_pick.on_update(from_user(lambda e: load_picked(e, keep_planner=False)))
         self.reload.on_click(lambda e: load_picked(e, keep_planner=True))
@@ -421,32 +420,10 @@ class Panels:
         @self.upload.on_upload
         def _(event) -> None:
             file = self.upload.value
-            client = event.client
-
-            def say(title: str, message: str) -> None:  # in the upload's own toast
-                if self._toasts is not None:
-                    self._toasts.tell(client, title, message, error=True)
-                elif client is not None:
-                    client.add_notification(title, message, color="red", auto_close_seconds=8.0)
-
-            try:
-                text = file.content.decode("utf-8")
-                scene = scenes.loads(text, source=file.name)
-            except UnicodeDecodeError:
-                say("Scene not loaded", f"{file.name}: not UTF-8 text")
-                return
-            except SceneError as e:
-                say("Scene not loaded", str(e))
-                return
-            entry = f"{Path(file.name).stem} (uploaded)"
-            if not open_scene(scene, entry, file.name, say):
-                return
-            self.scene_names[entry] = scene
-            self.scene_pick.options = tuple(self.scene_names)
-            if self._toasts is not None:
-                self._toasts.tell(client, "Scene loaded", f"{file.name}: {scene.name}", error=False, seconds=4.0)
-            elif client is not None:
-                client.add_notification("Scene loaded", f"{file.name}: {scene.name}", auto_close_seconds=4.0)
+            # viser keeps the last upload as the button's value, bytes and all, until the next
+            # one: drop them (a refused upload of many MB would otherwise stay in memory).
+            self.upload._impl.value = viser.UploadedFile(name="", content=b"")
+            self.upload_scene(file.name, file.content, event.client)
 
         @self.download.on_click
         def _(event) -> None:
@@ -553,6 +530,41 @@ class Panels:
             self._submit(cmd.DeleteObstacle(oid, reply=reply_to(client)))
         elif self.mode.value == "Drag":
             self.select(None if self._state.selected == oid else oid)
+
+    def open_scene(self, scene: Scene, source: str, what: str, notice: Notice) -> bool:
+        """Open ``scene`` in the runner now. ``notice`` says "Loading scene", which
+        becomes "Scene loaded" when the world is replaced, or "Scene not loaded"
+        (``what`` names it) when it is refused, and then the world is as it was: the
+        runner either loads it whole or not at all, and a load it had not started when
+        the wait ran out never happens (:meth:`Runner.call`)."""
+        notice.show("Loading scene", readable(f"{what}: {len(scene.obstacles):,} obstacles"), loading=True)
+        try:
+            self._call(lambda r: r.load(scene, source))
+        except (ValueError, OverflowError, MemoryError, TimeoutError, RuntimeError) as e:
+            notice.show("Scene not loaded", readable(f"{what}: cannot be flown: {e}"), color="red", seconds=8.0)
+            return False
+        notice.show("Scene loaded", readable(f"{what}: {scene.name}"), seconds=4.0)
+        self.select(None)
+        return True
+
+    def upload_scene(self, name: str, content: bytes, client: Any) -> bool:
+        """Open the uploaded scene file ``name`` of ``content``: read by the scene
+        file's rules and limits (:func:`apf_viz.scene.from_bytes`), then loaded by the
+        runner, and listed in the scene dropdown. ``client`` is told what came of it,
+        in the toast its browser opened for the upload."""
+        notice = self._toasts.notice(client) if self._toasts is not None else Notice(client)
+        shown = brief(name, 60)
+        try:
+            scene = scenes.from_bytes(content, source=shown)
+        except SceneError as e:
+            notice.show("Scene not loaded", readable(str(e)), color="red", seconds=8.0)
+            return False
+        entry = f"{brief(Path(name).stem, 48)} (uploaded)"
+        if not self.open_scene(scene, entry, shown, notice):
+            return False
+        self.scene_names[entry] = scene
+        self.scene_pick.options = tuple(self.scene_names)
+        return True
 
     def select(self, oid: int | None) -> None:
         self._state.select(oid)

@@ -18,7 +18,7 @@ from apf_viz.controller import ControllerParams
 from apf_viz.planners import PLANNERS, PlannerParams, evaluate
 from apf_viz.quadrotor import S
 from apf_viz.scene import Scene
-from apf_viz.simulation import Outcome
+from apf_viz.simulation import Event, Outcome
 
 
 def _frozen(a: np.ndarray | list | tuple, dtype: type = float) -> np.ndarray:
@@ -148,20 +148,26 @@ class Snapshot:
         return next((v for v in self.vehicles if v.planner == self.planner), self.vehicles[0])
 
 
-def message(outcome: Outcome, t: float, xy: np.ndarray) -> str:
+def message(outcome: Outcome, t: float, xy: np.ndarray, events: tuple[Event, ...]) -> str:
     """The outcome of a vehicle at ``xy``, m, at ``t``, s, in words for the status. A
     position is where the vehicle is, the final position ``apf-viz run`` prints
     (``stuck at (50.00, 38.87)``, here to a decimetre: ``(50.0, 38.9)``), not the
     point the stall test's descent of the field found: a vehicle stuck in a minimum can
-    swing round it within the stall radius, metres from that point."""
+    swing round it within the stall radius, metres from that point. A limit cycle (the
+    last of ``events``) is named by the centre of the orbit."""
     x, y = float(xy[0]), float(xy[1])
     where = f"({x:.1f}, {y:.1f}) m"
     if outcome is Outcome.GOAL:
         return f"Goal reached in {t:.1f} s"
+    if outcome is Outcome.LOCAL_MINIMUM and events and events[-1].kind == "limit_cycle":
+        cx, cy = events[-1].position
+        return f"Trapped in a limit cycle round ({cx:.1f}, {cy:.1f}) m"
     if outcome is Outcome.LOCAL_MINIMUM:
         return f"Stuck in a local minimum at {where}"
     if outcome is Outcome.COLLISION:
         return f"Collided with an obstacle at {where}"
+    if outcome is Outcome.OUT_OF_BOUNDS:
+        return f"Left the world at {where}"
     if outcome is Outcome.DIVERGED:
         return f"Diverged at {where}"
     if outcome is Outcome.TIMEOUT:
@@ -182,10 +188,10 @@ def _flying_views(world: World, flight: Flight) -> dict[int, VehicleView]:
     views = {}
     for i, tr in enumerate(flight.live):
         s, on = state[i], active[i]
-        outcome = outcomes[i]
+        outcome, events = outcomes[i], tuple(sim.events[i])
         t = flight.t if outcome is Outcome.RUNNING else flight.offset + sim.end_tick[i] * sim.params.control_dt
         discs = np.column_stack([sim.model.virtual_centres[i][on], sim.model.virtual_radii[i][on]])
-        text = message(outcome, t, s[S.XY])
+        text = message(outcome, t, s[S.XY], events)
         forces = (ev.attraction[i], ev.repulsion[i, :m], ev.virtual[i].sum(axis=0), ev.total[i])
         views[id(tr)] = _view(tr, s, *forces, float(ev.potential[i]), known[i, :m], discs, outcome, text, m)
     return views
@@ -198,7 +204,7 @@ def _ended_view(world: World, flight: Flight, tr: Track) -> VehicleView:
     r = tr.segments[-1] if tr.segments else flight.result(tr)
     s = tr.final_state if tr.final_state is not None else np.zeros(S.SIZE)
     known = np.array([oid in tr.known_ids for oid in world.obstacle_ids], dtype=bool)
-    text = message(r.outcome, r.time_s, s[S.XY])
+    text = message(r.outcome, r.time_s, s[S.XY], r.events)
     f = tr.at_end
     if f is None:  # never flown (no segment yet): nothing acts on it
         zero = np.zeros(2)

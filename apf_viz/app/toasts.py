@@ -1,27 +1,77 @@
-"""The toast viser's upload button shows, told what became of the file.
+"""One notification per load, and the toast viser's upload button shows told the outcome.
 
-viser 1.1's browser client shows a toast of its own while a file uploads and, once the
-last byte has arrived, says "File uploaded successfully." before the app has read the
-file; for a scene the app then refuses, the user saw that beside "Scene not loaded".
-The toast's id is ``"upload-"`` and the transfer's uuid, which the browser sends when
-the transfer starts. :class:`UploadToasts` notes it and rewrites that toast with the
-app's outcome, so one toast tells the story ("Scene loaded" or "Scene not loaded" and
-why). viser has no public API for this: it listens for the transfer's start message
-and updates the notification through the client's connection (names checked against
-viser 1.1.1, which pyproject pins below 1.2; the browser tests hold them).
+A scene picked or reloaded gets a notification of the app's own ("Loading scene", then
+"Scene loaded" or "Scene not loaded" and why). An uploaded scene gets that story in the
+toast viser's browser client already shows: it opens one while a file uploads and,
+once the last byte has arrived, says "File uploaded successfully." before the app has
+read the file; for a scene the app then refused, the user saw that beside "Scene not
+loaded". The toast's id is ``"upload-"`` and the transfer's uuid, which the browser
+sends when the transfer starts. :class:`UploadToasts` notes it, and the :class:`Notice`
+of that upload rewrites that toast. viser has no public API for this: it listens for
+the transfer's start message and updates the notification through the client's
+connection (names checked against viser 1.1.1, which pyproject pins below 1.2; the
+browser tests hold them).
 """
 
 from __future__ import annotations
 
 import threading
 import warnings
-from typing import Any
+from typing import Any, Literal
 
 from viser import _messages
 
 RESEND_S = 0.5
-"""The outcome is sent again after this long, s: the browser sets its own text when it
-handles the last part's acknowledgement, which can come after the app's message."""
+"""What an upload's toast says is sent again after this long, s: the browser sets its
+own text when it handles the last part's acknowledgement, which can come after the
+app's message."""
+
+
+class Notice:
+    """One notification that tells ``client`` (a viser client, or ``None``: nobody to
+    tell) the stages of one load, each replacing the last: the toast ``toast`` (an
+    upload's, by id) if given, else one the app opens on the first :meth:`show`."""
+
+    def __init__(self, client: Any, toast: str | None = None):
+        self._client = client
+        self._toast = toast
+        self._handle: Any = None
+        self._lock = threading.Lock()
+        self._props: _messages.NotificationProps | None = None
+
+    def show(self, title: str, body: str, *, color: Literal["red"] | None = None, loading: bool = False,
+             seconds: float | None = None) -> None:  # fmt: skip
+        """Say ``title`` and ``body`` (``color``: "red" for a refusal); a ``loading``
+        notice has a spinner and no close button; it closes after ``seconds`` if given."""
+        if self._client is None:
+            return
+        if self._toast is None:
+            h = self._handle
+            if h is None:
+                self._handle = self._client.add_notification(
+                    title, body, loading=loading, with_close_button=not loading, auto_close_seconds=seconds, color=color
+                )
+                return
+            h.title, h.body, h.color = title, body, color
+            h.loading, h.with_close_button, h.auto_close_seconds = loading, not loading, seconds
+            return
+        props = _messages.NotificationProps(title=title, body=body, loading=loading, with_close_button=not loading,
+                                            auto_close_seconds=seconds, color=color or "green")  # fmt: skip
+        with self._lock:
+            self._props = props
+        self._send(props)
+        timer = threading.Timer(RESEND_S, self._send, (props,))
+        timer.daemon = True
+        timer.start()
+
+    def _send(self, props: _messages.NotificationProps) -> None:
+        assert self._toast is not None
+        with self._lock:
+            if props is not self._props:
+                return  # something newer was said
+        with warnings.catch_warnings():  # the tab may have closed meanwhile: nothing to tell
+            warnings.simplefilter("ignore")
+            self._client._websock_connection.queue_message(_messages.NotificationUpdateMessage(self._toast, props))
 
 
 class UploadToasts:
@@ -36,26 +86,11 @@ class UploadToasts:
         with self._lock:
             self._last[client_id] = f"upload-{message.transfer_uuid}"
 
-    def tell(self, client: Any, title: str, body: str, *, error: bool, seconds: float = 8.0) -> None:
-        """Show ``title`` and ``body`` to ``client`` in place of its last upload toast (a
-        new notification if it has none): red if ``error``."""
+    def notice(self, client: Any) -> Notice:
+        """The notice of ``client``'s last upload: in its toast (a new notification if
+        it has none)."""
         if client is None:
-            return
+            return Notice(None)
         with self._lock:
             toast = self._last.pop(client.client_id, None)
-        color = "red" if error else "green"
-        if toast is None:
-            client.add_notification(title, body, color=color, auto_close_seconds=seconds)
-            return
-        props = _messages.NotificationProps(title=title, body=body, loading=False, with_close_button=True,
-                                            auto_close_seconds=seconds, color=color)  # fmt: skip
-
-        def send() -> None:
-            with warnings.catch_warnings():  # the tab may have closed meanwhile: nothing to tell
-                warnings.simplefilter("ignore")
-                client._websock_connection.queue_message(_messages.NotificationUpdateMessage(toast, props))
-
-        send()
-        timer = threading.Timer(RESEND_S, send)
-        timer.daemon = True
-        timer.start()
+        return Notice(client, toast)
