@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from matplotlib.image import imread
-from test_browser import choose, drag, number_box, project, wait_for
+from test_browser import choose, drag, framed, number_box, project, wait_for
 
 from apf_viz import scene as sc
 from apf_viz.app import commands as cmd
@@ -57,6 +57,7 @@ def lab(browser, tmp_path_factory):
     page.wait_for_function("!document.body.innerText.includes('Connecting')", timeout=60_000)
     wait_for(lambda: app.server.get_clients(), what="the client to register")
     page.wait_for_function("window.__viserMutable?.nodeRefFromName?.['/map/ground'] !== undefined", timeout=60_000)
+    framed(page, app)
     yield app, page
     page.close()
     app.stop()

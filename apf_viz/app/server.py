@@ -165,11 +165,13 @@ class App:
     def _frame_loop(self) -> None:
         period = 1.0 / self.fps
         next_at = time.perf_counter()
-        drawn = (-1, -1)  # the snapshot and the view state last drawn
+        drawn: tuple = (-1, -1, None)  # the snapshot, the view state and the map last drawn
         while not self._stop.is_set():
             snap = self.runner.snapshot
-            now = (snap.seq, self.state.version)
-            if now != drawn:
+            # A map arrives after the snapshot it was asked for: while paused, nothing
+            # else changes, and the status must still tell of the new map.
+            now = (snap.seq, self.state.version, self.view.drawn)
+            if now[:2] != drawn[:2] or now[2] is not drawn[2]:
                 try:
                     self.draw(snap)
                 except Exception:  # a frame that fails must not end the loop

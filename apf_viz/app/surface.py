@@ -381,15 +381,11 @@ def _colour_table(name: str = COLORMAP) -> np.ndarray:
     return (colormaps[name](np.linspace(0.0, 1.0, 256))[:, :3] * 255.0).astype(np.float32)
 
 
-def _weights(f: np.ndarray, n: int) -> np.ndarray:
-    """``(len(f), n)`` float32: linear interpolation at the fractional indices ``f``."""
+def _between(f: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The grid points below the fractional indices ``f`` (of ``n``) and the weights
+    of the points above them, for linear interpolation."""
     i0 = np.minimum(f.astype(np.intp), n - 2)
-    t = (f - i0).astype(np.float32)
-    w = np.zeros((len(f), n), dtype=np.float32)
-    rows = np.arange(len(f))
-    w[rows, i0] = 1 - t
-    w[rows, i0 + 1] = t
-    return w
+    return i0, (f - i0).astype(np.float32)
 
 
 def ground_map(surface: Surface, basins: Basins | None, heat: bool = True) -> np.ndarray:
@@ -412,10 +408,12 @@ def ground_map(surface: Surface, basins: Basins | None, heat: bool = True) -> np
     height = min(PIXELS_PER_CELL * (len(ys) - 1), MAX_PIXELS)
     fx = np.interp(xs[0] + (np.arange(width) + 0.5) * (xs[-1] - xs[0]) / width, xs, np.arange(len(xs)))
     fy = np.interp(ys[0] + (np.arange(height) + 0.5) * (ys[-1] - ys[0]) / height, ys, np.arange(len(ys)))
-    wy, wx = _weights(fy, len(ys)), _weights(fx, len(xs)).T
-    out = np.empty((height, width, 3), dtype=np.uint8)
-    for k in range(3):  # bilinear: the grid's colours weighed by two interpolation matrices
-        np.clip(np.rint(wy @ np.ascontiguousarray(rgb[..., k]) @ wx), 0, 255, out=out[..., k], casting="unsafe")
+    (i0, ty), (j0, tx) = _between(fy, len(ys)), _between(fx, len(xs))
+    # Bilinear, one axis at a time, elementwise (a product of interpolation matrices ran
+    # into BLAS threads fighting over a busy machine's two cores).
+    rows = rgb[i0] * (1 - ty)[:, None, None] + rgb[i0 + 1] * ty[:, None, None]
+    tx3 = tx[None, :, None]
+    out = np.clip(np.rint(rows[:, j0] * (1 - tx3) + rows[:, j0 + 1] * tx3), 0, 255).astype(np.uint8)
     return out
 
 
