@@ -148,8 +148,9 @@ def test_the_basin_map_agrees_with_quadrotors_flown_from_a_sample_of_cells(fig9_
     """The map's basins come from a kinematic descent of the field from rest; the
     quadrotor has inertia, a controller and a stall test. From 30 cells of the trapped
     basin and 30 of the goal's (seeded; cells more than 3 m from an obstacle's
-    surface), each flown from rest, most end as the map says: 78 of 80 did in the
-    session that wrote this (one of each kind disagreed, on a basin's edge)."""
+    surface), each flown from rest, most end as the map says: 59 of 60 did when this
+    was written (all 30 trapped; one start the map sends to the goal was trapped too),
+    and 78 of 80 in a trial with 40 of each."""
     surf = surfaces.compute(fig9_trapped, "modified")
     b = surfaces.basins(surf, fig9_trapped)
     ii, jj = np.nonzero(b.label != surfaces.BLOCKED)

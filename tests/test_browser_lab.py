@@ -9,6 +9,7 @@ from __future__ import annotations
 import io
 import math
 import re
+import time
 from pathlib import Path
 
 import numpy as np
@@ -75,10 +76,15 @@ def open_scene(app: App, path: Path, planner: str | None = None, compare: bool =
     wait_for(lambda: app.view.surfaces.sent(snap.world_version), what="the scene's map")
 
 
-def fly_to_the_end(app: App, timeout: float = 90.0) -> None:
-    app.runner.submit(cmd.SetSpeed(20.0))
-    app.runner.submit(cmd.Play())
-    wait_for(lambda: not app.runner.snapshot.flying, timeout=timeout, what="the flight to end")
+def fly_to_the_end(app: App, timeout: float = 120.0) -> None:
+    """Step the flight to its end at once (played in real time, even at x20, a loaded
+    machine took minutes)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        app.runner.submit(cmd.Step(5.0))
+        if not app.runner.call(lambda r: r.snapshot, timeout=60.0).flying:
+            return
+        assert time.monotonic() < deadline, "the flight did not end"
 
 
 def canvas(page) -> np.ndarray:
@@ -188,9 +194,10 @@ def test_dragging_an_obstacle_to_make_fig9_trap_changes_the_basins_and_undo_rest
     probe = (44.5, 25.5, 0.0)  # in front of the pair (off the vehicle's arrows): trapped once the gap narrows
     before = colour_at(canvas(page), project(page, probe))
     oid = app.runner.snapshot.obstacle_ids[1]
-    drag(page, project(page, (59.0, 50.0, 5.0)), project(page, (54.0, 50.0, 5.0)))
-    moved = wait_for(lambda: (s := app.runner.snapshot).scene.obstacles[1].x < 55.5 and s, what="the drag")
-    assert abs(moved.scene.obstacles[1].x - 54.0) < 1.0
+    # The issue's drag, in 4 moves: the first must pass viser's drag threshold (a few px).
+    drag(page, project(page, (59.0, 50.0, 5.0)), project(page, (54.6, 50.0, 5.0)), steps=4)
+    moved = wait_for(lambda: (s := app.runner.snapshot).scene.obstacles[1].x < 56.0 and s, what="the drag")
+    assert abs(moved.scene.obstacles[1].x - 54.6) < 1.0
     page.get_by_text(re.compile(r"\d+ % of starts end in a minimum")).first.wait_for(timeout=20_000)
     drawn = app.view.drawn
     assert drawn is not None and drawn.basins.trapped_share > 0.02 and len(drawn.surface.minima) == 1
@@ -205,7 +212,11 @@ def test_dragging_an_obstacle_to_make_fig9_trap_changes_the_basins_and_undo_rest
     page.wait_for_function(f"{node}.position.x === 59", timeout=20_000)
     page.get_by_text("every start reaches the goal").first.wait_for(timeout=20_000)
     page.get_by_role("button", name="Redo").click()
-    wait_for(lambda: app.runner.snapshot.scene.obstacles[1].x < 55.5, what="the redo")
+    wait_for(lambda: app.runner.snapshot.scene.obstacles[1].x < 56.0, what="the redo")
+    # The shortcut is live once the client has the command enabled (it was disabled
+    # while nothing was left to undo), as the button is.
+    page.wait_for_function("[...document.querySelectorAll('button')].some(b => b.textContent.trim() === 'Undo' "
+                           "&& !b.disabled)", timeout=20_000)  # fmt: skip
     page.mouse.click(300, 700)  # the canvas has the focus, not a text box
     page.keyboard.press("Control+z")
     wait_for(lambda: app.runner.snapshot.scene.obstacles[1].x == 59.0, what="Ctrl+Z")
@@ -262,9 +273,15 @@ def test_a_slow_browsers_screenshot_is_the_size_of_its_canvas(lab):
     slow and reports that size: here the canvas is shrunk as it does, and reported."""
     app, page = lab
     client = list(app.server.get_clients().values())[-1]
-    full = page.evaluate("() => { const c = window.__viserMutable.canvas; return [c.width, c.height]; }")
-    page.evaluate("""() => { const m = window.__viserMutable, c = m.canvas;
-        c.width = Math.floor(c.width * 0.875); c.height = Math.floor(c.height * 0.875); m.sendCamera(); }""")
+    # The canvas's full size (its element times the pixel ratio): the client may already
+    # draw at a slow frame's size.
+    full = page.evaluate("""() => { const c = window.__viserMutable.canvas, r = window.devicePixelRatio;
+        return [Math.floor(c.clientWidth * r), Math.floor(c.clientHeight * r)]; }""")
+    page.evaluate(
+        """([w, h]) => { const m = window.__viserMutable, c = m.canvas;
+        c.width = Math.floor(w * 0.875); c.height = Math.floor(h * 0.875); m.sendCamera(); }""",
+        full,
+    )
     wait_for(lambda: client.camera.image_width == math.floor(full[0] * 0.875), what="the smaller size reported")
     with page.expect_download(timeout=120_000) as info:
         page.get_by_role("button", name="Screenshot PNG").click()

@@ -4,14 +4,19 @@ A real client is needed (the bytes and the frames go to it), so this drives Debi
 Chromium through Playwright, as the browser tests do; both must be installed
 (``pip install -e '.[test]'``). ``apf-viz bench --view`` prints them after the core's.
 
+- ``view_map_layers_ms_median``: the map's heat map, contour lines and basins of
+  attraction together for a 101 x 101 grid over the 50-obstacle scene (modified APF),
+  drawn in this process; ``view_map_ms_median``: the whole map, the potential grid and
+  its critical points too (the 3D mesh, built only when shown, left out).
 - ``view_fps``: frames the app drew and sent per second, compare mode (4 vehicles), 50
   obstacles, while flying; ``view_updates_per_s``: websocket messages sent to the browser
   per second over the same window (viser batches updates in 1/60 s windows).
 - ``view_surface_ms_median`` / ``view_surface_ms_p95``: from an obstacle move (a command
-  submitted, as a drag does) to the rebuilt potential surface being handed to the
-  websocket, at the default surface resolution; moves 250 ms apart (a surface is
-  rebuilt at most every 100 ms, so while dragging a move can wait up to that long more;
-  ``view_drag_surface_ms_*`` measures moves sent at a drag's 20 Hz, on a fixed schedule).
+  submitted, as a drag does) to the rebuilt map (potential, heat map, contours, basins)
+  being handed to the websocket, at the default grid; moves 250 ms apart.
+  ``view_drag_surface_ms_*`` measures moves sent at a drag's 20 Hz, on a fixed schedule:
+  the worker takes the newest world as soon as it is free (no rebuild period), so a
+  move waits at most for the one map being drawn when it came.
 - ``view_surface_ms_*_no_client``: the same before any browser connects, so that
   headless Chromium's software rendering does not share the two cores.
 - ``view_snapshots_per_s``: snapshots the runner published per second (a frame is
@@ -112,6 +117,23 @@ def _drag(app: Any, count: int, spacing_s: float) -> list[float]:
     return out
 
 
+def _map_times(scene: Any, planner: str, count: int, resolution: int = 101) -> tuple[list[float], list[float]]:
+    """Wall time, ms, of the map's heat map, contours and basins together, and of the
+    whole map (with the potential grid and its critical points), for ``scene`` on a
+    ``resolution`` square grid, drawn ``count`` times in this process (after one
+    drawing that compiles and caches)."""
+    from apf_viz.app import surface as surfaces
+
+    options = surfaces.MapOptions(resolution=resolution, glb=False)
+    surfaces.draw(scene, planner, None, options)
+    layers, whole = [], []
+    for _ in range(count):
+        t = surfaces.draw(scene, planner, None, options).timings
+        layers.append(t["heat_map"] + t["contours"] + t["basins"])
+        whole.append(sum(t.values()))
+    return layers, whole
+
+
 def _count_sent() -> dict[str, int]:
     """Count what the server's websockets send (viser's browser client reads them in a
     web worker, out of reach of the page's network events): bytes and messages."""
@@ -196,6 +218,8 @@ def view_figures(
     from apf_viz.app.server import App
 
     scene = scenes.random_clutter(seed=10, count=obstacles)
+    map_planner = "modified"
+    layers, whole = _map_times(scene, map_planner, 20)
     received = _count_sent()
     with tempfile.TemporaryDirectory() as tmp:
         app = App(scene, port=0, exports=Path(tmp), compare=True, fps=fps).start()
@@ -234,7 +258,14 @@ def view_figures(
     common = {"vehicles": 4, "obstacles": obstacles, "compare": True, "cores": os.cpu_count(), "browser": browser}
     res = app.state.options.surface_resolution
     surf = {**common, "grid": f"{res}x{res}", "planner": app.runner.snapshot.planner}
+    drawn = {"grid": "101x101", "planner": map_planner, "obstacles": obstacles, "draws": len(layers),
+             "where": "this process, before the app starts"}  # fmt: skip
     return {
+        "view_map_layers_ms_median": {"value": statistics.median(layers), "unit": "ms",
+                                      "conditions": {**drawn, "layers": "heat map + contours + basins"}},
+        "view_map_ms_median": {"value": statistics.median(whole), "unit": "ms",
+                               "conditions": {**drawn, "layers": "potential grid, minima, saddles, heat map, "
+                                                                 "contours, basins (no 3D mesh)"}},
         "view_fps": {"value": fps_value, "unit": "frames/s",
                      "conditions": {**common, "target_fps": fps, "window_s": seconds, "sim_rate": round(rate, 2)}},
         "view_snapshots_per_s": {"value": snapshots / (t1 - t0), "unit": "snapshots/s", "conditions": common},
@@ -271,6 +302,7 @@ def main(json_output: bool = False, repeat: int = 3, browser_nice: int = 10) -> 
         return measure
 
     names = (
+        "view_map_layers_ms_median", "view_map_ms_median",
         "view_fps", "view_snapshots_per_s", "view_updates_per_s", "view_bytes_per_s", "view_surface_ms_median",
         "view_surface_ms_p95", "view_surface_ms_median_no_client", "view_surface_ms_p95_no_client",
         "view_drag_surface_ms_median", "view_drag_surface_ms_p95",
