@@ -5,9 +5,10 @@ Chromium through Playwright, as the browser tests do; both must be installed
 (``pip install -e '.[test]'``). ``apf-viz bench --view`` prints them after the core's.
 
 - ``view_map_layers_ms_median``: the map's heat map, contour lines and basins of
-  attraction together for a 101 x 101 grid over the 50-obstacle scene (modified APF),
-  drawn in this process; ``view_map_ms_median``: the whole map, the potential grid and
-  its critical points too (the 3D mesh, built only when shown, left out).
+  attraction together for a 101 x 101 grid over the 50-obstacle scene, for the planner
+  whose map the app shows (the default, ``virtual``: 193 discs), drawn in this process;
+  ``view_map_ms_median``: the whole map, the potential grid and its critical points
+  too (the 3D mesh, built only when shown, left out).
 - ``view_fps``: frames the app drew and sent per second, compare mode (4 vehicles), 50
   obstacles, while flying; ``view_updates_per_s``: websocket messages sent to the browser
   per second over the same window (viser batches updates in 1/60 s windows).
@@ -41,6 +42,7 @@ from typing import Any
 
 from apf_viz import scene as scenes
 from apf_viz.app import commands as cmd
+from apf_viz.planners import choose_planner
 
 CHROMIUM_ARGS = [
     "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader", "--disable-background-networking",
@@ -218,7 +220,7 @@ def view_figures(
     from apf_viz.app.server import App
 
     scene = scenes.random_clutter(seed=10, count=obstacles)
-    map_planner = "modified"
+    map_planner = choose_planner(None, scene.planner).name  # the app's, whose map the latencies time
     layers, whole = _map_times(scene, map_planner, 20)
     received = _count_sent()
     with tempfile.TemporaryDirectory() as tmp:
@@ -236,6 +238,11 @@ def view_figures(
                     "window.__viserMutable?.nodeRefFromName?.['/vehicles/virtual/body'] !== undefined", timeout=60_000
                 )
                 reniced = _renice_browser(browser_nice) if browser_nice is not None else 0
+                # The flight again from the start: in this scene every vehicle has ended
+                # (stuck or out of the world) within 20 s of simulated time, and an ended
+                # flight draws no frames.
+                app.runner.submit(cmd.Reset())
+                app.runner.submit(cmd.Play())
                 page.wait_for_timeout(3000)  # past the first frames of software rendering
 
                 b0, m0, t0 = received["bytes"], received["messages"], time.perf_counter()
@@ -246,6 +253,7 @@ def view_figures(
                 snapshots, frames = app.runner.snapshot.seq - s0, app.frames_drawn - f0
                 fps_value = frames / (t1 - t0)
                 rate = app.runner.snapshot.rate
+                flying = sum(v.outcome.value == "running" for v in app.runner.snapshot.vehicles)
 
                 isolated = _moves(app, moves, 0.25)
                 dragging = _drag(app, moves, 0.05)
@@ -267,7 +275,8 @@ def view_figures(
                                "conditions": {**drawn, "layers": "potential grid, minima, saddles, heat map, "
                                                                  "contours, basins (no 3D mesh)"}},
         "view_fps": {"value": fps_value, "unit": "frames/s",
-                     "conditions": {**common, "target_fps": fps, "window_s": seconds, "sim_rate": round(rate, 2)}},
+                     "conditions": {**common, "target_fps": fps, "window_s": seconds, "sim_rate": round(rate, 2),
+                                    "flying_at_end": flying}},
         "view_snapshots_per_s": {"value": snapshots / (t1 - t0), "unit": "snapshots/s", "conditions": common},
         "view_updates_per_s": {"value": (m1 - m0) / (t1 - t0), "unit": "websocket messages/s", "conditions": common},
         "view_bytes_per_s": {"value": (b1 - b0) / (t1 - t0), "unit": "B/s", "conditions": common},
