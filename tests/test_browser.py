@@ -60,7 +60,41 @@ def open_page(browser, app: App):
     # Wait until the world has reached this client's scene graph.
     page.wait_for_function("window.__viserMutable?.nodeRefFromName?.['/vehicles/modified/body'] !== undefined",
                            timeout=60_000)  # fmt: skip
+    framed(page, app)
     return page
+
+
+VIEW_JS = """() => { const m = window.__viserMutable, root = m.nodeRefFromName[""];
+  root.updateWorldMatrix(true, false);
+  const p = m.camera.position.clone().applyMatrix4(root.matrixWorld.clone().invert());
+  return [p.x, p.y, p.z, m.canvas.width, m.canvas.height]; }"""
+
+
+def framed(page, app: App, hold_s: float = 0.5) -> None:
+    """Wait until the page's camera is where the server framed it for the canvas as it
+    now is, and stays there for ``hold_s``: the control panel docks after the first
+    report, the canvas narrows, and the server frames the world again for it (on a
+    slow machine seconds later; a drag aimed before that lands elsewhere)."""
+    client = client_of(app)
+    deadline = time.monotonic() + 30
+    since = None
+    while True:
+        x, y, z, w, h = page.evaluate(VIEW_JS)
+        try:
+            server = np.asarray(client.camera.position)
+            reported = (client.camera.image_width, client.camera.image_height)
+        except AssertionError:  # not reported yet
+            server, reported = np.full(3, np.nan), (0, 0)
+        ok = reported == (w, h) and np.allclose(server, (x, y, z), atol=1e-3)
+        now = time.monotonic()
+        if not ok:
+            since = None
+        elif since is None:
+            since = now
+        elif now - since >= hold_s:
+            return
+        assert now < deadline, f"the camera was not framed for the canvas within 30 s: {reported} vs {(w, h)}"
+        time.sleep(0.05)
 
 
 @pytest.fixture
@@ -107,9 +141,12 @@ def choose(page, label: str, option: str) -> None:
 
 
 def number_box(page, label: str):
-    """The number box beside the slider labelled ``label``."""
-    target = page.locator("label", has_text=label).first.get_attribute("for")
-    return page.locator(f"[id='{target}']").locator("xpath=..").locator("input.mantine-NumberInput-input")
+    """The box where the value labelled ``label`` is typed: a slider's number box, or a
+    gain's own box (the row of the label holds it)."""
+    row = page.locator("label", has_text=label).first.locator(
+        "xpath=ancestor::div[contains(@class, 'mantine-Flex-root')][1]"
+    )
+    return row.locator("input:not([type=hidden])").first
 
 
 def test_the_page_connects_and_the_canvas_shows_the_rendered_world(page):
