@@ -13,7 +13,7 @@ import pytest
 from apf_viz import navigation as nav
 from apf_viz.families import generate, parse_spec
 from apf_viz.planners import PAPER_PLANNERS, PLANNERS, get_planner
-from apf_viz.quadrotor import QuadrotorParams
+from apf_viz.quadrotor import QuadrotorParams, S
 from apf_viz.scene import Obstacle, Scene, load
 from apf_viz.simulation import Outcome, Simulation, make_vehicle, sim_params
 from apf_viz.solvability import check
@@ -127,3 +127,43 @@ def test_six_planners_the_paper_s_four_first():
     assert set(PLANNERS) == {*PAPER_PLANNERS, "harmonic", "escape"}
     for name in ("harmonic", "escape"):
         assert get_planner(name).guide == name
+
+
+# In the app ----------------------------------------------------------------------------
+
+
+def test_the_app_shows_escape_s_mode_route_trap_and_pull():
+    from apf_viz.app.panels import status_text
+    from apf_viz.app.runner import Runner
+
+    fig7 = load(Path(__file__).parent.parent / "scenes" / "paper_fig7.toml")
+    runner = Runner(fig7, planner="escape")
+    runner.advance(21.0)  # trapped in front of the pair at 18.7 s: escaping by its map
+    v = runner.snapshot.primary
+    g = v.guidance
+    assert v.outcome is Outcome.RUNNING and g is not None and g.force is not None
+    assert g.trapped_at is not None and abs(g.trapped_at[1] - 39.3) < 1.0
+    assert g.text.startswith("escaping by its map since t = 18.7 s")
+    assert len(g.route) > 10 and np.hypot(*(g.route[-1] - np.array(fig7.goal))) < 1.0
+    np.testing.assert_array_equal(v.attraction, 0.0)  # its pull replaces the field's
+    np.testing.assert_allclose(v.total, g.force - 2.0 * v.state[S.VXY])
+    assert "escape is escaping by its map since t = 18.7 s" in status_text(runner.snapshot, None)
+    while runner.snapshot.primary.outcome is Outcome.RUNNING:
+        runner.advance(10.0)
+    (app_result,) = runner.results()
+    (cli_result,) = _fly([fig7], ("escape",))
+    assert app_result.outcome is cli_result.outcome is Outcome.GOAL
+    np.testing.assert_array_equal(app_result.trajectory, cli_result.trajectory)  # the app flies what run flies
+
+
+def test_harmonic_s_surface_is_its_field_with_no_minimum_but_the_goal():
+    from apf_viz.app import surface as surfaces
+
+    scene = generate(parse_spec("wall"), 5)
+    surf = surfaces.compute(scene, "harmonic", resolution=61)
+    assert len(surf.minima) == 0
+    assert np.isfinite(surf.potential).all()
+    gi = np.argmin(np.abs(surf.ys - scene.goal[1]))
+    gj = np.argmin(np.abs(surf.xs - scene.goal[0]))
+    assert surf.potential[gi, gj] == pytest.approx(surf.potential.min(), abs=1.0)
+    assert len(surfaces.basins(surf, scene).sinks) == 0  # every start reaches the goal

@@ -264,6 +264,14 @@ class Flight:
             return
         state, known = sim.snapshot_state(), sim.known()
         fields = FieldAt.of(sim.model, state, known)
+        for i, tr in enumerate(self.live):  # a vehicle flying by its map's field: that field's pull
+            g = sim.guidance(i)
+            if g is not None and g.force is not None:
+                total = g.force - tr.vehicle.params.damping * state[i, S.VXY]
+                zero = np.zeros(2)
+                fields[i] = dataclasses.replace(fields[i], attraction=zero, virtual=zero, total=total,
+                                                repulsion=np.zeros_like(fields[i].repulsion),
+                                                potential=g.potential)  # fmt: skip
         for i, (tr, r) in enumerate(zip(self.live, sim.results(), strict=True)):
             tr.segments.append(shifted(r, self.offset))
             tr.final_state = state[i]
@@ -293,7 +301,7 @@ class Flight:
             x, y = tr.final_state[S.X], tr.final_state[S.Y]
             gx, gy = world.scene.goal
             return math.hypot(x - gx, y - gy) > world.scene.goal_tolerance
-        return outcome in (Outcome.RUNNING, Outcome.LOCAL_MINIMUM)
+        return outcome in (Outcome.RUNNING, Outcome.LOCAL_MINIMUM, Outcome.NO_PATH)  # an edit may open a way
 
     def _sample(self) -> None:
         """Add the current point to every flying vehicle's trail and plots."""

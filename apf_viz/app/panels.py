@@ -42,6 +42,7 @@ from apf_viz.controller import MAX_TILT_DEG
 from apf_viz.planners import PLANNERS
 from apf_viz.quadrotor import S
 from apf_viz.scene import Scene, SceneError
+from apf_viz.simulation import Outcome
 
 
 @dataclass(frozen=True)
@@ -157,6 +158,8 @@ def status_text(snap: Snapshot, drawn: Drawn | None, map_shown: bool = True) -> 
     ]
     for v in snap.vehicles:
         lines.append(f"{_swatch(v.color)} {v.planner}: {v.message}  ")
+        if v.guidance is not None and (v.outcome is Outcome.RUNNING or v.guidance.trapped_at is not None):
+            lines.append(f"&nbsp;&nbsp;{v.planner} is {_text(v.guidance.text)}  ")
     if drawn is not None and map_shown:
         s, b = drawn.surface, drawn.basins
         where = ", ".join(f"({x:.1f}, {y:.1f})" for x, y in s.minima[:4])

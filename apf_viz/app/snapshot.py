@@ -204,7 +204,7 @@ def _flying_views(world: World, flight: Flight) -> dict[int, VehicleView]:
         guidance = sim.guidance(i)
         if guidance is not None and guidance.force is not None:  # it flies by its map's field now
             damping = tr.vehicle.params.damping * s[S.VXY]
-            forces = (guidance.force, np.zeros((m, 2)), np.zeros(2), guidance.force - damping)
+            forces = (np.zeros(2), np.zeros((m, 2)), np.zeros(2), guidance.force - damping)  # its pull: "navigation"
             potential = guidance.potential
         view = _view(tr, s, *forces, potential, known[i, :m], discs, outcome, text, m)
         views[id(tr)] = dataclasses.replace(view, guidance=guidance) if guidance is not None else view

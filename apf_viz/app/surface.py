@@ -17,10 +17,12 @@ from dataclasses import dataclass, field
 
 import numba
 import numpy as np
+from scipy import ndimage
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import KDTree
 
+from apf_viz.guides import harmonic_surface
 from apf_viz.planners import FieldModel, build_model, evaluate, get_planner, potential_grid
 from apf_viz.scene import Scene
 from apf_viz.simulation import make_vehicle
@@ -170,6 +172,25 @@ def _merged(points: np.ndarray, radius: float) -> np.ndarray:
     return np.column_stack([np.bincount(label, points[:, k], n) / counts for k in range(2)])
 
 
+def _harmonic_grid(scene: Scene, planner: str, overrides: dict | None, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+    """``harmonic``'s potential ``-k_a d_l ln psi``, J, on the grid ``(len(ys), len(xs))``
+    (:func:`apf_viz.guides.harmonic_surface`, every obstacle known); where ``psi`` is 0
+    (inside the inflated obstacles, on the world's edge), above the highest value
+    elsewhere and rising inwards."""
+    v = make_vehicle(scene, planner, overrides)
+    gx, gy = np.meshgrid(xs, ys)
+    u = harmonic_surface(scene.bounds, scene.obstacle_array(), scene.goal, v.params, v.quadrotor.body_radius, gx, gy)
+    finite = np.isfinite(u)
+    if not finite.any():
+        return np.zeros_like(u)
+    # Within the inflated obstacles and on the edge: above every finite value, rising
+    # inwards (1 % of the range per cell), so that a descent there leads out of them.
+    depth = ndimage.distance_transform_edt(~finite)
+    top, span = u[finite].max(), max(float(np.ptp(u[finite])), 1.0)
+    u[~finite] = top + 0.01 * span * depth[~finite]
+    return u
+
+
 def compute(
     scene: Scene, planner: str, overrides: dict | None = None, resolution: int = 101, goal_cells: float = 2.0
 ) -> Surface:
@@ -179,8 +200,11 @@ def compute(
     xmin, xmax, ymin, ymax = scene.bounds
     xs = np.linspace(xmin, xmax, resolution)
     ys = np.linspace(ymin, ymax, resolution)
-    model = model_of(scene, planner, overrides)
-    u = potential_grid(model, xs, ys)  # every obstacle known; each disc only within its range
+    if get_planner(planner).guide == "harmonic":
+        u = _harmonic_grid(scene, planner, overrides, xs, ys)
+    else:
+        model = model_of(scene, planner, overrides)
+        u = potential_grid(model, xs, ys)  # every obstacle known; each disc only within its range
     minima, saddles = critical_points(u, xs, ys)
     cell = max(xs[1] - xs[0], ys[1] - ys[0])
     if len(minima):
@@ -529,7 +553,9 @@ def draw(scene: Scene, planner: str, overrides: dict | None, options: MapOptions
     depth = options.depth if options.relief else None
     contours = contour_lines(surf, depth=depth) if options.contours else np.zeros((0, 2, 3), np.float32)
     lap("contours")
-    arrows = field_arrows(surf, model_of(scene, planner, overrides), scene) if options.arrows else np.zeros((0, 2, 3))
+    arrows = np.zeros((0, 2, 3))
+    if options.arrows and get_planner(planner).guide != "harmonic":  # its field has no model: no arrows
+        arrows = field_arrows(surf, model_of(scene, planner, overrides), scene)
     lap("arrows")
     glb = None
     if options.glb or options.relief:

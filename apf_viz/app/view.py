@@ -34,6 +34,7 @@ ARROW_PAINT: dict[str, tuple[int, int, int]] = {
     "attraction": (0, 160, 10),
     "repulsion": (215, 10, 0),
     "virtual": (80, 28, 135),
+    "navigation": (0, 110, 210),
     "total": (255, 150, 0),
 }
 """The colours given to the force arrows' material, by force."""
@@ -41,14 +42,17 @@ ARROW_COLORS: dict[str, tuple[int, int, int]] = {
     "attraction": (81, 200, 78),
     "repulsion": (229, 60, 29),
     "virtual": (158, 97, 191),
+    "navigation": (70, 150, 230),
     "total": (225, 199, 70),
 }
 """The colours the force arrows show, by force (the legend shows them): those of
 :data:`ARROW_PAINT` lit from above and tone-mapped (ACES) by the browser's renderer,
 measured in headless Chromium on the arrows' shafts from the app's first view. Lighting
 lifts every channel (no arrow is darker than about 70 in any channel), so a colour
-given as the legend's came out paler: the red (231, 76, 60) rendered pink."""
-ARROW_RADIUS: dict[str, float] = {"attraction": 0.35, "repulsion": 0.35, "virtual": 0.35, "total": 0.5}
+given as the legend's came out paler: the red (231, 76, 60) rendered pink. The
+navigation arrow's colour is estimated from that lift, not measured."""
+ARROW_RADIUS: dict[str, float] = {"attraction": 0.35, "repulsion": 0.35, "virtual": 0.35, "navigation": 0.35,
+                                  "total": 0.5}  # fmt: skip
 """Shaft radius of each arrow, m (the head is 2.5 times as wide and 6 times as long)."""
 OBSTACLE_COLOR = (120, 120, 130)
 UNKNOWN_COLOR = (185, 185, 195)
@@ -173,6 +177,10 @@ class _VehicleNodes:
     trail_len: int = 0
     discs: list[viser.CylinderHandle] = field(default_factory=list)
     disc_key: bytes = b""
+    route: viser.LineSegmentsHandle | None = None
+    """``harmonic``'s or ``escape``'s route from the vehicle."""
+    trapped: viser.IcosphereHandle | None = None
+    """Where ``escape`` was trapped last."""
     shown: dict[str, object] = field(default_factory=dict)
     """The last value given to each cheap property (a frame sends only changes)."""
 
@@ -394,7 +402,7 @@ class SceneView:
     def _drop_vehicles(self) -> None:
         for nodes in self._vehicles.values():
             for h in [nodes.frame, nodes.marker, nodes.stem, nodes.sensing, nodes.label, nodes.leader,
-                      *nodes.arrows.values(), *nodes.trails, *nodes.discs]:  # fmt: skip
+                      nodes.route, nodes.trapped, *nodes.arrows.values(), *nodes.trails, *nodes.discs]:  # fmt: skip
                 if h is not None:
                     h.remove()
         self._vehicles.clear()
@@ -425,7 +433,8 @@ class SceneView:
             nodes = self._vehicles[v.planner] = self._vehicle_nodes(v, opt)
         key = (v.state.tobytes(), v.total.tobytes(), v.repulsion.tobytes(), len(v.trail), v.discs.tobytes(),
                v.sensing_range, opt, id(self._surface), primary, None if label_at is None else label_at.tobytes(),
-               v.message)  # fmt: skip
+               v.message,
+               None if v.guidance is None else (v.guidance.route.tobytes(), v.guidance.trapped_at))  # fmt: skip
         if key == nodes.shown.get("frame"):
             return  # a vehicle that has ended: nothing to send
         nodes.shown["frame"] = key
@@ -462,6 +471,34 @@ class SceneView:
         self._draw_arrows(v, nodes, np.array(pos), opt)
         self._draw_trail(v, nodes, opt)
         self._draw_discs(v, nodes)
+        self._draw_guidance(v, nodes, opt)
+
+    def _draw_guidance(self, v: VehicleView, nodes: _VehicleNodes, opt: ViewOptions) -> None:
+        """``harmonic``'s and ``escape``'s route (the way its field leads from where the
+        vehicle is) as a line on the ground, and where ``escape`` was trapped last."""
+        g = v.guidance
+        route = np.zeros((0, 2)) if g is None else g.route
+        if len(route) >= 2 and opt.trails:
+            pts = np.column_stack([route, np.full(len(route), 0.15)])
+            segs = np.stack([pts[:-1], pts[1:]], axis=1).astype(np.float32)
+            if nodes.route is None:
+                nodes.route = self.scene.add_line_segments(f"/guides/{v.planner}/route", segs, colors=v.color,
+                                                           thickness=2.0, thickness_units="screen")  # fmt: skip
+            else:
+                nodes.route.points = segs
+                nodes.set(nodes.route, "visible", True)
+        elif nodes.route is not None:
+            nodes.set(nodes.route, "visible", False)
+        trapped = None if g is None else g.trapped_at
+        if trapped is not None:
+            if nodes.trapped is None:
+                nodes.trapped = self.scene.add_icosphere(f"/guides/{v.planner}/trapped", radius=0.9,
+                                                         color=MINIMUM_COLOR, position=(*trapped, 0.9))  # fmt: skip
+            else:
+                nodes.trapped.position = (*trapped, 0.9)
+                nodes.set(nodes.trapped, "visible", True)
+        elif nodes.trapped is not None:
+            nodes.set(nodes.trapped, "visible", False)
 
     def _draw_arrows(self, v: VehicleView, nodes: _VehicleNodes, origin: np.ndarray, opt: ViewOptions) -> None:
         rep = v.repulsion[np.hypot(v.repulsion[:, 0], v.repulsion[:, 1]) > 1e-9]
@@ -469,6 +506,8 @@ class SceneView:
             "attraction": v.attraction.reshape(1, 2),
             "repulsion": rep,
             "virtual": v.virtual.reshape(1, 2) if np.hypot(*v.virtual) > 1e-9 else np.zeros((0, 2)),
+            "navigation": (np.zeros((0, 2)) if v.guidance is None or v.guidance.force is None
+                           else v.guidance.force.reshape(1, 2)),  # fmt: skip
             "total": v.total.reshape(1, 2),
         }
         for kind, forces in wanted.items():

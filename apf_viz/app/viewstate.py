@@ -13,8 +13,9 @@ import threading
 from dataclasses import dataclass
 from typing import Any
 
-ARROW_KINDS: tuple[str, ...] = ("attraction", "repulsion", "virtual", "total")
-"""The force arrows, in the legend's order."""
+ARROW_KINDS: tuple[str, ...] = ("attraction", "repulsion", "virtual", "navigation", "total")
+"""The force arrows, in the legend's order (``navigation``: the pull of ``harmonic``'s
+field, or of ``escape``'s map while it escapes, in place of attraction and repulsion)."""
 
 
 @dataclass(frozen=True)
