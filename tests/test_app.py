@@ -516,6 +516,8 @@ def test_the_surface_shows_a_local_minimum_exactly_where_the_paper_has_one(name)
         "paper_fig8": {"khatib": 1, "modified": 1, "zhu": 1, "virtual": 0},
         "paper_fig9": {"khatib": 0, "modified": 0, "zhu": 0, "virtual": 0},
     }[name]
+    # escape's field is the modified one until it is trapped; harmonic's has no minimum
+    expected |= {"escape": expected["modified"], "harmonic": 0}
     found = {}
     for planner in PLANNERS:
         minima = surfaces.compute(scene, planner).minima
