@@ -56,9 +56,13 @@ class Mode:
     keep: bool = False
     """Trapped again no nearer the goal: it keeps to its map until the goal."""
     why: str = ""
-    """What trapped it: ``local_minimum``, ``limit_cycle`` or ``edge``."""
+    """What trapped it: ``local_minimum``, ``limit_cycle``, ``edge`` or ``no_progress``."""
     escapes: int = 0
     """Escapes begun."""
+    best_distance: float = math.inf
+    """On the modified field: the nearest to the goal it has been since :attr:`best_time`, m."""
+    best_time: float = 0.0
+    """When it last came 1 m nearer the goal (or the field last took over), s."""
 
 
 @dataclass(frozen=True)
@@ -134,7 +138,7 @@ def track(params: PlannerParams, pull: np.ndarray, velocity: np.ndarray, room: f
     speed = min(magnitude / xi, math.sqrt(2 * params.brake * max(room, 0.0)))
     wanted = pull * (speed / magnitude)
     force = 2 * xi * (wanted - velocity) + xi * velocity
-    limit = 1.5 * magnitude
+    limit = 1.5 * params.k_a * params.d_l if math.isfinite(params.d_l) else 1.5 * magnitude  # room to brake
     norm = float(np.hypot(*force))
     return force if norm <= limit else force * (limit / norm)
 
@@ -239,6 +243,15 @@ class EscapeGuide:
         assert self.map.grid is not None
         return nav.connected(self._free(self.map.grid), (float(xy[0]), float(xy[1])), (self.goal[0], self.goal[1]))
 
+    def no_progress(self, xy: np.ndarray, t: float) -> bool:
+        """On the modified field, has the vehicle come no nearer the goal by 1 m for
+        ``patience`` s?"""
+        m = self.mode
+        d = math.hypot(float(xy[0] - self.goal[0]), float(xy[1] - self.goal[1]))
+        if d < m.best_distance - 1.0:
+            m.best_distance, m.best_time = d, t
+        return t - m.best_time > self.params.patience
+
     def near_edge(self, xy: np.ndarray, velocity: np.ndarray) -> bool:
         """Is the vehicle within ``edge_guard`` of the world's edge, heading out?"""
         xmin, xmax, ymin, ymax = self.bounds
@@ -281,6 +294,7 @@ class EscapeGuide:
             # Nearer the goal than where it was trapped, and out of every known
             # obstacle's repulsion, which made the trap: the field again.
             m.escaping = False
+            m.best_distance, m.best_time = d, t  # the field's patience starts again
             return None
         ka, dl = self.params.k_a, self.params.d_l
         potential = 0.5 * ka * value * value if value <= dl else ka * dl * (value - 0.5 * dl)
@@ -291,7 +305,8 @@ class EscapeGuide:
     def guidance(self, xy: np.ndarray) -> Guidance:
         m = self.mode
         where = "" if m.trapped_at is None else f"trapped at ({m.trapped_at[0]:.1f}, {m.trapped_at[1]:.1f}) m"
-        why = {"local_minimum": "a local minimum", "limit_cycle": "a limit cycle", "edge": "the world's edge"}
+        why = {"local_minimum": "a local minimum", "limit_cycle": "a limit cycle", "edge": "the world's edge",
+               "no_progress": "no progress"}  # fmt: skip
         if m.escaping:
             rule = (
                 "until the goal"

@@ -81,9 +81,13 @@ class PlannerParams:
     """While escaping, the vehicle flies its route no faster than it could stop, at this
     deceleration, m/s^2, within the room to the nearest inflated obstacle: nothing else
     keeps it off one then, and its route turns round them (``escape``, ``harmonic``)."""
-    edge_guard: float = 3.0
+    edge_guard: float = 5.0
     """Nearer the world's edge than this, m, heading out, the vehicle is trapped at the
-    edge and escapes by its map (``escape``)."""
+    edge and escapes by its map (``escape``): the modified field's pull past the goal
+    carries the vehicle about 5 m at its top speed."""
+    patience: float = 30.0
+    """On the modified field, no nearer the goal by 1 m for this long, s, the vehicle is
+    trapped (an orbit too wide for the limit-cycle test) and escapes by its map (``escape``)."""
 
     def __post_init__(self) -> None:
         check_numbers(self, may_be_inf=("d_l",), positive=("d_o", "d_l"))
@@ -344,7 +348,7 @@ PLANNERS: dict[str, Planner] = {
             "escape",
             "Modified APF, escaping traps by its sensed map",
             (23, 190, 207),
-            _MODIFIED + ("nav_cell", "nav_margin", "nav_keep_off", "leave_margin", "edge_guard", "brake"),
+            _MODIFIED + ("nav_cell", "nav_margin", "nav_keep_off", "leave_margin", "edge_guard", "patience", "brake"),
             _MODIFIED_DEFAULTS,
             khatib_repulsion=False,
             guide="escape",

@@ -424,8 +424,11 @@ class Simulation:
                 continue
             m = w.known.shape[1]
             known = w.known[row, : len(self.vehicles[vid].scene.obstacles)] if m else w.known[row, :0]
-            if isinstance(guide, EscapeGuide) and not guide.mode.escaping and guide.near_edge(xy[row], vel_xy[row]):
-                self._escape(w, row, vid, guide, xy[row], "edge")
+            if isinstance(guide, EscapeGuide) and not guide.mode.escaping and vid not in self._pending:
+                if guide.near_edge(xy[row], vel_xy[row]):
+                    self._escape(w, row, vid, guide, xy[row], "edge")
+                elif guide.no_progress(xy[row], t):
+                    self._escape(w, row, vid, guide, xy[row], "no_progress")
             solves = guide.map.solves
             pulled = guide.pull(xy[row], vel_xy[row], known, t)
             guide.last = pulled

@@ -185,7 +185,7 @@ def _harmonic_grid(scene: Scene, planner: str, overrides: dict | None, xs: np.nd
         return np.zeros_like(u)
     # Within the inflated obstacles and on the edge: above every finite value, rising
     # inwards (1 % of the range per cell), so that a descent there leads out of them.
-    depth = ndimage.distance_transform_edt(~finite)
+    depth = np.asarray(ndimage.distance_transform_edt(~finite), dtype=float)
     top, span = u[finite].max(), max(float(np.ptp(u[finite])), 1.0)
     u[~finite] = top + 0.01 * span * depth[~finite]
     return u
