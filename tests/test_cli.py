@@ -55,8 +55,8 @@ def test_compare_prints_the_papers_fig7_as_published():
     proc = apf("compare", "paper_fig7", "--json")
     assert proc.returncode == 0, proc.stderr
     runs = json.loads(proc.stdout)
-    assert [r["planner"] for r in runs] == ["khatib", "modified", "zhu", "virtual"]
-    assert [r["outcome"] for r in runs] == ["local_minimum", "local_minimum", "goal", "goal"]
+    assert [r["planner"] for r in runs] == ["khatib", "modified", "zhu", "virtual", "harmonic", "escape"]
+    assert [r["outcome"] for r in runs] == ["local_minimum", "local_minimum", "goal", "goal", "goal", "goal"]
     for r in runs:
         assert SUMMARY_KEYS <= r.keys()
 
@@ -97,7 +97,7 @@ def test_compare_figure_and_table(tmp_path, capsys):
     assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and fig.stat().st_size > 20_000
     lines = out.splitlines()
     assert lines[0] == "Short of Fig. 9"
-    assert sum(line.split()[1] == "goal" for line in lines[3:]) == 4
+    assert sum(line.split()[1] == "goal" for line in lines[3:]) == 6  # the six planners
 
 
 FIG9_SHORT = """

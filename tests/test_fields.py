@@ -33,7 +33,7 @@ def _away_from_kinks(model, points, margin=1e-3):
     return keep
 
 
-@pytest.mark.parametrize("name", list(PLANNERS))
+@pytest.mark.parametrize("name", [n for n, p in PLANNERS.items() if p.repels])  # harmonic's field: test_escape
 def test_force_is_minus_gradient_of_potential(name):
     planner = get_planner(name)
     model = build_model(planner, planner.defaults, OBSTACLES, GOAL)
