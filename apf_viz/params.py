@@ -20,7 +20,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
-from apf_viz.checks import ParamError, check_numbers, field_kinds, shown, too_large
+from apf_viz.checks import ParamError, brief, check_numbers, field_kinds, shown, too_large
 from apf_viz.controller import ControllerParams
 from apf_viz.planners import PlannerParams
 from apf_viz.quadrotor import QuadrotorParams
@@ -166,7 +166,7 @@ def kind_of(cls: type, key: str) -> type:
     """``int`` or ``float``: the kind of field ``key`` of the table ``cls``."""
     kinds = field_kinds(cls)
     if key not in kinds:
-        raise ParamError(key, f"unknown parameter (known: {', '.join(kinds)})")
+        raise ParamError(key, f"unknown parameter (known: {brief(', '.join(kinds), 100)})")
     return kinds[key]
 
 

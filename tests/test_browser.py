@@ -150,12 +150,16 @@ def number_box(page, label: str):
 
 
 def test_the_page_connects_and_the_canvas_shows_the_rendered_world(page):
-    time.sleep(2.0)  # a few frames of software rendering
-    png = page.locator("canvas").first.screenshot()
-    image = imread(io.BytesIO(png))[..., :3]
-    flat = image.reshape(-1, 3)
-    background = np.median(flat[:: max(1, len(flat) // 2000)], axis=0)
-    differs = np.abs(flat - background).max(axis=1) > 0.05
+    deadline = time.monotonic() + 30  # software rendering on a loaded machine: the map may come late
+    while True:
+        time.sleep(2.0)  # a few frames of software rendering
+        png = page.locator("canvas").first.screenshot()
+        image = imread(io.BytesIO(png))[..., :3]
+        flat = image.reshape(-1, 3)
+        background = np.median(flat[:: max(1, len(flat) // 2000)], axis=0)
+        differs = np.abs(flat - background).max(axis=1) > 0.05
+        if differs.mean() > 0.10 or time.monotonic() > deadline:
+            break
     assert differs.mean() > 0.10, "most of the canvas is blank"
     colours = len(np.unique((flat * 31).astype(int), axis=0))
     assert colours > 200, f"only {colours} colours: the surface and objects are not drawn"

@@ -412,8 +412,11 @@ def one_app(tmp_path_factory):
 class _Client:
     """A viser client as the panels see it: its notifications, kept."""
 
+    _ids = iter(range(1_000_000, 2_000_000))
+
     def __init__(self) -> None:
         self.notes: list[SimpleNamespace] = []
+        self.client_id = next(self._ids)  # as viser's ClientHandle has
 
     def add_notification(self, title: str, body: str, **kwargs):
         note = SimpleNamespace(title=title, body=body, **kwargs)

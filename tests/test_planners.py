@@ -94,6 +94,9 @@ def test_obstacles_count_only_once_sensed():
     assert math.dist(first, (43.0, 50.0)) - 0.5 > 15.0 - 0.1  # and within d_o of it: active at once
 
 
+GUIDE_FIELDS = ("nav_cell", "nav_margin", "nav_keep_off", "leave_margin", "brake", "edge_guard", "patience")
+
+
 def test_planners_read_only_the_parameters_they_list():
     rng = np.random.default_rng(5)
     obstacles = np.array([[43, 50, 0.5], [57, 50, 0.5], [30, 60, 1.0]])
@@ -106,6 +109,7 @@ def test_planners_read_only_the_parameters_they_list():
             changed = dataclasses.replace(p.defaults, **{f.name: value + 1 if f.type == "int" else value * 0.5 + 0.7})
             ev = evaluate(build_model(p, changed, obstacles, (50, 95)), points)
             differs = not np.array_equal(ev.potential, base.potential) or not np.array_equal(ev.field, base.field)
-            # damping and sensing act in the simulation, not on the map of the field
-            if f.name not in ("damping", "sensing_range"):
+            # damping, sensing and the navigation fields' parameters act in the
+            # simulation (apf_viz.guides), not on the map of the field
+            if f.name not in ("damping", "sensing_range", *GUIDE_FIELDS):
                 assert differs == (f.name in p.uses), (p.name, f.name)

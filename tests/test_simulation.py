@@ -167,10 +167,12 @@ def test_collision_is_detected():
 def test_divergence_is_detected():
     (r,) = simulate([_straight_at()], SimParams(flip_tilt_deg=5.0))  # a tilt of 5 deg counts as a flip
     assert r.outcome is Outcome.DIVERGED and r.max_tilt_deg > 5.0
-    # Rotors capped just above hover speed cannot hold the altitude once tilted.
+    # Rotors capped just above hover speed (861 rad/s): the mixer meets roll and pitch
+    # first, then thrust, so the vehicle holds the band and flies on (it diverged before
+    # issue 12's mixer): only what truly diverges is `diverged`.
     weak = dataclasses.replace(_straight_at(), quadrotor=QuadrotorParams(rotor_speed_max=870.0))
     (r,) = simulate([weak])
-    assert r.outcome is Outcome.DIVERGED and r.final_position[2] < 5.0 - 2.0
+    assert r.outcome is Outcome.GOAL and r.max_tilt_deg < 60.0
     sim = Simulation([_straight_at(), _straight_at()])
     sim.step()
     sim._w.state[1, S.VY] = np.nan  # a state gone non-finite (white box: nothing in the model does this)
@@ -218,7 +220,7 @@ def test_simulation_steps_and_snapshots():
         sim.step()
     assert sim.t == pytest.approx(1.0)
     state = sim.snapshot_state()
-    assert state.shape == (4, S.SIZE) and np.all(state[:, S.Y] > 10.0)
+    assert state.shape == (len(PLANNERS), S.SIZE) and np.all(state[:, S.Y] > 10.0)
     results = sim.run()
     assert all(r.outcome is Outcome.GOAL for r in results)
 
