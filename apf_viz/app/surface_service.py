@@ -23,7 +23,6 @@ import logging
 import multiprocessing
 import os
 import signal
-import sys
 import threading
 import time
 from collections.abc import Callable, Hashable
@@ -32,6 +31,7 @@ from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
 from apf_viz.app import surface as surfaces
+from apf_viz.processes import main_not_reimported
 
 log = logging.getLogger(__name__)
 
@@ -73,7 +73,7 @@ class SurfaceService:
         if worker:
             self._pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"),
                                              initializer=_watch_parent, initargs=(os.getpid(),))  # fmt: skip
-            with _interrupts_ignored(), _main_not_reimported():
+            with _interrupts_ignored(), main_not_reimported():  # the worker needs only apf_viz.app.surface
                 self._pool.submit(int)  # start it now, not at the first request
         self._thread = threading.Thread(target=self._loop, name="apf-viz-surface", daemon=True)
         self._thread.start()
@@ -168,22 +168,6 @@ def _watch_parent(parent: int) -> None:
         os._exit(0)  # nothing to save: the worker holds no state of its own
 
     threading.Thread(target=watch, name="apf-viz-parent-watch", daemon=True).start()
-
-
-@contextlib.contextmanager
-def _main_not_reimported():
-    """A process spawned meanwhile does not import this program's main script again
-    (multiprocessing's spawn does that unless the script guards itself with ``if
-    __name__ == "__main__"``; the worker needs only :mod:`apf_viz.app.surface`)."""
-    main = sys.modules["__main__"]
-    saved = {k: main.__dict__[k] for k in ("__file__", "__spec__") if k in main.__dict__}
-    main.__dict__.pop("__file__", None)
-    main.__spec__ = None
-    try:
-        yield
-    finally:
-        main.__dict__.pop("__spec__", None)
-        main.__dict__.update(saved)
 
 
 @contextlib.contextmanager
