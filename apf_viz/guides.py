@@ -12,9 +12,10 @@ as good there as anywhere, so the force stays usable everywhere.
   By default it senses the whole world at once (``sensing_range`` 1,000 m): a complete
   global reference, solved once; with a shorter range it is solved again as it senses.
 - :class:`EscapeGuide` (``escape``): the modified field until the vehicle is trapped (a
-  true local minimum, a limit cycle, or the world's edge ahead), then the geodesic field
-  of its sensed map until it is ``leave_margin`` nearer the goal than where it was
-  trapped, then the modified field again: TangentBug's rule for leaving an obstacle
+  true local minimum, a limit cycle, no progress for ``patience``, or the world's edge
+  ahead), then the geodesic field of its sensed map until it is ``leave_margin`` nearer
+  the goal than where it was trapped and out of every known obstacle's repulsion range,
+  then the modified field again: TangentBug's rule for leaving an obstacle
   (Kamon, Rivlin and Rimon 1998), with the sensed map in place of one boundary, so the
   way out is the shortest the vehicle knows of rather than a side chosen in advance.
   Trapped again no nearer the goal than before, it keeps to the map until the goal.
@@ -80,6 +81,18 @@ class Guidance:
     """The route its field leads along from where it is, ``(K, 2)``, m (empty: none)."""
     trapped_at: tuple[float, float] | None
     """Where it was trapped last, m (``escape``)."""
+
+
+def _cached_route(holder: Any, field: np.ndarray, grid: nav.NavGrid, xy: np.ndarray, solves: int,
+                  ascending: bool) -> np.ndarray:  # fmt: skip
+    """:func:`apf_viz.navigation.route` from ``xy``, computed again only when the vehicle
+    reaches another node or the field is solved again (the app asks at every publication)."""
+    key = (solves, grid.node(float(xy[0]), float(xy[1])))
+    cached = getattr(holder, "_route", None)
+    if cached is None or cached[0] != key:
+        cached = (key, nav.route(field, grid, (float(xy[0]), float(xy[1])), ascending=ascending))
+        holder._route = cached
+    return cached[1]
 
 
 class _Map:
@@ -191,7 +204,7 @@ class HarmonicGuide:
         """The route the field leads along from ``xy``, ``(K, 2)``, m (for drawing)."""
         if self.map.grid is None or self.map.field is None:
             return np.zeros((0, 2))
-        return nav.route(self.map.field, self.map.grid, (float(xy[0]), float(xy[1])), ascending=True)
+        return _cached_route(self, self.map.field, self.map.grid, xy, self.map.solves, ascending=True)
 
 
 class EscapeGuide:
@@ -325,7 +338,7 @@ class EscapeGuide:
         """The route of the escape from ``xy``, ``(K, 2)``, m (for drawing); empty when not escaping."""
         if not self.mode.escaping or self.map.grid is None or self.map.field is None:
             return np.zeros((0, 2))
-        return nav.route(self.map.field, self.map.grid, (float(xy[0]), float(xy[1])), ascending=False)
+        return _cached_route(self, self.map.field, self.map.grid, xy, self.map.solves, ascending=False)
 
 
 Guide = HarmonicGuide | EscapeGuide

@@ -637,7 +637,9 @@ class Simulation:
         guide = self.guides.get(i)
         if guide is None:
             return None
-        return guide.guidance(self.snapshot_state()[i, S.XY])
+        rows = np.flatnonzero(self._w.ids == i)
+        state = self._w.state[rows[0]] if len(rows) else self.final_state[i]  # one row, not a copy of all
+        return guide.guidance(state[S.XY])
 
     def known(self) -> np.ndarray:
         """Which obstacles each vehicle has sensed ``(N, M)``: running vehicles now,
