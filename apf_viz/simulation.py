@@ -638,7 +638,7 @@ class Simulation:
         if guide is None:
             return None
         rows = np.flatnonzero(self._w.ids == i)
-        state = self._w.state[rows[0]] if len(rows) else self.final_state[i]  # one row, not a copy of all
+        state = self._w.state[rows.item()] if rows.size else self.final_state[i]  # one row, not a copy of all
         return guide.guidance(state[S.XY])
 
     def known(self) -> np.ndarray:

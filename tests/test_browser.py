@@ -340,7 +340,8 @@ def test_the_scene_download_is_the_edited_world_as_toml(page, app):
 def test_an_uploaded_scene_joins_the_scene_list_and_reload_undoes_edits(page, app):
     page.locator("input[type=file]").set_input_files(str(ROOT / "scenes" / "paper_fig9.toml"))
     wait_for(lambda: app.runner.snapshot.source == "paper_fig9 (uploaded)", what="the uploaded scene")
-    assert "paper_fig9 (uploaded)" in app.panels.scene_pick.options
+    # The runner publishes the loaded world before the upload handler lists the entry.
+    wait_for(lambda: "paper_fig9 (uploaded)" in app.panels.scene_pick.options, what="the scene list entry")
     app.runner.submit(cmd.AddObstacle(20.0, 70.0, 1.0))
     wait_for(lambda: len(app.runner.snapshot.scene.obstacles) == 3, what="the added obstacle")
     page.get_by_role("button", name="Reload scene").click()
