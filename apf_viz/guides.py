@@ -25,7 +25,10 @@ as good there as anywhere, so the force stays usable everywhere.
 
 from __future__ import annotations
 
+import logging
 import math
+import threading
+from collections.abc import Callable, Hashable
 from dataclasses import dataclass
 from typing import Any
 
@@ -35,6 +38,8 @@ from scipy import ndimage
 from apf_viz import navigation as nav
 from apf_viz.checks import ParamError
 from apf_viz.planners import PlannerParams
+
+log = logging.getLogger(__name__)
 
 MAX_NODES = 4_000_000
 """Most nodes in a navigation grid (a 1,000 m world at 0.5 m): a larger one is refused."""
@@ -95,12 +100,89 @@ def _cached_route(holder: Any, field: np.ndarray, grid: nav.NavGrid, xy: np.ndar
     return cached[1]
 
 
+Solved = tuple[Hashable, nav.NavGrid, np.ndarray, int]
+"""A navigation map: its key, its grid, its field and how many obstacles it knew."""
+Solve = Callable[[], tuple[nav.NavGrid, np.ndarray, int]]
+"""What solves a map: its grid, its field and how many obstacles it knows."""
+
+
+class MapSolver:
+    """Solves navigation maps on a thread of its own, for a world edited while it flies
+    (the app: an obstacle dragged across a harmonic vehicle's map made the flight, and
+    the map sent to the browser, wait 0.4 s for each sparse solve).
+
+    A guide made after an edit flies the map its *lineage* (its kind of field on these
+    bounds at this spacing) had before the edit while the new one is solved here; it
+    takes the new one at its first step after the solve. A request replaces the one of
+    its lineage not yet begun (a drag: the newest world wins). A lineage's first map is
+    solved where it is asked for, as without a solver, so a flight that is not edited
+    flies exactly as it does headless.
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.Condition()
+        self._wanted: dict[Hashable, tuple[Hashable, Solve]] = {}
+        self._solved: dict[Hashable, Solved] = {}
+        self._busy = False
+        self.solved_here = 0
+        """Maps solved on the solver's thread."""
+
+    def last(self, lineage: Hashable) -> Solved | None:
+        """The newest map solved for ``lineage`` (None: none yet)."""
+        with self._lock:
+            return self._solved.get(lineage)
+
+    def keep(self, lineage: Hashable, solved: Solved) -> None:
+        """Record ``solved`` (solved elsewhere) as ``lineage``'s newest map."""
+        with self._lock:
+            self._solved[lineage] = solved
+
+    def request(self, lineage: Hashable, key: Hashable, solve: Solve) -> None:
+        """Have ``solve()`` (its grid, field and known count) solved for ``lineage`` as
+        the map ``key``, unless it is that lineage's newest map or is wanted already."""
+        with self._lock:
+            done = self._solved.get(lineage)
+            wanted = self._wanted.get(lineage)
+            if (done is not None and done[0] == key) or (wanted is not None and wanted[0] == key):
+                return
+            self._wanted[lineage] = (key, solve)
+            if not self._busy:
+                self._busy = True
+                threading.Thread(target=self._loop, name="apf-viz-nav-solver", daemon=True).start()
+            self._lock.notify_all()
+
+    def wait(self, timeout: float) -> bool:
+        """Wait up to ``timeout`` s until nothing is left to solve; is nothing?"""
+        with self._lock:
+            return self._lock.wait_for(lambda: not self._busy, timeout)
+
+    def _loop(self) -> None:
+        while True:
+            with self._lock:
+                if not self._wanted:
+                    self._busy = False  # the thread ends; the next request starts another
+                    self._lock.notify_all()
+                    return
+                lineage = next(iter(self._wanted))
+                key, solve = self._wanted.pop(lineage)
+            try:
+                grid, field, known = solve()
+            except Exception:  # a map that cannot be solved leaves the vehicle on its last one
+                log.exception("navigation map not solved")
+                continue
+            with self._lock:
+                self._solved[lineage] = (key, grid, field, known)
+                self.solved_here += 1
+
+
 class _Map:
     """A navigation field on the grid of the known obstacles, computed again when the
-    set of known obstacles changes."""
+    set of known obstacles changes (with a :class:`MapSolver`, off the caller's thread
+    the first time after an edit)."""
 
     def __init__(self, bounds: tuple[float, float, float, float], obstacles: np.ndarray, goal: tuple[float, float],
-                 inflate: float, cell: float, solve: Any):  # fmt: skip
+                 inflate: float, cell: float, solve: Callable[[nav.NavGrid, tuple[float, float]], np.ndarray],
+                 lineage: Hashable = None, solver: MapSolver | None = None):  # fmt: skip
         xmin, xmax, ymin, ymax = bounds
         nodes = (math.floor((xmax - xmin) / cell) + 1) * (math.floor((ymax - ymin) / cell) + 1)
         if nodes > MAX_NODES:
@@ -108,20 +190,50 @@ class _Map:
                                          f" grid nodes (at most {MAX_NODES:,}): raise nav_cell")  # fmt: skip
         self.bounds, self.obstacles, self.goal = bounds, obstacles, goal
         self.inflate, self.cell, self._solve = inflate, cell, solve
-        self.known: np.ndarray | None = None
+        self.lineage = (lineage, tuple(bounds), float(inflate), float(cell))
+        self._solver = solver
+        self._key: Hashable | None = None
+        """The key of the map installed (the goal and the known obstacles)."""
+        self._inherited = False
+        """Is the map installed its lineage's from before an edit (the new one being solved)?"""
+        self.known_count = 0
+        """How many obstacles the installed map knows."""
         self.grid: nav.NavGrid | None = None
         self.field: np.ndarray | None = None
         self.solves = 0
-        """How many times the field was computed."""
+        """How many times a field was installed."""
+
+    def _solved(self, known: np.ndarray) -> tuple[nav.NavGrid, np.ndarray, int]:
+        grid = nav.nav_grid(self.bounds, self.obstacles[known], self.inflate, self.cell)
+        return grid, self._solve(grid, self.goal), int(known.sum())
+
+    def _install(self, solved: Solved, inherited: bool) -> None:
+        self._key, self.grid, self.field, self.known_count = solved
+        self._inherited = inherited
+        self.solves += 1
 
     def update(self, known: np.ndarray) -> bool:
-        """Compute the field again if ``known`` changed; was it?"""
-        if self.known is not None and np.array_equal(known, self.known):
+        """Compute the field again if ``known`` changed; was a field installed?"""
+        key = (tuple(map(float, self.goal)), self.obstacles[known].tobytes())
+        if key == self._key:
             return False
-        self.known = known.copy()
-        self.grid = nav.nav_grid(self.bounds, self.obstacles[known], self.inflate, self.cell)
-        self.field = self._solve(self.grid, self.goal)
-        self.solves += 1
+        solver = self._solver
+        if solver is not None and (self.field is None or self._inherited):
+            last = solver.last(self.lineage)
+            if last is not None and last[0] == key:
+                self._install(last, inherited=False)
+                return True
+            if last is not None:  # after an edit: fly the lineage's map while this one is solved
+                mask = known.copy()
+                solver.request(self.lineage, key, lambda: self._solved(mask))
+                if self.field is None:
+                    self._install(last, inherited=True)
+                    return True
+                return False
+        grid, field, count = self._solved(known)
+        self._install((key, grid, field, count), inherited=False)
+        if solver is not None:
+            solver.keep(self.lineage, (key, grid, field, count))
         return True
 
 
@@ -159,10 +271,12 @@ def track(params: PlannerParams, pull: np.ndarray, velocity: np.ndarray, room: f
 class HarmonicGuide:
     """``harmonic``: the harmonic potential of the sensed map, its direction always."""
 
-    def __init__(self, bounds, obstacles: np.ndarray, goal, params: PlannerParams, body_radius: float):
+    def __init__(self, bounds, obstacles: np.ndarray, goal, params: PlannerParams, body_radius: float,
+                 solver: MapSolver | None = None):  # fmt: skip
         self.params = params
         self.goal = np.asarray(goal, dtype=float)
-        self.map = _Map(bounds, obstacles, goal, body_radius + params.nav_margin, params.nav_cell, nav.harmonic)
+        self.map = _Map(bounds, obstacles, goal, body_radius + params.nav_margin, params.nav_cell, nav.harmonic,
+                        lineage="harmonic", solver=solver)  # fmt: skip
         self.mode = Mode(escaping=True)
         self.last: tuple[np.ndarray, float] | None = None
         """The last pull, N, and potential, J, it gave."""
@@ -194,7 +308,7 @@ class HarmonicGuide:
         return nav.connected(edged, (float(xy[0]), float(xy[1])), (float(self.goal[0]), float(self.goal[1])))
 
     def guidance(self, xy: np.ndarray) -> Guidance:
-        known = 0 if self.map.known is None else int(self.map.known.sum())
+        known = self.map.known_count
         solves = "once" if self.map.solves == 1 else f"{self.map.solves} times"
         text = f"climbing the harmonic field of {known} known obstacles (solved {solves})"
         force, potential = self.last if self.last is not None else (None, math.nan)
@@ -211,15 +325,20 @@ class EscapeGuide:
     """``escape``: the modified field, and the geodesic field of the sensed map while it
     escapes a trap (see the module's docstring)."""
 
-    def __init__(self, bounds, obstacles: np.ndarray, goal, params: PlannerParams, body_radius: float):
+    def __init__(self, bounds, obstacles: np.ndarray, goal, params: PlannerParams, body_radius: float,
+                 solver: MapSolver | None = None):  # fmt: skip
         self.params = params
         self.bounds = bounds
         self.goal = np.asarray(goal, dtype=float)
         self.body_radius = body_radius
         self.obstacles = np.asarray(obstacles, dtype=float).reshape(-1, 3)
         self.room: np.ndarray | None = None
-        """Distance from each node to the nearest inflated obstacle or edge, m."""
-        self.map = _Map(bounds, obstacles, goal, body_radius + params.nav_margin, params.nav_cell, self._solve)
+        """Distance from each node to the nearest inflated obstacle or edge, m (of the map's grid)."""
+        self._room_of = -1
+        """The :attr:`_Map.solves` :attr:`room` was computed for."""
+        lineage = ("escape", float(body_radius), float(params.nav_keep_off))
+        self.map = _Map(bounds, obstacles, goal, body_radius + params.nav_margin, params.nav_cell, self._solve,
+                        lineage=lineage, solver=solver)  # fmt: skip
         self.mode = Mode()
         self.last: tuple[np.ndarray, float] | None = None
         """The last pull, N, and potential, J, it gave (None: the modified field flies)."""
@@ -232,15 +351,20 @@ class EscapeGuide:
         blocked[:, :k] = blocked[:, -k:] = True
         return nav.NavGrid(grid.x0, grid.y0, grid.cell, blocked)
 
+    def _room(self, grid: nav.NavGrid) -> np.ndarray:
+        """Distance from each node of ``grid`` to the nearest inflated obstacle or edge, m."""
+        free = self._free(grid)
+        return np.asarray(ndimage.distance_transform_edt(~free.blocked), dtype=float) * free.cell
+
     def _solve(self, grid: nav.NavGrid, goal: tuple[float, float]) -> np.ndarray:
         """The geodesic field, a node dearer the nearer it is to an inflated obstacle
         (up to 4 times within ``nav_keep_off``): where there is room, the route keeps
-        off them; where there is not, it goes through."""
+        off them; where there is not, it goes through. (It reads only ``grid`` and the
+        parameters: a :class:`MapSolver` runs it on its own thread.)"""
         free = self._free(grid)
-        room = np.asarray(ndimage.distance_transform_edt(~free.blocked), dtype=float) * free.cell
+        room = self._room(grid)
         near = np.clip(1.0 - room / max(self.params.nav_keep_off, 1e-9), 0.0, 1.0)
         cost = np.where(free.blocked, nav.BLOCKED_COST, 1.0 + 3.0 * near * near)
-        self.room = room
         return nav.geodesic(free, goal, cost)
 
     def _open(self, xy: np.ndarray, known: np.ndarray) -> bool:
@@ -311,6 +435,8 @@ class EscapeGuide:
             return None
         ka, dl = self.params.k_a, self.params.d_l
         potential = 0.5 * ka * value * value if value <= dl else ka * dl * (value - 0.5 * dl)
+        if self._room_of != self.map.solves:  # a new map: the room on it
+            self.room, self._room_of = self._room(grid), self.map.solves
         assert self.room is not None
         room = nav.sample(self.room, grid.x0, grid.y0, grid.cell, float(xy[0]), float(xy[1]))[0]
         return track(self.params, _pull(self.params, self.goal, xy, -gx, -gy), velocity, room), potential
@@ -360,8 +486,8 @@ def harmonic_surface(bounds, obstacles: np.ndarray, goal, params: PlannerParams,
 
 
 def make_guide(planner_guide: str, bounds, obstacles: np.ndarray, goal, params: PlannerParams,
-               body_radius: float) -> Guide:  # fmt: skip
+               body_radius: float, solver: MapSolver | None = None) -> Guide:  # fmt: skip
     """The guide of a vehicle flying a planner whose :attr:`~apf_viz.planners.Planner.guide`
-    is ``planner_guide``."""
+    is ``planner_guide`` (``solver``: see :class:`MapSolver`)."""
     cls = HarmonicGuide if planner_guide == "harmonic" else EscapeGuide
-    return cls(bounds, np.asarray(obstacles, dtype=float).reshape(-1, 3), goal, params, body_radius)
+    return cls(bounds, np.asarray(obstacles, dtype=float).reshape(-1, 3), goal, params, body_radius, solver)

@@ -30,7 +30,7 @@ import numpy as np
 from apf_viz import quadrotor, trajectory
 from apf_viz import scene as scenes
 from apf_viz.controller import ControllerParams, Gains, control
-from apf_viz.guides import EscapeGuide, Guidance, Guide, make_guide
+from apf_viz.guides import EscapeGuide, Guidance, Guide, MapSolver, make_guide
 from apf_viz.params import SimParams, override
 from apf_viz.planners import (
     PLANNERS,
@@ -242,12 +242,16 @@ class Simulation:
         *,
         state: np.ndarray | None = None,
         known: np.ndarray | None = None,
+        solver: MapSolver | None = None,
     ):
         """``state`` ``(N, 12)`` (columns :class:`~apf_viz.quadrotor.S`) starts the
         vehicles elsewhere than hovering at their scenes' starts, and ``known``
         ``(N, M)`` marks obstacles as already sensed
         (column ``j`` is obstacle ``j`` of the vehicle's scene): together they resume a
-        flight in a world that was edited mid-flight. Time restarts at 0 s."""
+        flight in a world that was edited mid-flight. Time restarts at 0 s. A
+        ``solver`` shared by the simulations of one flight solves the navigation maps
+        of a world edited mid-flight off this thread (:class:`~apf_viz.guides.MapSolver`);
+        without one, every map is solved at the step that needs it."""
         if not vehicles:
             raise ValueError("a simulation needs at least one vehicle")
         self.vehicles = list(vehicles)
@@ -284,7 +288,7 @@ class Simulation:
             kind = get_planner(v.planner).guide
             if kind is not None:
                 self.guides[i] = make_guide(kind, v.scene.bounds, v.scene.obstacle_array(), v.scene.goal, v.params,
-                                            v.quadrotor.body_radius)  # fmt: skip
+                                            v.quadrotor.body_radius, solver)  # fmt: skip
         self._pending: dict[int, int] = {}
         """Outcomes decided between checks (an escape that finds no path), by vehicle."""
         self._w = _Working(

@@ -167,3 +167,46 @@ def test_harmonic_s_surface_is_its_field_with_no_minimum_but_the_goal():
     gj = np.argmin(np.abs(surf.xs - scene.goal[0]))
     assert surf.potential[gi, gj] == pytest.approx(surf.potential.min(), abs=1.0)
     assert len(surfaces.basins(surf, scene).sinks) == 0  # every start reaches the goal
+
+
+def test_after_an_edit_harmonic_flies_its_old_map_while_the_new_one_is_solved_off_the_runner(monkeypatch):
+    # In the app, each obstacle moved under a harmonic vehicle made the flight (and the
+    # map sent to the browser) wait for a sparse solve, 0.4 s on this machine.
+    import threading
+
+    from apf_viz.app import commands as cmd
+    from apf_viz.app.runner import Runner
+
+    solve, gate, off_thread = nav.harmonic, threading.Event(), []
+
+    def gated(grid, goal):  # a solve off the runner's thread waits for the gate
+        if threading.current_thread() is not threading.main_thread():
+            off_thread.append(goal)
+            assert gate.wait(30), "the gate was never opened"
+        return solve(grid, goal)
+
+    monkeypatch.setattr(nav, "harmonic", gated)
+    fig7 = load(Path(__file__).parent.parent / "scenes" / "paper_fig7.toml")
+    runner = Runner(fig7, planner="harmonic")
+    runner.advance(2.0)
+    guide = runner.flight.sim.guides[0]
+    before = guide.map.field.copy()
+    assert not off_thread  # the flight's first map is solved where it is needed, as headless
+
+    oid = runner.snapshot.obstacle_ids[0]
+    runner.submit(cmd.MoveObstacle(oid, 40.0, 45.0))
+    runner.advance(0.5)  # returns with the solve held at the gate: the runner did not wait for it
+    guide = runner.flight.sim.guides[0]
+    assert off_thread and not gate.is_set()
+    np.testing.assert_array_equal(guide.map.field, before)  # meanwhile it flies the old map
+    assert runner.snapshot.primary.outcome is Outcome.RUNNING and runner.snapshot.primary.guidance is not None
+
+    gate.set()
+    assert runner.flight.maps.wait(30)
+    runner.advance(0.1)
+    edited = runner.scene()
+    params = get_planner("harmonic").defaults
+    grid = nav.nav_grid(edited.bounds, edited.obstacle_array(), QuadrotorParams().body_radius + params.nav_margin,
+                        params.nav_cell)  # fmt: skip
+    np.testing.assert_array_equal(guide.map.field, solve(grid, edited.goal))  # then the edited world's, exactly
+    assert guide.map.known_count == len(edited.obstacles)

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from apf_viz.app.world import World
+from apf_viz.guides import MapSolver
 from apf_viz.params import SimParams
 from apf_viz.planners import FieldModel, build_model, evaluate, get_planner
 from apf_viz.quadrotor import S
@@ -176,6 +177,8 @@ class Flight:
         """The tracks of :attr:`sim`, in its vehicles' order."""
         self.sim_ids: tuple[int, ...] = ()
         """The ids of the obstacles of :attr:`sim`, in its columns' order."""
+        self.maps = MapSolver()
+        """Solves the navigation maps of an edited world while the vehicles fly on (harmonic, escape)."""
         self._start(world, state=None, known=None)
         self._sample()
 
@@ -254,7 +257,7 @@ class Flight:
             return
         remaining = max(self.sim_params.t_max - self.offset, self.sim_params.control_dt)
         sim = dataclasses.replace(self.sim_params, t_max=remaining)
-        self.sim = Simulation([tr.vehicle for tr in self.live], sim, state=state, known=known)
+        self.sim = Simulation([tr.vehicle for tr in self.live], sim, state=state, known=known, solver=self.maps)
 
     def _close(self) -> None:
         """End the current segment: each live track keeps its result, final state and

@@ -242,6 +242,8 @@ class Runner:
         self._wake.wait(max(0.0, next_at - time.perf_counter()))  # the next frame, or a command
         self._wake.clear()
         edited = self.process()
+        if edited:  # an edit reaches the view, and its map is asked for, before the steps due
+            self._publish()
         now = time.perf_counter()
         ticked = now >= next_at
         if ticked:  # on a fixed 60 Hz schedule; a late frame is skipped, not made up
@@ -256,7 +258,7 @@ class Runner:
             owed = 0.0
         last = now
         self._rate_window = [(t, s) for t, s in self._rate_window if now - t < 1.0] + [(now, stepped)]
-        if edited or (ticked and self._dirty):
+        if ticked and self._dirty:
             self._publish()
         return next_at, last, owed
 

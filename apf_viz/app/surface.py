@@ -132,18 +132,43 @@ def critical_points(u: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> tuple[np.n
     saddle if the signs of ``neighbour - cell`` change at least 4 times round the ring
     (two valleys and two ridges meet there) and none is equal. Flat plateaus mark
     nothing. Points within two cells of one another are merged."""
-    c = u[1:-1, 1:-1]
-    ny, nx = u.shape
-    diffs = np.stack([u[1 + di : ny - 1 + di, 1 + dj : nx - 1 + dj] - c for di, dj in _RING])
-    minimum = (diffs >= 0).all(axis=0) & ((diffs > 0).sum(axis=0) >= 6)
-    sign = np.sign(diffs)
-    changes = (sign != np.roll(sign, 1, axis=0)).sum(axis=0)
-    saddle = (changes >= 4) & (sign != 0).all(axis=0)
+    minimum, saddle = _critical_masks(np.ascontiguousarray(u, dtype=np.float64), np.array(_RING, dtype=np.int64))
     out = []
     for mask in (minimum, saddle):
         i, j = np.nonzero(mask)
         out.append(_merged(np.column_stack([xs[j + 1], ys[i + 1]]), 2.0 * max(xs[1] - xs[0], ys[1] - ys[0])))
     return out[0], out[1]
+
+
+@numba.njit(cache=True, nogil=True)
+def _critical_masks(u, ring):
+    """Per interior cell ``(ny - 2, nx - 2)``: is it a minimum, a saddle (the rules of
+    :func:`critical_points`; a difference that is not a number, as between two
+    infinities, counts as a sign of its own and as neither lower nor as low)."""
+    ny, nx = u.shape
+    minimum = np.zeros((ny - 2, nx - 2), dtype=np.bool_)
+    saddle = np.zeros((ny - 2, nx - 2), dtype=np.bool_)
+    sign = np.empty(8)
+    for i in range(1, ny - 1):
+        for j in range(1, nx - 1):
+            c = u[i, j]
+            as_low, higher, nonzero = True, 0, True
+            for k in range(8):
+                d = u[i + ring[k, 0], j + ring[k, 1]] - c
+                if not d >= 0:
+                    as_low = False
+                if d > 0:
+                    higher += 1
+                sign[k] = 1.0 if d > 0 else (-1.0 if d < 0 else (0.0 if d == 0 else np.nan))
+                if sign[k] == 0:
+                    nonzero = False
+            changes = 0
+            for k in range(8):
+                if sign[k] != sign[k - 1]:  # k = 0 against the last: round the ring
+                    changes += 1
+            minimum[i - 1, j - 1] = as_low and higher >= 6
+            saddle[i - 1, j - 1] = changes >= 4 and nonzero
+    return minimum, saddle
 
 
 def _clusters(points: np.ndarray, radius: float) -> tuple[int, np.ndarray]:
@@ -433,11 +458,27 @@ def ground_map(surface: Surface, basins: Basins | None, heat: bool = True) -> np
     fx = np.interp(xs[0] + (np.arange(width) + 0.5) * (xs[-1] - xs[0]) / width, xs, np.arange(len(xs)))
     fy = np.interp(ys[0] + (np.arange(height) + 0.5) * (ys[-1] - ys[0]) / height, ys, np.arange(len(ys)))
     (i0, ty), (j0, tx) = _between(fy, len(ys)), _between(fx, len(xs))
-    # Bilinear, one axis at a time, elementwise (a product of interpolation matrices ran
-    # into BLAS threads fighting over a busy machine's two cores).
-    rows = rgb[i0] * (1 - ty)[:, None, None] + rgb[i0 + 1] * ty[:, None, None]
-    tx3 = tx[None, :, None]
-    out = np.clip(np.rint(rows[:, j0] * (1 - tx3) + rows[:, j0 + 1] * tx3), 0, 255).astype(np.uint8)
+    return _bilinear(np.ascontiguousarray(rgb, dtype=np.float32), i0, ty, j0, tx)
+
+
+@numba.njit(cache=True, nogil=True)
+def _bilinear(rgb, i0, ty, j0, tx):
+    """``rgb`` ``(ny, nx, 3)`` float32 interpolated at the rows ``i0 + ty`` and columns
+    ``j0 + tx`` (one axis at a time, in float32), rounded to ``(H, W, 3)`` uint8."""
+    one = np.float32(1.0)
+    h, w = len(i0), len(j0)
+    out = np.empty((h, w, 3), dtype=np.uint8)
+    row = np.empty((rgb.shape[1], 3), dtype=np.float32)
+    for p in range(h):
+        a, b = one - ty[p], ty[p]
+        for q in range(rgb.shape[1]):
+            for c in range(3):
+                row[q, c] = rgb[i0[p], q, c] * a + rgb[i0[p] + 1, q, c] * b
+        for q in range(w):
+            a2, b2 = one - tx[q], tx[q]
+            for c in range(3):
+                v = np.rint(row[j0[q], c] * a2 + row[j0[q] + 1, c] * b2)
+                out[p, q, c] = 0 if v < 0 else (255 if v > 255 else np.uint8(v))
     return out
 
 
