@@ -20,6 +20,9 @@ Chromium through Playwright, as the browser tests do; both must be installed
   move waits at most for the one map being drawn when it came.
 - ``view_surface_ms_*_no_client``: the same before any browser connects, so that
   headless Chromium's software rendering does not share the two cores.
+- ``view_surface_ms_p95_single`` / ``view_drag_surface_ms_p95_single``: the same two
+  latencies for the app as it starts by default (one vehicle, the scene's planner), no
+  browser; their medians are in the conditions.
 - ``view_snapshots_per_s``: snapshots the runner published per second (a frame is
   drawn for each new one).
 - ``view_bytes_per_s``: websocket bytes sent to the one browser per second while flying.
@@ -260,12 +263,22 @@ def view_figures(
                 browser.close()
         finally:
             app.stop()
+        # The app as it starts by default: one vehicle, its planner's map; no browser.
+        single = App(scene, port=0, exports=Path(tmp), fps=fps).start()
+        single.runner.submit(cmd.Play())
+        try:
+            time.sleep(3.0)
+            single_moves = _moves(single, moves, 0.25)
+            single_drag = _drag(single, moves, 0.05)
+        finally:
+            single.stop()
 
     browser = (f"headless Chromium, software WebGL, {viewport[0]}x{viewport[1]}, session nice {browser_nice or 0} "
                f"({reniced} processes reniced)")  # fmt: skip
     common = {"vehicles": 4, "obstacles": obstacles, "compare": True, "cores": os.cpu_count(), "browser": browser}
     res = app.state.options.surface_resolution
     surf = {**common, "grid": f"{res}x{res}", "planner": app.runner.snapshot.planner}
+    alone_one = {**surf, "vehicles": 1, "compare": False, "browser": "none"}
     drawn = {"grid": "101x101", "planner": map_planner, "obstacles": obstacles, "draws": len(layers),
              "where": "this process, before the app starts"}  # fmt: skip
     return {
@@ -293,6 +306,13 @@ def view_figures(
                                    "conditions": {**surf, "moves": moves, "spacing_ms": 50, "schedule": "fixed"}},
         "view_drag_surface_ms_p95": {"value": _percentile(dragging, 0.95), "unit": "ms",
                                 "conditions": {**surf, "moves": moves, "spacing_ms": 50, "schedule": "fixed"}},
+        "view_surface_ms_p95_single": {"value": _percentile(single_moves, 0.95), "unit": "ms",
+                                       "conditions": {**alone_one, "moves": moves, "spacing_ms": 250,
+                                                      "median_ms": statistics.median(single_moves)}},
+        "view_drag_surface_ms_p95_single": {"value": _percentile(single_drag, 0.95), "unit": "ms",
+                                            "conditions": {**alone_one, "moves": moves, "spacing_ms": 50,
+                                                           "schedule": "fixed",
+                                                           "median_ms": statistics.median(single_drag)}},
     }  # fmt: skip
 
 
@@ -315,6 +335,7 @@ def main(json_output: bool = False, repeat: int = 3, browser_nice: int = 10) -> 
         "view_fps", "view_snapshots_per_s", "view_updates_per_s", "view_bytes_per_s", "view_surface_ms_median",
         "view_surface_ms_p95", "view_surface_ms_median_no_client", "view_surface_ms_p95_no_client",
         "view_drag_surface_ms_median", "view_drag_surface_ms_p95",
+        "view_surface_ms_p95_single", "view_drag_surface_ms_p95_single",
     )  # fmt: skip
     bench.main(json_output, repeat, {**bench.FIGURES, **{n: figure(n) for n in names}})
 

@@ -4,7 +4,10 @@
 wins, one already asked for is not asked again), has each computed by
 :func:`apf_viz.app.surface.draw` in a process of its own (so its numpy work never holds
 the server's interpreter lock), at most one per ``period``, and hands the result to
-``on_ready`` on the service's thread. It records when each was handed over, for the
+``on_ready`` on a thread of the service's that does only that: while one map is put on
+the scene the worker already draws the next (a drag's maps come at the pace of the
+slower of the two, not of both in turn), and a map that a newer one overtook before it
+was handed over is dropped. It records when each was handed over, for the
 benchmark and the tests (:meth:`SurfaceService.sent`).
 
 The worker is spawned, not forked (a fork of a threaded server is unsafe); two guards
@@ -51,8 +54,9 @@ class SurfaceService:
     """Computes requested surfaces on its own thread (in a worker process if ``worker``).
 
     Args:
-        on_ready: called with ``(tag, drawn)`` for each surface computed, on the
-            service's thread; ``tag`` is the request's (a world version, say).
+        on_ready: called with ``(tag, drawn)`` for each surface computed (but one that
+            a newer one overtook before it was handed over), on the service's hand-over
+            thread; ``tag`` is the request's (a world version, say).
         worker: compute in a spawned worker process (else on the service's thread).
         period: at most one computation per period, s; the newest request wins.
     """
@@ -75,8 +79,13 @@ class SurfaceService:
                                              initializer=_watch_parent, initargs=(os.getpid(),))  # fmt: skip
             with _interrupts_ignored(), main_not_reimported():  # the worker needs only apf_viz.app.surface
                 self._pool.submit(int)  # start it now, not at the first request
+        self._ready: tuple[int, surfaces.Drawn] | None = None
+        """The newest computed map not yet handed over."""
+        self._has_ready = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="apf-viz-surface", daemon=True)
         self._thread.start()
+        self._hand = threading.Thread(target=self._hand_over, name="apf-viz-surface-ready", daemon=True)
+        self._hand.start()
 
     @property
     def in_worker(self) -> bool:
@@ -108,11 +117,13 @@ class SurfaceService:
             return self._done.wait(timeout)
 
     def close(self) -> None:
-        """Stop the thread (it finishes a computation under way) and the worker."""
+        """Stop the threads (they finish a computation or a hand-over under way) and the worker."""
         self._closed = True
         self._wanted.set()
-        if self._thread.is_alive():
-            self._thread.join(timeout=10)
+        self._has_ready.set()
+        for thread in (self._thread, self._hand):
+            if thread.is_alive():
+                thread.join(timeout=10)
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
 
@@ -135,9 +146,29 @@ class SurfaceService:
             tag, args = job
             last = time.perf_counter()
             try:
-                self._on_ready(tag, self._compute(args))
+                drawn = self._compute(args)
             except Exception:  # a bad world must not end the thread
                 log.exception("surface not rebuilt")
+                continue
+            with self._lock:
+                self._ready = (tag, drawn)  # overtakes one not yet handed over
+            self._has_ready.set()
+
+    def _hand_over(self) -> None:
+        while not self._closed:
+            self._has_ready.wait()
+            if self._closed:
+                return
+            with self._lock:
+                self._has_ready.clear()
+                ready, self._ready = self._ready, None
+            if ready is None:
+                continue
+            tag, drawn = ready
+            try:
+                self._on_ready(tag, drawn)
+            except Exception:  # a map that cannot be shown must not end the thread
+                log.exception("surface not shown")
                 continue
             with self._lock:
                 self._sent.append((tag, time.perf_counter()))

@@ -615,7 +615,7 @@ class SceneView:
         return self._drawn
 
     def _show_surface(self, version: int, drawn: surfaces.Drawn) -> None:
-        """Put a computed map on the scene (the surface service's thread)."""
+        """Put a computed map on the scene (the surface service's hand-over thread)."""
         opt = drawn.options
         xmin, xmax, ymin, ymax = drawn.surface.xs[0], drawn.surface.xs[-1], drawn.surface.ys[0], drawn.surface.ys[-1]
         with self._surface_lock, self.server.atomic():
