@@ -11,6 +11,7 @@ thread, so dragging stays live; the view only puts the result on the scene.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import itertools
 import math
 import threading
@@ -141,6 +142,17 @@ def _circle(radius: float, n: int = 72) -> np.ndarray:
     a = np.linspace(0, 2 * math.pi, n + 1)
     p = np.column_stack([radius * np.cos(a), radius * np.sin(a), np.zeros(n + 1)])
     return np.stack([p[:-1], p[1:]], axis=1)
+
+
+@functools.cache
+def _sphere(radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices ``(V, 3)`` float32, m, and faces ``(F, 3)`` uint32 of a small sphere of
+    ``radius`` (made once: a new icosphere took 3 ms of each map's hand-over)."""
+    sphere = trimesh.creation.icosphere(subdivisions=1, radius=radius)
+    vertices, faces = sphere.vertices.astype(np.float32), sphere.faces.astype(np.uint32)
+    vertices.setflags(write=False)  # shared by every map's marks
+    faces.setflags(write=False)
+    return vertices, faces
 
 
 def _force_arrows(origin: np.ndarray, forces: np.ndarray, scale: float, cap: float) -> np.ndarray:
@@ -584,11 +596,11 @@ class SceneView:
         """Spheres of ``radius``, m, at ``points`` ``(K, 3)``, one batched mesh (a point
         cloud of a few points slows headless Chromium's software renderer to 3 frames a
         second, and its size is in pixels)."""
-        sphere = trimesh.creation.icosphere(subdivisions=1, radius=radius)
+        vertices, faces = _sphere(radius)
         points = np.asarray(points, dtype=np.float32).reshape(-1, 3)
         wxyzs = np.tile(np.array([1.0, 0.0, 0.0, 0.0], dtype=np.float32), (len(points), 1))
         return self.scene.add_batched_meshes_simple(
-            name, sphere.vertices.astype(np.float32), sphere.faces.astype(np.uint32), wxyzs, points,
+            name, vertices, faces, wxyzs, points,
             batched_colors=color, cast_shadow=False, receive_shadow=False, visible=visible,
         )  # fmt: skip
 
