@@ -8,12 +8,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import time
 from collections import Counter
 from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import wait_for
 
 from apf_viz import scene as sc
 from apf_viz.app import commands as cmd
@@ -40,16 +40,6 @@ def fig9_trapped() -> sc.Scene:
     assert obstacles[1].x == 59.0
     obstacles[1] = dataclasses.replace(obstacles[1], x=54.6)
     return dataclasses.replace(fig9, obstacles=tuple(obstacles))
-
-
-def wait_for(predicate, timeout: float = 30.0, what: str = "condition"):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.05)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
 @pytest.fixture

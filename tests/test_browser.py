@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import wait_for
 from matplotlib.image import imread
 
 from apf_viz import export
@@ -31,16 +32,6 @@ def near_obstacle_scene() -> sc.Scene:
         name="near", bounds=(0.0, 100.0, 0.0, 100.0), start=(50.0, 10.0), goal=(50.0, 95.0),
         obstacles=(sc.Obstacle(50.0, 30.0, 2.0),),
     )  # fmt: skip
-
-
-def wait_for(predicate, timeout: float = 30.0, what: str = "condition"):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.05)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
 @pytest.fixture

@@ -10,8 +10,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import apf_here
 
-from apf_viz import bench, cli, export, trajectory
+from apf_viz import bench, export, trajectory
 from apf_viz import scene as sc
 from apf_viz.params import SimParams
 from apf_viz.simulation import make_vehicle, simulate
@@ -35,18 +36,6 @@ SUMMARY_KEYS = {
 def apf(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
     """``apf-viz ARGS`` as a user runs it: a new process."""
     return subprocess.run([sys.executable, "-m", "apf_viz", *args], capture_output=True, text=True, cwd=cwd)
-
-
-def apf_here(capsys, *args: str) -> tuple[int, str, str]:
-    """``apf-viz ARGS`` in this process (the same entry point, without a new interpreter):
-    exit status, stdout, stderr."""
-    try:
-        cli.main(list(args))
-        code = 0
-    except SystemExit as e:
-        code = e.code if isinstance(e.code, int) else 1
-    out = capsys.readouterr()
-    return code, out.out, out.err
 
 
 def test_compare_prints_the_papers_fig7_as_published():

@@ -22,8 +22,8 @@ from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
+from helpers import apf_here
 
-from apf_viz import cli
 from apf_viz import scene as sc
 from apf_viz.app.runner import Runner
 from apf_viz.checks import ParamError
@@ -33,17 +33,6 @@ ROOT = Path(__file__).resolve().parent.parent
 FIG7 = (ROOT / "scenes" / "paper_fig7.toml").read_text()
 SHORT = 300
 """An error line is at most this long, characters (a 10 MB value gave a 10 MB line)."""
-
-
-def apf_here(capsys, *args: str) -> tuple[int, str, str]:
-    """``apf-viz ARGS`` in this process: exit status, stdout, stderr."""
-    try:
-        cli.main(list(args))
-        code = 0
-    except SystemExit as e:
-        code = e.code if isinstance(e.code, int) else 1
-    out = capsys.readouterr()
-    return code, out.out, out.err
 
 
 def refused(capsys, *args: str, words: tuple[str, ...] = ()) -> str:
