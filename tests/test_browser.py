@@ -44,14 +44,18 @@ def app(tmp_path):
 
 
 def open_page(browser, app: App):
+    before = set(app.server.get_clients())
     page = browser.new_page(viewport=VIEWPORT, accept_downloads=True)
     page.goto(app.url)
     page.wait_for_function("!document.body.innerText.includes('Connecting')", timeout=60_000)
-    wait_for(lambda: app.server.get_clients(), what="the client to register")
+    # This page's client: the one that was not there before (a second page must not be
+    # checked against the first page's camera).
+    client = wait_for(lambda: next((c for k, c in app.server.get_clients().items() if k not in before), None),
+                      what="the page's client to register")  # fmt: skip
     # Wait until the world has reached this client's scene graph.
     page.wait_for_function("window.__viserMutable?.nodeRefFromName?.['/vehicles/modified/body'] !== undefined",
                            timeout=60_000)  # fmt: skip
-    framed(page, app)
+    framed(page, app, client=client)
     return page
 
 
@@ -61,12 +65,13 @@ VIEW_JS = """() => { const m = window.__viserMutable, root = m.nodeRefFromName["
   return [p.x, p.y, p.z, m.canvas.width, m.canvas.height]; }"""
 
 
-def framed(page, app: App, hold_s: float = 0.5) -> None:
+def framed(page, app: App, hold_s: float = 0.5, client=None) -> None:
     """Wait until the page's camera is where the server framed it for the canvas as it
     now is, and stays there for ``hold_s``: the control panel docks after the first
     report, the canvas narrows, and the server frames the world again for it (on a
-    slow machine seconds later; a drag aimed before that lands elsewhere)."""
-    client = client_of(app)
+    slow machine seconds later; a drag aimed before that lands elsewhere). ``client``
+    is the page's (default: the last to connect)."""
+    client = client if client is not None else client_of(app)
     deadline = time.monotonic() + 30
     since = None
     while True:
