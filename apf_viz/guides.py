@@ -29,7 +29,7 @@ import logging
 import math
 import threading
 from collections.abc import Callable, Hashable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -69,6 +69,11 @@ class Mode:
     """On the modified field: the nearest to the goal it has been since :attr:`best_time`, m."""
     best_time: float = 0.0
     """When it last came 1 m nearer the goal (or the field last took over), s."""
+
+    def shifted(self, dt: float) -> Mode:
+        """This mode with its times ``dt`` s later: on another clock (a flight's, or the
+        next segment's after an edit, whose simulation starts at 0 s)."""
+        return replace(self, since=self.since + dt, best_time=self.best_time + dt)
 
 
 @dataclass(frozen=True)
@@ -278,6 +283,9 @@ class HarmonicGuide:
         self.map = _Map(bounds, obstacles, goal, body_radius + params.nav_margin, params.nav_cell, nav.harmonic,
                         lineage="harmonic", solver=solver)  # fmt: skip
         self.mode = Mode(escaping=True)
+        self.clock = 0.0
+        """When its simulation began on the flight's clock, s (the app flies a flight in
+        segments, one per edit; its texts give the flight's times)."""
         self.last: tuple[np.ndarray, float] | None = None
         """The last pull, N, and potential, J, it gave."""
         self.room = np.zeros((0, 0))
@@ -340,6 +348,8 @@ class EscapeGuide:
         self.map = _Map(bounds, obstacles, goal, body_radius + params.nav_margin, params.nav_cell, self._solve,
                         lineage=lineage, solver=solver)  # fmt: skip
         self.mode = Mode()
+        self.clock = 0.0
+        """When its simulation began on the flight's clock, s (see :attr:`HarmonicGuide.clock`)."""
         self.last: tuple[np.ndarray, float] | None = None
         """The last pull, N, and potential, J, it gave (None: the modified field flies)."""
 
@@ -452,7 +462,8 @@ class EscapeGuide:
                 if m.keep
                 else f"until {m.trap_distance - self.params.leave_margin:.1f} m from the goal"
             )
-            text = f"escaping by its map since t = {m.since:.1f} s, {rule}; {where} by {why.get(m.why, m.why)}"
+            since = m.since + self.clock
+            text = f"escaping by its map since t = {since:.1f} s, {rule}; {where} by {why.get(m.why, m.why)}"
         elif m.escapes:
             text = f"on the modified field again after {m.escapes} escape{'s' if m.escapes > 1 else ''}; last {where}"
         else:

@@ -30,7 +30,7 @@ import numpy as np
 from apf_viz import quadrotor, trajectory
 from apf_viz import scene as scenes
 from apf_viz.controller import ControllerParams, Gains, control
-from apf_viz.guides import EscapeGuide, Guidance, Guide, MapSolver, make_guide
+from apf_viz.guides import EscapeGuide, Guidance, Guide, MapSolver, Mode, make_guide
 from apf_viz.params import SimParams, override
 from apf_viz.planners import (
     PLANNERS,
@@ -243,6 +243,7 @@ class Simulation:
         state: np.ndarray | None = None,
         known: np.ndarray | None = None,
         solver: MapSolver | None = None,
+        modes: Sequence[Mode | None] | None = None,
     ):
         """``state`` ``(N, 12)`` (columns :class:`~apf_viz.quadrotor.S`) starts the
         vehicles elsewhere than hovering at their scenes' starts, and ``known``
@@ -251,7 +252,9 @@ class Simulation:
         flight in a world that was edited mid-flight. Time restarts at 0 s. A
         ``solver`` shared by the simulations of one flight solves the navigation maps
         of a world edited mid-flight off this thread (:class:`~apf_viz.guides.MapSolver`);
-        without one, every map is solved at the step that needs it."""
+        without one, every map is solved at the step that needs it. ``modes`` resume
+        the guided vehicles' :class:`~apf_viz.guides.Mode` (escaping or not, where they
+        were trapped), by vehicle, its times on this simulation's clock."""
         if not vehicles:
             raise ValueError("a simulation needs at least one vehicle")
         self.vehicles = list(vehicles)
@@ -289,6 +292,9 @@ class Simulation:
             if kind is not None:
                 self.guides[i] = make_guide(kind, v.scene.bounds, v.scene.obstacle_array(), v.scene.goal, v.params,
                                             v.quadrotor.body_radius, solver)  # fmt: skip
+                mode = modes[i] if modes is not None else None
+                if mode is not None:
+                    self.guides[i].mode = dataclasses.replace(mode)
         self._pending: dict[int, int] = {}
         """Outcomes decided between checks (an escape that finds no path), by vehicle."""
         self._w = _Working(

@@ -210,3 +210,24 @@ def test_after_an_edit_harmonic_flies_its_old_map_while_the_new_one_is_solved_of
                         params.nav_cell)  # fmt: skip
     np.testing.assert_array_equal(guide.map.field, solve(grid, edited.goal))  # then the edited world's, exactly
     assert guide.map.known_count == len(edited.obstacles)
+
+
+def test_an_edit_while_escape_is_escaping_leaves_it_escaping_from_the_same_trap():
+    # Each edit rebuilds the flight; escape's guide was made anew and forgot the trap it
+    # was escaping (it flew back into it on the modified field).
+    from apf_viz.app import commands as cmd
+    from apf_viz.app.runner import Runner
+
+    fig7 = load(Path(__file__).parent.parent / "scenes" / "paper_fig7.toml")
+    runner = Runner(fig7, planner="escape")
+    runner.advance(21.0)  # trapped in front of the pair at 18.7 s: escaping by its map
+    before = runner.snapshot.primary.guidance
+    assert before is not None and before.text.startswith("escaping by its map since t = 18.7 s")
+    runner.submit(cmd.AddObstacle(90.0, 10.0, 1.0))  # far from the vehicle, its trap and its way out
+    runner.advance(0.5)
+    after = runner.snapshot.primary.guidance
+    assert after is not None and after.trapped_at == before.trapped_at
+    assert after.text.startswith("escaping by its map since t = 18.7 s"), after.text  # the flight's clock
+    while runner.snapshot.primary.outcome is Outcome.RUNNING:
+        runner.advance(10.0)
+    assert runner.snapshot.primary.outcome is Outcome.GOAL

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from apf_viz.app.world import World
-from apf_viz.guides import MapSolver
+from apf_viz.guides import MapSolver, Mode
 from apf_viz.params import SimParams
 from apf_viz.planners import FieldModel, build_model, evaluate, get_planner
 from apf_viz.quadrotor import S
@@ -132,6 +132,9 @@ class Track:
     at_end: FieldAt | None = None
     """The field at :attr:`final_state` in the world as it is now (the view shows it
     while the track is not flying)."""
+    mode: Mode | None = None
+    """Its guide's mode at the end of the last finished segment (escaping, where it was
+    trapped), times on the flight's clock; None for an unguided planner."""
     trail: Trail = field(default_factory=Trail)
     history: deque[HistorySample] = field(default_factory=lambda: deque(maxlen=HISTORY_LEN))
 
@@ -212,19 +215,22 @@ class Flight:
         world cannot be flown (a field too large to build), this raises and the flight
         is as it was."""
         saved = (self.sim, self.live, self.sim_ids, self.offset,
-                 [(tr.live, tr.planner, tr.vehicle, len(tr.segments), tr.final_state, tr.known_ids)
+                 [(tr.live, tr.planner, tr.vehicle, len(tr.segments), tr.final_state, tr.known_ids, tr.mode)
                   for tr in self.tracks])  # fmt: skip
         try:
             self._rebuild(world)
         except BaseException:
             self.sim, self.live, self.sim_ids, self.offset, tracks = saved
-            for tr, (live, planner, vehicle, segments, final_state, known_ids) in zip(self.tracks, tracks, strict=True):
-                tr.live, tr.planner, tr.vehicle, tr.final_state, tr.known_ids = (
+            for tr, (live, planner, vehicle, segments, final_state, known_ids, mode) in zip(
+                self.tracks, tracks, strict=True
+            ):
+                tr.live, tr.planner, tr.vehicle, tr.final_state, tr.known_ids, tr.mode = (
                     live,
                     planner,
                     vehicle,
                     final_state,
                     known_ids,
+                    mode,
                 )
                 del tr.segments[segments:]
             raise
@@ -235,6 +241,8 @@ class Flight:
             tr.live = self._resumes(tr, world)
             if tr.live:
                 if not world.compare:
+                    if tr.planner != world.planner:
+                        tr.mode = None  # another planner: its guide starts afresh
                     tr.planner = world.planner
                 tr.vehicle = world.vehicle(tr.planner)
         for tr in self.tracks:
@@ -257,7 +265,13 @@ class Flight:
             return
         remaining = max(self.sim_params.t_max - self.offset, self.sim_params.control_dt)
         sim = dataclasses.replace(self.sim_params, t_max=remaining)
-        self.sim = Simulation([tr.vehicle for tr in self.live], sim, state=state, known=known, solver=self.maps)
+        modes = None
+        if state is not None:  # resumed after an edit: each guide as it was, on the new segment's clock
+            modes = [tr.mode.shifted(-self.offset) if tr.mode is not None else None for tr in self.live]
+        self.sim = Simulation([tr.vehicle for tr in self.live], sim, state=state, known=known, solver=self.maps,
+                              modes=modes)  # fmt: skip
+        for guide in self.sim.guides.values():
+            guide.clock = self.offset
 
     def _close(self) -> None:
         """End the current segment: each live track keeps its result, final state and
@@ -276,6 +290,8 @@ class Flight:
                                                 repulsion=np.zeros_like(fields[i].repulsion),
                                                 potential=g.potential)  # fmt: skip
         for i, (tr, r) in enumerate(zip(self.live, sim.results(), strict=True)):
+            guide = sim.guides.get(i)
+            tr.mode = guide.mode.shifted(self.offset) if guide is not None else None
             tr.segments.append(shifted(r, self.offset))
             tr.final_state = state[i]
             tr.known_ids = frozenset(oid for j, oid in enumerate(self.sim_ids) if known[i, j])
