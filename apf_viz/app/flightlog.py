@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from apf_viz.app.world import World
-from apf_viz.guides import MapSolver, Mode
+from apf_viz.guides import Guidance, MapSolver, Mode
 from apf_viz.params import SimParams
 from apf_viz.planners import FieldModel, build_model, evaluate, get_planner
 from apf_viz.quadrotor import S
@@ -113,6 +113,17 @@ class FieldAt:
             out.append(FieldAt(frozen(ev.attraction[i]), frozen(ev.repulsion[i, :m]), frozen(ev.virtual[i].sum(axis=0)),
                                frozen(ev.total[i]), float(ev.potential[i]), frozen(discs)))  # fmt: skip
         return out
+
+    def guided(self, guidance: Guidance | None, damping: float, velocity: np.ndarray) -> FieldAt:
+        """The forces of a vehicle that flies by its navigation field's pull now
+        (``harmonic``; ``escape`` while escaping): no attraction, repulsion or virtual
+        push, the total its pull less the damping ``damping`` N s/m times ``velocity``,
+        and the field's potential, J. Itself when the field of forces flies."""
+        if guidance is None or guidance.force is None:
+            return self
+        zero = np.zeros(2)
+        return dataclasses.replace(self, attraction=zero, virtual=zero, repulsion=np.zeros_like(self.repulsion),
+                                   total=guidance.force - damping * velocity, potential=guidance.potential)  # fmt: skip
 
 
 @dataclass
@@ -280,15 +291,9 @@ class Flight:
         if sim is None:
             return
         state, known = sim.snapshot_state(), sim.known()
-        fields = FieldAt.of(sim.model, state, known)
-        for i, tr in enumerate(self.live):  # a vehicle flying by its map's field: that field's pull
-            g = sim.guidance(i)
-            if g is not None and g.force is not None:
-                total = g.force - tr.vehicle.params.damping * state[i, S.VXY]
-                zero = np.zeros(2)
-                fields[i] = dataclasses.replace(fields[i], attraction=zero, virtual=zero, total=total,
-                                                repulsion=np.zeros_like(fields[i].repulsion),
-                                                potential=g.potential)  # fmt: skip
+        at = FieldAt.of(sim.model, state, known)
+        fields = [at[i].guided(sim.guidance(i), tr.vehicle.params.damping, state[i, S.VXY])
+                  for i, tr in enumerate(self.live)]  # fmt: skip
         for i, (tr, r) in enumerate(zip(self.live, sim.results(), strict=True)):
             guide = sim.guides.get(i)
             tr.mode = guide.mode.shifted(self.offset) if guide is not None else None

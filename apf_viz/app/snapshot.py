@@ -8,16 +8,15 @@ read-only, so a reader on another thread never sees it change.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 
-from apf_viz.app.flightlog import Flight, HistorySample, Track
+from apf_viz.app.flightlog import FieldAt, Flight, HistorySample, Track
 from apf_viz.app.world import World
 from apf_viz.controller import ControllerParams
 from apf_viz.guides import Guidance
-from apf_viz.planners import PLANNERS, PlannerParams, evaluate
+from apf_viz.planners import PLANNERS, PlannerParams
 from apf_viz.quadrotor import S
 from apf_viz.scene import Scene
 from apf_viz.simulation import Event, Outcome
@@ -189,25 +188,18 @@ def _flying_views(world: World, flight: Flight) -> dict[int, VehicleView]:
         return {}
     m = len(world.scene.obstacles)
     state, known = sim.snapshot_state(), sim.known()
-    ev = evaluate(sim.model, state[:, S.XY], known, state[:, S.VXY])
-    active = sim.model.virtual_active(known)
+    fields = FieldAt.of(sim.model, state, known)
     outcomes = sim.outcomes()
     views = {}
     for i, tr in enumerate(flight.live):
-        s, on = state[i], active[i]
+        s = state[i]
         outcome, events = outcomes[i], tuple(sim.events[i])
         t = flight.t if outcome is Outcome.RUNNING else flight.offset + sim.end_tick[i] * sim.params.control_dt
-        discs = np.column_stack([sim.model.virtual_centres[i][on], sim.model.virtual_radii[i][on]])
         text = message(outcome, t, s[S.XY], events)
-        forces = (ev.attraction[i], ev.repulsion[i, :m], ev.virtual[i].sum(axis=0), ev.total[i])
-        potential = float(ev.potential[i])
         guidance = sim.guidance(i)
-        if guidance is not None and guidance.force is not None:  # it flies by its map's field now
-            damping = tr.vehicle.params.damping * s[S.VXY]
-            forces = (np.zeros(2), np.zeros((m, 2)), np.zeros(2), guidance.force - damping)  # its pull: "navigation"
-            potential = guidance.potential
-        view = _view(tr, s, *forces, potential, known[i, :m], discs, outcome, text, m)
-        views[id(tr)] = dataclasses.replace(view, guidance=guidance) if guidance is not None else view
+        f = fields[i].guided(guidance, tr.vehicle.params.damping, s[S.VXY])  # its map's pull, if it flies by it
+        views[id(tr)] = _view(tr, s, f.attraction, f.repulsion, f.virtual, f.total, f.potential, known[i, :m],
+                              f.discs, outcome, text, m, guidance)  # fmt: skip
     return views
 
 
@@ -239,6 +231,7 @@ def _view(
     outcome: Outcome,
     text: str,
     m: int,
+    guidance: Guidance | None = None,
 ) -> VehicleView:
     return VehicleView(
         planner=tr.planner,
@@ -255,6 +248,7 @@ def _view(
         outcome=outcome,
         message=text,
         trail=tr.trail.points,
+        guidance=guidance,
     )
 
 
