@@ -86,8 +86,11 @@ def printable(text: str) -> str:
 
 
 def brief(text: str, limit: int = 120) -> str:
-    """``text`` with its middle cut out if it is longer than ``limit`` characters (a
-    file name in an error line keeps its start and its end)."""
+    """``text`` with its unprintable characters escaped (:func:`printable`), then its
+    middle cut out if it is longer than ``limit`` characters (a file name in an error
+    line keeps its start and its end). Escaped first, so that the escapes cannot make
+    it longer than ``limit`` again."""
+    text = printable(text)
     if len(text) <= limit:
         return text
     half = (limit - 3) // 2

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from apf_viz import params, tomlscan
-from apf_viz.checks import ParamError, brief, shown, too_large
+from apf_viz.checks import ParamError, brief, printable, shown, too_large
 from apf_viz.planners import PLANNERS
 from apf_viz.quadrotor import QuadrotorParams
 
@@ -109,6 +109,8 @@ class SceneError(ValueError):
 
 
 def _short_key(key: str) -> str:
+    """``key`` escaped (:func:`~apf_viz.checks.printable`), then cut to :data:`MAX_KEY_CHARS`."""
+    key = printable(key)
     return key if len(key) <= MAX_KEY_CHARS else key[: MAX_KEY_CHARS - 3] + "..."
 
 

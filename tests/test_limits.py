@@ -122,6 +122,11 @@ def test_control_characters_from_a_file_are_escaped_in_the_error_line(tmp_path, 
     path = scene_file(tmp_path, FIG7 + '"\\u001e\\u001b[31m\\u2028" = 1\n')
     line = refused(capsys, "run", path, words=("unknown parameter", "\\x1e\\x1b[31m\\u2028"))
     assert line.isprintable()
+    # A key of 200 separators: each escape is 6 characters, so one cut before the
+    # escaping made a 366-character line.
+    path = scene_file(tmp_path, '"' + "\\u2028" * 200 + '" = 1\n' + FIG7)
+    line = refused(capsys, "run", path, words=("unknown key", "\\u2028"))
+    assert line.isprintable()
 
 
 # --- 2. Cost without a limit: refused before it starts -----------------------------------
