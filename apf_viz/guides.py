@@ -6,7 +6,9 @@ senses a new one. Their pull has the modified attraction's magnitude (eqs (10)-(
 (44)-(47): ``k_a d`` within ``d_l`` of the goal, ``k_a d_l`` beyond) along the field's
 direction: a harmonic potential is nearly flat far from the goal (it falls like a power
 of the distance in the open and exponentially along a corridor), but its direction is
-as good there as anywhere, so the force stays usable everywhere.
+as good there as anywhere, so the force stays usable everywhere. The force flown is
+:func:`track`'s: the speed that pull would reach against the damping, along its
+direction, slower where there is little room to brake.
 
 - :class:`HarmonicGuide` (``harmonic``): the harmonic potential's direction, always.
   By default it senses the whole world at once (``sensing_range`` 1,000 m): a complete
@@ -86,7 +88,8 @@ class Guidance:
     potential: float
     """Its navigation potential there, J (nan when none)."""
     text: str
-    """In words: "escaping by its map since t = 31.2 s; trapped at (44.0, 32.1) m"."""
+    """In words: "escaping by its map since t = 31.2 s, until 12.0 m from the goal;
+    trapped at (44.0, 32.1) m by a local minimum"."""
     route: np.ndarray
     """The route its field leads along from where it is, ``(K, 2)``, m (empty: none)."""
     trapped_at: tuple[float, float] | None
@@ -105,10 +108,11 @@ def _cached_route(holder: Any, field: np.ndarray, grid: nav.NavGrid, xy: np.ndar
     return cached[1]
 
 
-Solved = tuple[Hashable, nav.NavGrid, np.ndarray, int]
-"""A navigation map: its key, its grid, its field and how many obstacles it knew."""
-Solve = Callable[[], tuple[nav.NavGrid, np.ndarray, int]]
-"""What solves a map: its grid, its field and how many obstacles it knows."""
+Solved = tuple[Hashable, nav.NavGrid, np.ndarray, np.ndarray, int]
+"""A navigation map: its key, its grid, its field, its room (each node's distance to
+the nearest blocked node, m) and how many obstacles it knew."""
+Solve = Callable[[], tuple[nav.NavGrid, np.ndarray, np.ndarray, int]]
+"""What solves a map: its grid, its field, its room and how many obstacles it knows."""
 
 
 class MapSolver:
@@ -129,8 +133,6 @@ class MapSolver:
         self._wanted: dict[Hashable, tuple[Hashable, Solve]] = {}
         self._solved: dict[Hashable, Solved] = {}
         self._busy = False
-        self.solved_here = 0
-        """Maps solved on the solver's thread."""
 
     def last(self, lineage: Hashable) -> Solved | None:
         """The newest map solved for ``lineage`` (None: none yet)."""
@@ -143,7 +145,7 @@ class MapSolver:
             self._solved[lineage] = solved
 
     def request(self, lineage: Hashable, key: Hashable, solve: Solve) -> None:
-        """Have ``solve()`` (its grid, field and known count) solved for ``lineage`` as
+        """Have ``solve()`` (its grid, field, room and known count) solved for ``lineage`` as
         the map ``key``, unless it is that lineage's newest map or is wanted already."""
         with self._lock:
             done = self._solved.get(lineage)
@@ -171,13 +173,12 @@ class MapSolver:
                 lineage = next(iter(self._wanted))
                 key, solve = self._wanted.pop(lineage)
             try:
-                grid, field, known = solve()
+                grid, field, room, known = solve()
             except Exception:  # a map that cannot be solved leaves the vehicle on its last one
                 log.exception("navigation map not solved")
                 continue
             with self._lock:
-                self._solved[lineage] = (key, grid, field, known)
-                self.solved_here += 1
+                self._solved[lineage] = (key, grid, field, room, known)
 
 
 class _Map:
@@ -186,16 +187,21 @@ class _Map:
     the first time after an edit)."""
 
     def __init__(self, bounds: tuple[float, float, float, float], obstacles: np.ndarray, goal: tuple[float, float],
-                 inflate: float, cell: float, solve: Callable[[nav.NavGrid, tuple[float, float]], np.ndarray],
-                 lineage: Hashable = None, solver: MapSolver | None = None):  # fmt: skip
+                 inflate: float, cell: float,
+                 solve: Callable[[nav.NavGrid, tuple[float, float], np.ndarray], np.ndarray],
+                 room: Callable[[nav.NavGrid], np.ndarray], lineage: Hashable = None,
+                 solver: MapSolver | None = None):  # fmt: skip
         xmin, xmax, ymin, ymax = bounds
         nodes = (math.floor((xmax - xmin) / cell) + 1) * (math.floor((ymax - ymin) / cell) + 1)
         if nodes > MAX_NODES:
             raise ParamError("nav_cell", f"{cell:g} m over a {xmax - xmin:g} x {ymax - ymin:g} m world makes {nodes:,}"
                                          f" grid nodes (at most {MAX_NODES:,}): raise nav_cell")  # fmt: skip
         self.bounds, self.obstacles, self.goal = bounds, obstacles, goal
-        self.inflate, self.cell, self._solve = inflate, cell, solve
+        self.inflate, self.cell, self._solve, self._room = inflate, cell, solve, room
         self.lineage = (lineage, tuple(bounds), float(inflate), float(cell))
+        self._goal_key = tuple(map(float, goal))
+        self._mask: bytes | None = None
+        """The known obstacles (as bytes) the installed or awaited map was asked for."""
         self._solver = solver
         self._key: Hashable | None = None
         """The key of the map installed (the goal and the known obstacles)."""
@@ -205,21 +211,36 @@ class _Map:
         """How many obstacles the installed map knows."""
         self.grid: nav.NavGrid | None = None
         self.field: np.ndarray | None = None
+        self.room: np.ndarray | None = None
+        """Each node's distance to the nearest blocked node of the installed map, m
+        (computed with the field, off the caller's thread when the field is)."""
         self.solves = 0
         """How many times a field was installed."""
 
-    def _solved(self, known: np.ndarray) -> tuple[nav.NavGrid, np.ndarray, int]:
+    @property
+    def inherited(self) -> bool:
+        """Is the installed map a stand-in, its lineage's from before an edit, flown only
+        while the edited world's is solved (what it says of the way to the goal is not
+        yet true)?"""
+        return self._inherited
+
+    def _solved(self, known: np.ndarray) -> tuple[nav.NavGrid, np.ndarray, np.ndarray, int]:
         grid = nav.nav_grid(self.bounds, self.obstacles[known], self.inflate, self.cell)
-        return grid, self._solve(grid, self.goal), int(known.sum())
+        room = self._room(grid)
+        return grid, self._solve(grid, self.goal, room), room, int(known.sum())
 
     def _install(self, solved: Solved, inherited: bool) -> None:
-        self._key, self.grid, self.field, self.known_count = solved
+        self._key, self.grid, self.field, self.room, self.known_count = solved
         self._inherited = inherited
         self.solves += 1
 
     def update(self, known: np.ndarray) -> bool:
         """Compute the field again if ``known`` changed; was a field installed?"""
-        key = (tuple(map(float, self.goal)), self.obstacles[known].tobytes())
+        mask = known.tobytes()
+        if mask == self._mask and not self._inherited:  # every period: the cheap test first
+            return False
+        self._mask = mask
+        key = (self._goal_key, self.obstacles[known].tobytes())
         if key == self._key:
             return False
         solver = self._solver
@@ -235,11 +256,21 @@ class _Map:
                     self._install(last, inherited=True)
                     return True
                 return False
-        grid, field, count = self._solved(known)
-        self._install((key, grid, field, count), inherited=False)
+        grid, field, room, count = self._solved(known)
+        self._install((key, grid, field, room, count), inherited=False)
         if solver is not None:
-            solver.keep(self.lineage, (key, grid, field, count))
+            solver.keep(self.lineage, (key, grid, field, room, count))
         return True
+
+
+def _harmonic(grid: nav.NavGrid, goal: tuple[float, float], room: np.ndarray) -> np.ndarray:
+    """:func:`apf_viz.navigation.harmonic` as a map's solve (it has no use for the room)."""
+    return nav.harmonic(grid, goal)
+
+
+def _room(grid: nav.NavGrid) -> np.ndarray:
+    """Distance from each node of ``grid`` to the nearest blocked node, m."""
+    return np.asarray(ndimage.distance_transform_edt(~grid.blocked), dtype=float) * grid.cell
 
 
 def _pull(params: PlannerParams, goal: np.ndarray, xy: np.ndarray, gx: float, gy: float) -> np.ndarray:
@@ -259,8 +290,10 @@ def _pull(params: PlannerParams, goal: np.ndarray, xy: np.ndarray, gx: float, gy
 def track(params: PlannerParams, pull: np.ndarray, velocity: np.ndarray, room: float) -> np.ndarray:
     """The force, N, that flies along ``pull``'s direction at the speed the pull would
     reach against the damping (``|pull| / xi``), or slower where the room ahead, m, is
-    too short to stop in at ``brake`` (``sqrt(2 brake room)``): ``xi (v_des - v) +
-    xi v``, the last term cancelling the damping the simulation adds."""
+    too short to stop in at ``brake`` (``sqrt(2 brake room)``; ``room`` is the distance
+    to the nearest inflated obstacle, in any direction): ``2 xi (v_des - v) + xi v``,
+    the last term cancelling the damping the simulation adds, the whole capped at
+    ``1.5 k_a d_l``."""
     xi = params.damping
     magnitude = float(np.hypot(*pull))
     if magnitude == 0 or xi <= 0:
@@ -280,30 +313,27 @@ class HarmonicGuide:
                  solver: MapSolver | None = None):  # fmt: skip
         self.params = params
         self.goal = np.asarray(goal, dtype=float)
-        self.map = _Map(bounds, obstacles, goal, body_radius + params.nav_margin, params.nav_cell, nav.harmonic,
-                        lineage="harmonic", solver=solver)  # fmt: skip
+        self.map = _Map(bounds, obstacles, goal, body_radius + params.nav_margin, params.nav_cell, _harmonic,
+                        _room, lineage="harmonic", solver=solver)  # fmt: skip
         self.mode = Mode(escaping=True)
         self.clock = 0.0
         """When its simulation began on the flight's clock, s (the app flies a flight in
-        segments, one per edit; its texts give the flight's times)."""
+        segments, one per edit; a guide's text that gives a time gives the flight's:
+        ``escape``'s does, ``harmonic``'s gives none)."""
         self.last: tuple[np.ndarray, float] | None = None
         """The last pull, N, and potential, J, it gave."""
-        self.room = np.zeros((0, 0))
-        """Distance from each node to the nearest inflated obstacle, m."""
-        self._solves = 0
 
     def pull(self, xy: np.ndarray, velocity: np.ndarray, known: np.ndarray, t: float) -> tuple[np.ndarray, float]:
-        """The force, N, and the potential at ``xy``, J: ``-k_a d_l ln psi`` times 1 m, a
-        navigation function (infinite where ``psi`` is 0, cut off from the goal)."""
+        """The force, N (:func:`track` along the field's direction), and the potential at
+        ``xy``, J: ``-k_a d_l ln psi`` times 1 m, a navigation function (``psi`` taken as
+        at least 1e-300 where it is 0, cut off from the goal: about 690.8 k_a d_l)."""
         self.map.update(known)
         grid, psi = self.map.grid, self.map.field
         assert grid is not None and psi is not None
         value, gx, gy = nav.sample(psi, grid.x0, grid.y0, grid.cell, float(xy[0]), float(xy[1]))
         potential = -self.params.k_a * self.params.d_l * math.log(max(value, 1e-300))
-        if self.map.solves != self._solves:  # a new map: the room on it
-            self.room = np.asarray(ndimage.distance_transform_edt(~grid.blocked), dtype=float) * grid.cell
-            self._solves = self.map.solves
-        room = nav.sample(self.room, grid.x0, grid.y0, grid.cell, float(xy[0]), float(xy[1]))[0]
+        assert self.map.room is not None
+        room = nav.sample(self.map.room, grid.x0, grid.y0, grid.cell, float(xy[0]), float(xy[1]))[0]
         return track(self.params, _pull(self.params, self.goal, xy, gx, gy), velocity, room), potential
 
     def connected(self, xy: np.ndarray) -> bool:
@@ -340,13 +370,9 @@ class EscapeGuide:
         self.goal = np.asarray(goal, dtype=float)
         self.body_radius = body_radius
         self.obstacles = np.asarray(obstacles, dtype=float).reshape(-1, 3)
-        self.room: np.ndarray | None = None
-        """Distance from each node to the nearest inflated obstacle or edge, m (of the map's grid)."""
-        self._room_of = -1
-        """The :attr:`_Map.solves` :attr:`room` was computed for."""
         lineage = ("escape", float(body_radius), float(params.nav_keep_off))
         self.map = _Map(bounds, obstacles, goal, body_radius + params.nav_margin, params.nav_cell, self._solve,
-                        lineage=lineage, solver=solver)  # fmt: skip
+                        self._room, lineage=lineage, solver=solver)  # fmt: skip
         self.mode = Mode()
         self.clock = 0.0
         """When its simulation began on the flight's clock, s (see :attr:`HarmonicGuide.clock`)."""
@@ -363,16 +389,14 @@ class EscapeGuide:
 
     def _room(self, grid: nav.NavGrid) -> np.ndarray:
         """Distance from each node of ``grid`` to the nearest inflated obstacle or edge, m."""
-        free = self._free(grid)
-        return np.asarray(ndimage.distance_transform_edt(~free.blocked), dtype=float) * free.cell
+        return _room(self._free(grid))
 
-    def _solve(self, grid: nav.NavGrid, goal: tuple[float, float]) -> np.ndarray:
+    def _solve(self, grid: nav.NavGrid, goal: tuple[float, float], room: np.ndarray) -> np.ndarray:
         """The geodesic field, a node dearer the nearer it is to an inflated obstacle
         (up to 4 times within ``nav_keep_off``): where there is room, the route keeps
         off them; where there is not, it goes through. (It reads only ``grid`` and the
         parameters: a :class:`MapSolver` runs it on its own thread.)"""
         free = self._free(grid)
-        room = self._room(grid)
         near = np.clip(1.0 - room / max(self.params.nav_keep_off, 1e-9), 0.0, 1.0)
         cost = np.where(free.blocked, nav.BLOCKED_COST, 1.0 + 3.0 * near * near)
         return nav.geodesic(free, goal, cost)
@@ -422,7 +446,7 @@ class EscapeGuide:
         m.trapped_at, m.trap_distance, m.best_trap = (float(xy[0]), float(xy[1])), d, min(m.best_trap, d)
         m.escapes += 1
         self.map.update(known)
-        return self.connected(xy)
+        return self.map.inherited or self.connected(xy)  # a stand-in map: asked again when the real one comes
 
     def pull(
         self, xy: np.ndarray, velocity: np.ndarray, known: np.ndarray, t: float
@@ -445,10 +469,8 @@ class EscapeGuide:
             return None
         ka, dl = self.params.k_a, self.params.d_l
         potential = 0.5 * ka * value * value if value <= dl else ka * dl * (value - 0.5 * dl)
-        if self._room_of != self.map.solves:  # a new map: the room on it
-            self.room, self._room_of = self._room(grid), self.map.solves
-        assert self.room is not None
-        room = nav.sample(self.room, grid.x0, grid.y0, grid.cell, float(xy[0]), float(xy[1]))[0]
+        assert self.map.room is not None
+        room = nav.sample(self.map.room, grid.x0, grid.y0, grid.cell, float(xy[0]), float(xy[1]))[0]
         return track(self.params, _pull(self.params, self.goal, xy, -gx, -gy), velocity, room), potential
 
     def guidance(self, xy: np.ndarray) -> Guidance:
@@ -485,10 +507,10 @@ def harmonic_surface(bounds, obstacles: np.ndarray, goal, params: PlannerParams,
                      x: np.ndarray, y: np.ndarray) -> np.ndarray:  # fmt: skip
     """``harmonic``'s potential, J, at the points ``x``, ``y`` (m, any equal shapes):
     ``-k_a d_l ln psi`` of the harmonic field of ``obstacles`` (``(M, 3)``, those the
-    vehicle knows), as :meth:`HarmonicGuide.pull` gives it; infinite where ``psi`` is 0
-    (inside the inflated obstacles, on the world's edge, cut off from the goal)."""
+    vehicle knows), as :meth:`HarmonicGuide.pull` gives it but infinite where ``psi`` is
+    0 (inside the inflated obstacles, on the world's edge, cut off from the goal)."""
     m = _Map(bounds, np.asarray(obstacles, dtype=float).reshape(-1, 3), goal, body_radius + params.nav_margin,
-             params.nav_cell, nav.harmonic)  # fmt: skip
+             params.nav_cell, _harmonic, lambda grid: np.zeros((0, 0)))  # fmt: skip
     m.update(np.ones(len(m.obstacles), dtype=bool))
     assert m.grid is not None and m.field is not None
     psi = nav.sample_many(m.field, m.grid, x, y)

@@ -68,7 +68,7 @@ class Outcome(enum.Enum):
     """Still flying at ``t_max``."""
     NO_PATH = "no_path"
     """No path to the goal on the map the vehicle has sensed, the unknown taken as free:
-    none exists (``escape``, once trapped)."""
+    none exists (``escape`` once trapped; ``harmonic`` at once)."""
 
 
 _CODES = list(Outcome)
@@ -444,8 +444,9 @@ class Simulation:
             guide.last = pulled
             if pulled is None:
                 continue
-            if guide.map.solves != solves and vid not in self._pending and not guide.connected(xy[row]):
-                self._no_path(vid, xy[row])  # a new map on which the goal cannot be reached
+            if (guide.map.solves != solves and not guide.map.inherited and vid not in self._pending
+                    and not guide.connected(xy[row])):  # fmt: skip
+                self._no_path(vid, xy[row])  # a new map (not a stand-in) on which the goal cannot be reached
             pull, potential = pulled
             ev.attraction[row] = pull
             ev.repulsion[row] = 0.0
@@ -510,10 +511,11 @@ class Simulation:
             code[row] = self._classify_stall(w, int(row), xy[row], w.xy_sum[row] / w.count[row])
         for row in np.flatnonzero(cycling & (code == 0)) if cycling.any() else ():  # a limit cycle: a trap
             code[row] = self._trapped(w, int(row), w.cycle_xy_sum[row] / w.cycle_count[row], "limit_cycle")
-        if self._pending:
+        if self._pending:  # every row's entry is taken: an outcome decided otherwise this tick wins
             for row, vid in enumerate(w.ids.tolist()):
-                if vid in self._pending and code[row] == 0:
-                    code[row] = self._pending.pop(vid)
+                pending = self._pending.pop(vid, 0)
+                if code[row] == 0:
+                    code[row] = pending
         self.outcome[w.ids] = code
         return code != 0
 

@@ -231,3 +231,27 @@ def test_an_edit_while_escape_is_escaping_leaves_it_escaping_from_the_same_trap(
     while runner.snapshot.primary.outcome is Outcome.RUNNING:
         runner.advance(10.0)
     assert runner.snapshot.primary.outcome is Outcome.GOAL
+
+
+def test_an_edit_that_opens_a_way_to_the_goal_is_flown_not_judged_on_the_stand_in_map():
+    # After an edit a guide flies its old map while the new one is solved; the check
+    # for a way to the goal ran on that stand-in, and a ring opened by the edit ended
+    # no_path again.
+    from apf_viz.app import commands as cmd
+    from apf_viz.app.runner import Runner
+
+    ring = tuple(Obstacle(15.0 + 4.0 * math.cos(a), 15.0 + 4.0 * math.sin(a), 1.0)
+                 for a in np.linspace(0.0, 2 * math.pi, 22, endpoint=False))  # fmt: skip
+    walled = Scene(name="walled", bounds=(0.0, 30.0, 0.0, 30.0), start=(3.0, 3.0), goal=(15.0, 15.0), obstacles=ring)
+    runner = Runner(walled, planner="harmonic")
+    runner.advance(0.5)
+    assert runner.snapshot.primary.outcome is Outcome.NO_PATH
+    ids = runner.snapshot.obstacle_ids
+    for oid in ids[13:18]:  # five discs of the ring, on the start's side
+        runner.submit(cmd.DeleteObstacle(oid))
+    runner.advance(0.5)
+    assert runner.flight.maps.wait(30)
+    runner.advance(2.0)
+    assert runner.snapshot.primary.outcome is Outcome.RUNNING
+    headless = Simulation([make_vehicle(runner.scene(), "harmonic")], sim_params(runner.scene())).run()[0]
+    assert headless.outcome is Outcome.GOAL  # the edited world can be flown
