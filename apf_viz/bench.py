@@ -411,7 +411,7 @@ def harmonic_solve_ms(repeat: int = 3, size: Sizes = FULL) -> Figure:
     ny, nx = grid.shape
     return {
         "value": 1e3 * float(np.median(walls)),
-        "unit": "ms",
+        "unit": "ms (median)",
         "conditions": {
             "scene": scene.name,
             "obstacles": len(scene.obstacles),

@@ -1,7 +1,7 @@
 """The flip study: does the controller hold its tilt limit whatever the planner asks?
 
 Random valid flights, seeded: a random scene (clutter of 0 to 40 obstacles, the start
-and goal anywhere clear of them), a random planner, its gains drawn log-uniformly over
+and goal anywhere clear of them), a random planner of the paper's four, its gains drawn log-uniformly over
 wide but valid ranges (an attraction from 0.01 to 100 N/m, a repulsion from 1 to
 100,000 N m^2...), an altitude hold from soft to stiff, and a tilt limit from 1 to
 :data:`~apf_viz.controller.MAX_TILT_DEG` degrees. Each flight's largest tilt is set

@@ -9,7 +9,7 @@ Chromium through Playwright, as the browser tests do; both must be installed
   whose map the app shows (the default, ``virtual``: 193 discs), drawn in this process;
   ``view_map_ms_median``: the whole map, the potential grid and its critical points
   too (the 3D mesh, built only when shown, left out).
-- ``view_fps``: frames the app drew and sent per second, compare mode (4 vehicles), 50
+- ``view_fps``: frames the app drew and sent per second, compare mode (a vehicle per planner), 50
   obstacles, while flying; ``view_updates_per_s``: websocket messages sent to the browser
   per second over the same window (viser batches updates in 1/60 s windows).
 - ``view_surface_ms_median`` / ``view_surface_ms_p95``: from an obstacle move (a command
@@ -257,6 +257,7 @@ def view_figures(
                 fps_value = frames / (t1 - t0)
                 rate = app.runner.snapshot.rate
                 flying = sum(v.outcome.value == "running" for v in app.runner.snapshot.vehicles)
+                vehicles = len(app.runner.snapshot.vehicles)
 
                 isolated = _moves(app, moves, 0.25)
                 dragging = _drag(app, moves, 0.05)
@@ -275,7 +276,13 @@ def view_figures(
 
     browser = (f"headless Chromium, software WebGL, {viewport[0]}x{viewport[1]}, session nice {browser_nice or 0} "
                f"({reniced} processes reniced)")  # fmt: skip
-    common = {"vehicles": 4, "obstacles": obstacles, "compare": True, "cores": os.cpu_count(), "browser": browser}
+    common = {
+        "vehicles": vehicles,
+        "obstacles": obstacles,
+        "compare": True,
+        "cores": os.cpu_count(),
+        "browser": browser,
+    }
     res = app.state.options.surface_resolution
     surf = {**common, "grid": f"{res}x{res}", "planner": app.runner.snapshot.planner}
     alone_one = {**surf, "vehicles": 1, "compare": False, "browser": "none"}

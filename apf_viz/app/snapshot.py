@@ -61,7 +61,8 @@ class VehicleView:
     """Past positions, m, ``(T, 3)``, one every :data:`~apf_viz.app.flightlog.TRAIL_DT`
     of simulated time."""
     guidance: Guidance | None = None
-    """What its navigation field is doing (``harmonic``, ``escape``; None for the others):
+    """What its navigation field is doing (``harmonic``, ``escape``; None for the others,
+    and for a guided vehicle that ended before the last edit):
     the mode in words, the route, where it was trapped, the pull while it flies by it."""
 
     @property

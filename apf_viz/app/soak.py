@@ -236,8 +236,8 @@ def hostile_uploads() -> list[tuple[str, bytes]]:
 
 def big_upload_memory(big_count: int = 1000, settle_s: float = 10.0, side: float = 300.0) -> Figure:
     """RSS of a fresh server on ``paper_fig7`` (MB), after a scene of ``big_count``
-    obstacles over ``side`` x ``side`` m is uploaded and flown in compare mode (4
-    vehicles), and after ``paper_fig7`` is uploaded to replace it; each read
+    obstacles over ``side`` x ``side`` m is uploaded and flown in compare mode (a
+    vehicle per planner, six), and after ``paper_fig7`` is uploaded to replace it; each read
     ``settle_s`` after the load, a viewer connected throughout."""
     server = Server("paper_fig7")
     viewer = None
