@@ -130,13 +130,21 @@ def test_the_map_lies_on_the_bounds_and_its_minimum_mark_on_the_minimum(lab):
         got = colour_at(shown, project(page, (*point, 0.0)))
         assert np.abs(got - expected).max() < 30, f"the map's colour at {point}: {got}, the potential's {expected}"
 
+    # The mark is what differs between the canvas with it and the canvas without it,
+    # taken before and after: anything else that changes meanwhile (a notification of an
+    # earlier test fading out, on a loaded machine) differs from one of the two only.
     marks = app.view._map["minima"]
     marks.visible = False
     page.wait_for_timeout(1500)
     hidden = canvas(page)
     marks.visible = True
     page.wait_for_timeout(1500)
-    changed = np.abs(canvas(page) - hidden).max(axis=2) > 40
+    shown = canvas(page)
+    marks.visible = False
+    page.wait_for_timeout(1500)
+    hidden_after = canvas(page)
+    marks.visible = True
+    changed = (np.abs(shown - hidden).max(axis=2) > 40) & (np.abs(shown - hidden_after).max(axis=2) > 40)
     rows, cols = np.nonzero(changed)
     assert len(rows) > 10, "the mark is drawn"
     mark = np.array([cols.mean(), rows.mean()])
