@@ -140,8 +140,9 @@ class Sweep:
     --family NAME[:KEY=VALUE,...] (each --seeds scenes); with none, every family. Families: clutter (count,
     radius_min, radius_max, spacing, keep_clear), pair (gap, radius, tilt, rotation), row (count, gap, radius,
     tilt), cup (width, depth, radius, spacing, orientation), wall (opening, radius, spacing, tilt), corridor
-    (width, length, radius, spacing, tilt), zigzag (walls, opening, radius, spacing); a value is a number or
-    LOW..HIGH (apf-viz sweep --families lists the defaults)."""
+    (width, length, radius, spacing, tilt), zigzag (walls, opening, radius, spacing), enclosure (cell, fill, smooth),
+    maze (rows, cols, cell, radius, loops), forest (count, radius_min, radius_max, spacing, keep_clear); a value is a
+    number or LOW..HIGH (apf-viz sweep --families lists the defaults)."""
 
     scenes: Annotated[tuple[str, ...], tyro.conf.Positional, tyro.conf.arg(metavar="SCENE")] = ()
     """Scene files, folders of .toml files, shipped scenes' names or generated scenes' ids."""
