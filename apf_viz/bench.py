@@ -277,18 +277,25 @@ def surface_ms_small(repeat: int = 3, size: Sizes = FULL) -> Figure:
     return _surface(_fig7(), "virtual", size.small_grid, repeat, size)
 
 
+SWEEP_FAMILIES: tuple[str, ...] = (
+    "clutter:count=10", "clutter", "clutter:count=40", "pair", "row", "cup", "wall", "corridor", "zigzag",
+)  # fmt: skip
+"""The families :func:`sweep_flights_per_s` flies: the nine the figure has always measured
+(the dense families, which a default sweep flies too, would change the work measured)."""
+
+
 def sweep_flights_per_s(repeat: int = 1, size: Sizes = FULL) -> Figure:
-    """Flights per wall-clock second of a sweep of every default family (40 seeds each,
-    360 scenes) with every planner, on as many local worker processes as there are
+    """Flights per wall-clock second of a sweep of :data:`SWEEP_FAMILIES` (40 seeds each,
+    360 scenes) with every paper planner, on as many local worker processes as there are
     cores, the solvability check included; and the vehicle-steps per second it flew.
     Timed once (a sweep takes minutes); the batches are the sweep's own."""
-    from apf_viz import families, sweep
+    from apf_viz import sweep
 
     seeds = 40 if size == FULL else 1
     overrides = {} if size.t_max is None else {"sim": {"t_max": size.t_max}}
     workers = os.cpu_count() or 1
     t0 = time.perf_counter()
-    result = sweep.sweep(families=list(families.DEFAULT_FAMILIES), seeds=seeds, planners=list(PAPER_PLANNERS),
+    result = sweep.sweep(families=list(SWEEP_FAMILIES), seeds=seeds, planners=list(PAPER_PLANNERS),
                          overrides=overrides, workers=workers if size == FULL else 1)  # fmt: skip
     wall = time.perf_counter() - t0
     steps = sum(round(r["time_s"] / SimParams().dt) for r in result.runs)
@@ -296,7 +303,7 @@ def sweep_flights_per_s(repeat: int = 1, size: Sizes = FULL) -> Figure:
         "value": len(result.runs) / wall,
         "unit": "flights / wall s",
         "conditions": {
-            "families": list(families.DEFAULT_FAMILIES),
+            "families": list(SWEEP_FAMILIES),
             "scenes": len(result.items),
             "planners": list(PAPER_PLANNERS),
             "flights": len(result.runs),

@@ -42,6 +42,9 @@ class ParamError(ValueError):
         """What is wrong, without the key ("must be finite and >= 0, got -5.0")."""
         super().__init__(f"{key} {problem}")
 
+    def __reduce__(self):  # pickled as its own arguments: an error in a worker reaches the parent as itself
+        return (type(self), (self.key, self.problem))
+
 
 @functools.cache
 def field_kinds(cls: type) -> dict[str, type]:

@@ -26,8 +26,8 @@ from apf_viz import scene as scenes
 from apf_viz.checks import ParamError, brief, printable
 from apf_viz.families import load_scene
 from apf_viz.params import SimParams
-from apf_viz.planners import PLANNERS, UnknownPlanner, build_model, choose_planner, get_planner
-from apf_viz.simulation import RunResult, Simulation, Vehicle, make_vehicle, sim_params
+from apf_viz.planners import PLANNERS, UnknownPlanner, choose_planner, get_planner
+from apf_viz.simulation import Outcome, RunResult, Simulation, Vehicle, make_vehicle, sim_params
 
 SceneArg = Annotated[str, tyro.conf.Positional, tyro.conf.arg(metavar="SCENE")]
 """A scene file, or a shipped scene's name (``paper_fig7``)."""
@@ -258,24 +258,16 @@ def _sim(scene: scenes.Scene, sets: dict[str, dict]) -> SimParams:
         raise UsageError(f"--set sim: {e}") from None
 
 
-def _fly(scene_ref: str, vehicles: list[Vehicle], sim: SimParams) -> list[RunResult]:
-    """Fly ``vehicles`` to their ends; a field too large to build (more discs than
-    :data:`apf_viz.planners.MAX_DISCS`) is refused first, naming its planner."""
-    try:
-        simulation = Simulation(vehicles, sim)  # every field is built here, before a step
-    except ParamError as e:
-        culprit = next((v.planner for v in vehicles if not _buildable(v)), "")
-        named = f" (planner {culprit})" if culprit else ""
-        raise UsageError(f"{brief(scene_ref)}: planner.{e.key}: {e.problem}{named}") from None
-    return simulation.run()
-
-
-def _buildable(v: Vehicle) -> bool:
-    try:
-        build_model(get_planner(v.planner), v.params, v.scene.obstacle_array(), v.scene.goal)
-    except ParamError:
-        return False
-    return True
+def _fly(scene_ref: str, vehicles: list[Vehicle], sim: SimParams, *, refuse: bool) -> list[RunResult]:
+    """Fly ``vehicles`` to their ends. A planner that cannot be built for the scene (more
+    discs than :data:`apf_viz.planners.MAX_DISCS`, a grid beyond its limit) is a run with
+    the outcome ``refused``; with ``refuse`` (``run``: the one planner asked for) it is an
+    error naming the scene, the parameter and the planner."""
+    results = Simulation(vehicles, sim).run()
+    for r in results if refuse else ():
+        if r.outcome is Outcome.REFUSED:
+            raise UsageError(f"{brief(scene_ref)}: {r.reason} (planner {r.vehicle.planner})")
+    return results
 
 
 def _planner(name: str | None, scene: scenes.Scene) -> str:
@@ -296,6 +288,7 @@ def _describe(r: RunResult) -> str:
         "diverged": f"diverged at {where} after {r.time_s:.2f} s",
         "timeout": f"timeout: still flying at {r.time_s:.2f} s, at {where}",
         "no_path": f"no_path: no way to the goal on its map, found at {where} after {r.time_s:.2f} s",
+        "refused": f"refused: {r.reason}",
         "running": "running",
     }[r.outcome.value]
 
@@ -332,6 +325,9 @@ def print_table(results: list[RunResult]) -> None:
     print("-" * len(head))
     for r in results:
         x, y, z = r.final_position
+        if r.outcome is Outcome.REFUSED:  # not flown: the reason in place of the figures
+            print(f"{r.vehicle.planner:<9} {r.outcome.value:<14} {r.reason}")
+            continue
         print(
             f"{r.vehicle.planner:<9} {r.outcome.value:<14} {r.time_s:>8.2f} {r.path_length_m:>9.2f}"
             f" {_clearance(r, unit=False):>13} {r.max_tilt_deg:>10.2f} {r.steps:>7}  ({x:.2f}, {y:.2f}, {z:.2f})"
@@ -383,7 +379,7 @@ def run(cmd: Run) -> None:
     vehicle = _vehicle(scene, planner, sets, strict=True)
     sim = _sim(scene, sets)
     _check_output("--out", cmd.out, export.TRAJECTORY_FORMATS)
-    (result,) = _fly(cmd.scene, [vehicle], sim)
+    (result,) = _fly(cmd.scene, [vehicle], sim, refuse=True)
     if cmd.out is not None:
         _write(cmd.out, [result], sim)
     if cmd.json:
@@ -403,7 +399,7 @@ def compare(cmd: Compare) -> None:
     sim = _sim(scene, sets)
     _check_output("--out", cmd.out, export.TRAJECTORY_FORMATS)
     _check_output("--figure", cmd.figure, (".png",))
-    results = _fly(cmd.scene, vehicles, sim)
+    results = _fly(cmd.scene, vehicles, sim, refuse=False)
     if cmd.out is not None:
         _write(cmd.out, results, sim)
     if cmd.figure is not None:

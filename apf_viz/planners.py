@@ -88,6 +88,10 @@ class PlannerParams:
     patience: float = 30.0
     """On the modified field, no nearer the goal by 1 m for this long, s, the vehicle is
     trapped (an orbit too wide for the limit-cycle test) and escapes by its map (``escape``)."""
+    stop_margin: float = 0.2
+    """The speed governor keeps the vehicle able to stop this far beyond the airframe's
+    half-size from every known obstacle, m (:mod:`apf_viz.governor`; ``harmonic``,
+    ``escape``), at ``brake``."""
 
     def __post_init__(self) -> None:
         check_numbers(self, may_be_inf=("d_l",), positive=("d_o", "d_l"))
@@ -114,86 +118,115 @@ class VirtualDiscs:
         return VirtualDiscs(np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2), dtype=np.intp))
 
 
-MAX_DISCS = 20_000
+MAX_DISCS = 40_000
 """Most discs in one vehicle's field: real obstacles and virtual ones (the paper's discs
 or Zhu et al.'s agents) together. The field is evaluated on every disc each control
-period, and the stall test on a few hundred points at once, so the cost of a field
-grows with its discs: 20,000 keep a batch of four vehicles within a few hundred MB. A
-planner whose discs would exceed it is refused (:class:`~apf_viz.checks.ParamError`)
-before anything is built. 1,000 obstacles over 300 m x 300 m make some 7,000."""
-
-INDEXED_FROM = 64
-"""From this many obstacles on, :func:`close_pairs` finds its candidates with a k-d
-tree; below, it tests every pair (the same pairs, and cheaper for a few obstacles)."""
+period (a compiled loop, :func:`field_sums`), and so is the stall test's descent
+(:func:`potentials`), so the cost of a field grows with its discs, and its memory with
+the discs times the vehicles of a batch (a few MB a vehicle at this limit). A planner
+whose discs would exceed it is refused (:class:`~apf_viz.checks.ParamError`, the
+outcome ``refused``) before anything is flown. Neighbouring pairs only
+(:func:`close_pairs`) keep the paper's discs below three per obstacle."""
 
 
 class TooManyPairs(ValueError):
-    """More close pairs than a caller's :attr:`limit` (the search stops there)."""
+    """More close pairs than a caller's :attr:`limit`."""
 
     def __init__(self, limit: int):
         self.limit = limit
         super().__init__(f"more than {limit:,} close pairs")
 
+    def __reduce__(self):  # pickled as its own arguments (a worker's error reaches the parent as itself)
+        return (type(self), (self.limit,))
+
 
 def close_pairs(
     obstacles: np.ndarray, width: float, *, open_only: bool = False, limit: int | None = None
 ) -> np.ndarray:
-    """Pairs ``(i, j)``, ``i < j``, of obstacles whose gap (distance between their
-    surfaces, m) is narrower than ``width``, m (and, if ``open_only``, greater than 0:
-    bodies that touch or overlap leave no gap). ``obstacles`` is ``(M, 3)``: x, y,
-    radius in m. Returns shape ``(P, 2)``, sorted by ``i`` then ``j``.
+    """Pairs ``(i, j)``, ``i < j``, of *neighbouring* obstacles whose gap (distance
+    between their surfaces, m) is narrower than ``width``, m (and, if ``open_only``,
+    greater than 0: bodies that touch or overlap leave no gap). ``obstacles`` is
+    ``(M, 3)``: x, y, radius in m. Returns shape ``(P, 2)``, sorted by ``i`` then ``j``.
 
-    Each pair's gap is ``hypot(x_i - x_j, y_i - y_j) - r_i - r_j``, tested exactly. From
-    :data:`INDEXED_FROM` obstacles on only the candidates a k-d tree
-    (:class:`scipy.spatial.KDTree`) finds are tested: the pairs whose centres lie
-    within ``width`` plus the two largest radii of one another, which hold every pair
-    the test can keep. The work then grows with the obstacles and their near
-    neighbours, not with every pair (1,000 obstacles: some 15,000 candidates instead
-    of 500,000 pairs), and is done a block of rows at a time, so memory stays bounded
-    too. Raises :class:`TooManyPairs` as soon as more than ``limit`` pairs are found."""
+    The paper closes the gap *between two obstacles*; a gap with another obstacle in it
+    is two gaps, not one. So the candidates are the neighbouring pairs only
+    (:func:`neighbour_pairs`: the edges of the Delaunay triangulation of the centres,
+    less those whose gap another obstacle crosses), and each one's gap,
+    ``hypot(x_i - x_j, y_i - y_j) - r_i - r_j``, is tested exactly. A triangulation has
+    fewer than three edges per point, so the pairs grow with the obstacles, not with
+    their square: a wall of touching discs closes each joint once, where every pair
+    within ``width`` of one another would have closed it hundreds of times. Two
+    obstacles (the paper's experiments) are one pair. Raises :class:`TooManyPairs`
+    when more than ``limit`` pairs are found."""
     obstacles = np.asarray(obstacles, dtype=float).reshape(-1, 3)
-    found: list[np.ndarray] = []
-    count = 0
-    for i, j in _candidates(obstacles, width):
-        gap = np.hypot(*(obstacles[i, :2] - obstacles[j, :2]).T) - obstacles[i, 2] - obstacles[j, 2]
-        keep = (gap < width) & (gap > 0) if open_only else gap < width
-        count += int(np.count_nonzero(keep))
-        if limit is not None and count > limit:
-            raise TooManyPairs(limit)
-        found.append(np.stack([i[keep], j[keep]], axis=1))
-    return np.concatenate(found) if found else np.zeros((0, 2), dtype=np.intp)
+    i, j = neighbour_pairs(obstacles).T
+    gap = np.hypot(*(obstacles[i, :2] - obstacles[j, :2]).T) - obstacles[i, 2] - obstacles[j, 2]
+    keep = (gap < width) & (gap > 0) if open_only else gap < width
+    if limit is not None and int(np.count_nonzero(keep)) > limit:
+        raise TooManyPairs(limit)
+    return np.stack([i[keep], j[keep]], axis=1)
 
 
-_BLOCK = 1 << 20
-"""Candidate pairs tested at once by :func:`close_pairs` (about 50 MB of work arrays)."""
-
-
-def _candidates(obstacles: np.ndarray, width: float):
-    """Blocks ``(i, j)`` of candidate pairs, ``i < j``, in ``(i, j)`` order: every pair
-    for a few obstacles, else those a k-d tree finds (see :func:`close_pairs`)."""
+def neighbour_pairs(obstacles: np.ndarray) -> np.ndarray:
+    """The pairs ``(i, j)``, ``i < j``, of obstacles (``(M, 3)``: x, y, radius in m)
+    that are neighbours: joined by an edge of the Delaunay triangulation of their
+    centres (:class:`scipy.spatial.Delaunay`; centres on one line: each to the next
+    along it), and with no third obstacle crossing the segment between their two
+    surfaces. Shape ``(P, 2)``, sorted by ``i`` then ``j``; ``P < 3 M``. Coincident
+    centres (the loader refuses them) count once."""
     m = len(obstacles)
-    if m < INDEXED_FROM:
-        i, j = np.triu_indices(m, k=1)
-        yield i, j
-        return
-    from scipy.spatial import KDTree  # imported here: a run of a few obstacles never needs it
-
+    if m < 2:
+        return np.zeros((0, 2), dtype=np.intp)
     xy = obstacles[:, :2]
-    largest = float(np.sort(obstacles[:, 2])[-2:].sum())
-    reach = (width + largest) * (1 + 1e-9) + 1e-9  # a margin for the tree's rounding: the test decides
-    tree = KDTree(xy)
-    ends = np.cumsum(tree.query_ball_point(xy, reach, return_length=True))
-    start = 0
-    while start < m:  # rows in blocks of about _BLOCK candidates
-        before = ends[start - 1] if start else 0
-        stop = max(start + 1, int(np.searchsorted(ends, before + _BLOCK, side="right")))
-        near = KDTree(xy[start:stop]).sparse_distance_matrix(tree, reach, output_type="ndarray")
-        i, j = near["i"].astype(np.intp) + start, near["j"].astype(np.intp)
-        later = j > i
-        i, j = i[later], j[later]
-        order = np.lexsort((j, i))
-        yield i[order], j[order]
-        start = stop
+    if m == 2:
+        edges = np.array([[0, 1]], dtype=np.intp)
+    else:
+        from scipy.spatial import Delaunay, QhullError  # imported here: a run of a few obstacles never needs it
+
+        try:
+            simplices = Delaunay(xy).simplices
+            edges = np.concatenate([simplices[:, [0, 1]], simplices[:, [1, 2]], simplices[:, [0, 2]]])
+        except QhullError:  # every centre on one line (or all but coincident): neighbours along it
+            along = xy - xy.mean(axis=0)
+            direction = np.linalg.svd(along, full_matrices=False)[2][0]
+            order = np.argsort(along @ direction, kind="stable")
+            edges = np.stack([order[:-1], order[1:]], axis=1)
+        edges = np.unique(np.sort(edges, axis=1), axis=0).astype(np.intp)
+    edges = edges[~_crossed(obstacles, edges)]
+    return edges[np.lexsort((edges[:, 1], edges[:, 0]))]
+
+
+def _crossed(obstacles: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """For each pair of ``edges``, does a third obstacle reach the segment between the
+    pair's two surfaces (the gap itself)? ``(P,)`` bool."""
+    if len(edges) == 0 or len(obstacles) < 3:
+        return np.zeros(len(edges), dtype=bool)
+    from scipy.spatial import KDTree
+
+    a, b = obstacles[edges[:, 0]], obstacles[edges[:, 1]]
+    axis = b[:, :2] - a[:, :2]
+    length = np.hypot(*axis.T)
+    unit = axis / np.maximum(length, 1e-12)[:, None]
+    p = a[:, :2] + unit * a[:, 2:3]  # the gap's ends on the two surfaces
+    q = b[:, :2] - unit * b[:, 2:3]
+    gap = np.maximum(length - a[:, 2] - b[:, 2], 0.0)
+    mid = 0.5 * (p + q)
+    reach = 0.5 * gap + float(obstacles[:, 2].max()) + 1e-9
+    near = KDTree(obstacles[:, :2]).query_ball_point(mid, reach)
+    counts = np.fromiter((len(n) for n in near), dtype=np.intp, count=len(near))
+    rows = np.repeat(np.arange(len(edges)), counts)
+    ks = np.fromiter((k for n in near for k in n), dtype=np.intp, count=int(counts.sum()))
+    other = (ks != edges[rows, 0]) & (ks != edges[rows, 1])
+    rows, ks = rows[other], ks[other]
+    # Distance from each other centre to its pair's gap segment p-q.
+    d = q[rows] - p[rows]
+    t = np.clip(np.einsum("ij,ij->i", obstacles[ks, :2] - p[rows], d) / np.maximum(np.einsum("ij,ij->i", d, d), 1e-24),
+                0.0, 1.0)  # fmt: skip
+    closest = p[rows] + t[:, None] * d
+    hit = np.hypot(*(obstacles[ks, :2] - closest).T) < obstacles[ks, 2]
+    out = np.zeros(len(edges), dtype=bool)
+    out[rows[hit]] = True
+    return out
 
 
 def virtual_discs(obstacles: np.ndarray, params: PlannerParams) -> VirtualDiscs:
@@ -292,6 +325,10 @@ class Planner:
     sensed map (:mod:`apf_viz.guides`), always or once trapped."""
     repels: bool = True
     """Do the obstacles repel (``harmonic``: no, its field keeps the vehicle off them)?"""
+    governed: bool = False
+    """Is every force it flies held to what lets it stop before the obstacles it knows
+    (:mod:`apf_viz.governor`)? The planners that claim never to collide are; the paper's
+    fly their fields as published."""
 
 
 _MODIFIED = ("k_a", "d_l", "k_r", "d_o", "damping", "sensing_range")
@@ -338,20 +375,23 @@ PLANNERS: dict[str, Planner] = {
             "harmonic",
             "Harmonic potential of the map (Connolly et al. 1990)",
             (148, 103, 189),
-            ("k_a", "d_l", "damping", "sensing_range", "nav_cell", "nav_margin", "brake"),
+            ("k_a", "d_l", "damping", "sensing_range", "nav_cell", "nav_margin", "brake", "stop_margin"),
             PlannerParams(sensing_range=1000.0),
             khatib_repulsion=False,
             guide="harmonic",
             repels=False,
+            governed=True,
         ),
         Planner(
             "escape",
             "Modified APF, escaping traps by its sensed map",
             (23, 190, 207),
-            _MODIFIED + ("nav_cell", "nav_margin", "nav_keep_off", "leave_margin", "edge_guard", "patience", "brake"),
+            _MODIFIED + ("nav_cell", "nav_margin", "nav_keep_off", "leave_margin", "edge_guard", "patience", "brake",
+                         "stop_margin"),
             _MODIFIED_DEFAULTS,
             khatib_repulsion=False,
             guide="escape",
+            governed=True,
         ),
     ]
 }
@@ -372,6 +412,9 @@ class UnknownPlanner(ValueError):
     def __init__(self, name: object):
         self.name = name
         super().__init__(f"unknown planner {str(name)[:40]!r} (choose from {', '.join(PLANNERS)})")
+
+    def __reduce__(self):  # pickled as its own arguments (a worker's error reaches the parent as itself)
+        return (type(self), (self.name,))
 
 
 def get_planner(name: str) -> Planner:
@@ -492,6 +535,28 @@ def build_model(planner: Planner, params: PlannerParams, obstacles: np.ndarray, 
         virtual_parents=discs.parents.reshape(1, v, 2).astype(np.intp),
         virtual_valid=np.ones((1, v), dtype=bool),
     )
+
+
+def build_or_refuse(
+    planner: Planner, params: PlannerParams, obstacles: np.ndarray, goal: Sequence[float]
+) -> tuple[FieldModel, str]:
+    """:func:`build_model`, or, where ``planner`` cannot be built for these obstacles
+    (its virtual discs or agents would exceed :data:`MAX_DISCS`), the model of its
+    repulsion law over the real obstacles alone and the one-line reason it is refused
+    (``"planner.robot_width: 16 m closes more than ..."``; ``""`` when it is built).
+    A refused planner's vehicle does not fly (the outcome ``refused``); the model keeps
+    its place in a batch and gives the app a field to draw."""
+    try:
+        return build_model(planner, params, obstacles, goal), ""
+    except ParamError as e:
+        bare = dataclasses.replace(planner, virtual=None)
+        return build_model(bare, params, obstacles, goal), refusal(e)
+
+
+def refusal(error: ParamError) -> str:
+    """The one-line reason a planner is refused for ``error`` (every parameter a planner
+    is built from is a planner parameter): ``"planner.KEY: PROBLEM"``."""
+    return f"planner.{error.key}: {error.problem}"
 
 
 def _pad(arrays: list[np.ndarray], length: int, fill: float | bool | int) -> np.ndarray:
@@ -684,6 +749,53 @@ def _add_repulsion(xs, ys, cx, cy, radii, windows, is_real, a, b, d_o, real, vir
             for j in range(j0, j1):
                 dx = xs[j] - cx[n]
                 out[i, j] += _repulsion_at(np.sqrt(dx * dx + dy * dy), radii[n], a, b, d_o)
+
+
+def potentials(model: FieldModel, points: np.ndarray, known: np.ndarray | None = None) -> np.ndarray:
+    """The potential of one vehicle's field (N = 1) at ``points`` ``(P, 2)``, m, J
+    ``(P,)``: ``evaluate(model, points, known).potential`` to the last bit (the same
+    operations and numpy's pairwise sums, as :func:`field_sums`), in a compiled loop
+    that keeps one row of per-disc terms instead of ``P x (M + V)`` of them (the stall
+    test descends a few hundred points at a time over fields of up to
+    :data:`MAX_DISCS` discs)."""
+    if model.goal.shape[0] != 1:
+        raise ValueError(f"potentials takes a model of one vehicle, got {model.goal.shape[0]}")
+    points = np.ascontiguousarray(np.asarray(points, dtype=float).reshape(-1, 2))
+    active = model.active(None if known is None else np.asarray(known, dtype=bool).reshape(1, -1))[0]
+    out = np.empty(len(points))
+    _potentials(points, model.goal[0], float(model.k_a[0]), float(model.d_l[0]), model.disc_centres[0],
+                model.disc_radii[0], active, float(model.rep_quadratic[0]), float(model.rep_linear[0]),
+                float(model.d_o[0]), model.obstacle_radii.shape[1], out)  # fmt: skip
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _potentials(points, goal, ka, dl, centres, radii, active, a, b, reach, m, out):
+    """The loop of :func:`potentials`: for each point the attraction's potential (eqs
+    (10), (44)) and each counting disc's repulsion potential (eqs (7), (13) by the
+    coefficients ``a``, ``b``), the real discs' and the virtual discs' each summed by
+    numpy's pairwise sum, as :func:`_field_sums` does."""
+    k_all = radii.shape[0]
+    pot = np.empty(k_all)
+    inv_reach = 1.0 / reach
+    for p in range(points.shape[0]):
+        px, py = points[p, 0], points[p, 1]
+        ex, ey = px - goal[0], py - goal[1]
+        d = np.sqrt(ex * ex + ey * ey)
+        att_u = 0.5 * ka * d * d if d <= dl else ka * dl * (d - 0.5 * dl)
+        for k in range(k_all):
+            dx, dy = px - centres[k, 0], py - centres[k, 1]
+            rho = np.sqrt(dx * dx + dy * dy) - radii[k]
+            if active[k] and rho <= reach:
+                u = 1.0 / max(rho, fields.RHO_MIN) - inv_reach
+                pot[k] = (0.5 * a * u + b) * u
+            else:
+                pot[k] = 0.0
+        total = att_u
+        for part in range(2):  # the bounds as variables, as in _field_sums: a literal 0 would make numba compile
+            lo, hi = (0, m) if part == 0 else (m, k_all)  # another _pairwise, whose cached copy crashed on loading
+            total += _pairwise(pot, lo, hi - lo)
+        out[p] = total
 
 
 @dataclass(frozen=True)

@@ -84,10 +84,11 @@ MAX_DEPTH = 16
 needs 2: ``obstacles = [{position = [x, y]}]``)."""
 MAX_KEY_PARTS = 8
 """Most dotted parts of a key or table header (the schema needs 2: ``planner.k_r``)."""
-MAX_OBSTACLES = 2000
-"""Most obstacles in a scene. The planners' cost grows with them and their close pairs
-(:data:`apf_viz.planners.MAX_DISCS` bounds those); 1,000 over 300 m x 300 m fly at
-about a tenth of real time's pace... for the ``virtual`` planner (README, Speed)."""
+MAX_OBSTACLES = 10_000
+"""Most obstacles in a scene. The planners' cost grows with them (every control period
+evaluates every disc, in a compiled loop) and the paper's discs with their neighbouring
+pairs (:data:`apf_viz.planners.MAX_DISCS` bounds those): an occupancy map of 380 x 380
+cells whose walls are covered by discs (``apf-viz import``) makes several thousand."""
 MAX_NAME_CHARS = 200
 """Longest scene name, characters (it titles tables, figures and file names)."""
 MAX_DESCRIPTION_CHARS = 20_000
@@ -106,6 +107,9 @@ class SceneError(ValueError):
         self.source, self.key, self.problem = source, key, problem
         where, what = brief(source), _short_key(key)
         super().__init__(f"{where}: {what}: {problem}" if key else f"{where}: {problem}")
+
+    def __reduce__(self):  # pickled as its own arguments (a worker's error reaches the parent as itself)
+        return (type(self), (self.source, self.key, self.problem))
 
 
 def _short_key(key: str) -> str:

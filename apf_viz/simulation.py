@@ -27,8 +27,9 @@ from typing import Any
 import numba
 import numpy as np
 
-from apf_viz import quadrotor, trajectory
+from apf_viz import governor, quadrotor, trajectory
 from apf_viz import scene as scenes
+from apf_viz.checks import ParamError
 from apf_viz.controller import ControllerParams, Gains, control
 from apf_viz.guides import EscapeGuide, Guidance, Guide, MapSolver, Mode, make_guide
 from apf_viz.params import SimParams, override
@@ -37,11 +38,12 @@ from apf_viz.planners import (
     FieldModel,
     FieldSums,
     PlannerParams,
-    build_model,
+    build_or_refuse,
     choose_planner,
-    evaluate,
     field_sums,
     get_planner,
+    potentials,
+    refusal,
     stack_models,
 )
 from apf_viz.quadrotor import Fleet, QuadrotorParams, S
@@ -69,6 +71,9 @@ class Outcome(enum.Enum):
     NO_PATH = "no_path"
     """No path to the goal on the map the vehicle has sensed, the unknown taken as free:
     none exists (``escape`` once trapped; ``harmonic`` at once)."""
+    REFUSED = "refused"
+    """Not flown: the planner cannot be built for this scene (its virtual discs or
+    agents, or its navigation grid, beyond the limits); :attr:`RunResult.reason` says why."""
 
 
 _CODES = list(Outcome)
@@ -150,6 +155,9 @@ class RunResult:
     """Recorded samples, ``(T, len(COLUMNS))``; read a column by name with
     ``result["F_x"]`` or :meth:`columns`."""
     events: tuple[Event, ...] = ()
+    reason: str = ""
+    """Why the planner was refused (the outcome ``refused``), in one line naming the
+    parameter (``"planner.robot_width: 16 m closes more than ..."``); ``""`` otherwise."""
 
     def __getitem__(self, name: str) -> np.ndarray:
         """The trajectory's column ``name`` (a :data:`~apf_viz.trajectory.COLUMNS` name:
@@ -181,6 +189,7 @@ class RunResult:
             "final_position": [num(v, 4) for v in self.final_position],
             "steps": self.steps,
             "escapes": sum(e.kind == "saddle_escape" for e in self.events),
+            "reason": self.reason or None,
         }
 
 
@@ -221,6 +230,14 @@ class _Working:
     min_clearance: np.ndarray
     min_tilt_cos: np.ndarray
     """Cosine of the largest tilt so far (cheaper to track than the angle)."""
+    governed: np.ndarray
+    """Which rows fly through the speed governor (:attr:`~apf_viz.planners.Planner.governed`)."""
+    stop_margin: np.ndarray
+    brake: np.ndarray
+    speed_cap: np.ndarray
+    a_cap: np.ndarray
+    """The governor's clearance beyond the airframe, m; its deceleration, m/s^2; the top
+    speed, m/s; the largest acceleration it asks for, m/s^2 (:func:`apf_viz.governor.govern`)."""
 
     def take(self, keep: np.ndarray) -> _Working:
         """The rows where ``keep`` is true."""
@@ -260,10 +277,12 @@ class Simulation:
         self.vehicles = list(vehicles)
         self.params = params
         n = len(self.vehicles)
-        models = [
-            build_model(get_planner(v.planner), v.params, v.scene.obstacle_array(), v.scene.goal) for v in self.vehicles
-        ]
-        model = stack_models(models)
+        built = [build_or_refuse(get_planner(v.planner), v.params, v.scene.obstacle_array(), v.scene.goal)
+                 for v in self.vehicles]  # fmt: skip
+        self.reasons: list[str] = [why for _, why in built]
+        """Why each vehicle's planner was refused (``""``: it flies); a refused vehicle
+        ends at once with the outcome ``refused``."""
+        model = stack_models([m for m, _ in built])
         self.model = model
         """The vehicles' fields stacked (obstacles padded to a common count)."""
         fleet = Fleet.of([v.quadrotor for v in self.vehicles])
@@ -289,9 +308,13 @@ class Simulation:
         """The navigation guides of the vehicles that fly by one (``harmonic``, ``escape``), by vehicle."""
         for i, v in enumerate(self.vehicles):
             kind = get_planner(v.planner).guide
-            if kind is not None:
-                self.guides[i] = make_guide(kind, v.scene.bounds, v.scene.obstacle_array(), v.scene.goal, v.params,
-                                            v.quadrotor.body_radius, solver)  # fmt: skip
+            if kind is not None and not self.reasons[i]:
+                try:
+                    self.guides[i] = make_guide(kind, v.scene.bounds, v.scene.obstacle_array(), v.scene.goal,
+                                                v.params, v.quadrotor.body_radius, solver)  # fmt: skip
+                except ParamError as e:  # its grid beyond the limit: refused, as a field beyond its discs is
+                    self.reasons[i] = refusal(e)
+                    continue
                 mode = modes[i] if modes is not None else None
                 if mode is not None:
                     self.guides[i].mode = dataclasses.replace(mode)
@@ -323,6 +346,11 @@ class Simulation:
             path_length=np.zeros(n),
             min_clearance=np.full(n, np.inf),
             min_tilt_cos=np.ones(n),
+            governed=np.array([get_planner(v.planner).governed for v in self.vehicles], dtype=bool),
+            stop_margin=np.array([v.params.stop_margin for v in self.vehicles]),
+            brake=np.array([v.params.brake for v in self.vehicles]),
+            speed_cap=np.array([_top_speed(v.params) for v in self.vehicles]),
+            a_cap=governor.TILT_SHARE * fleet.gravity * Gains.of([v.controller for v in self.vehicles]).tan_tilt,
         )
         self.outcome = np.zeros(n, dtype=int)
         self.end_tick = np.zeros(n, dtype=int)
@@ -333,6 +361,12 @@ class Simulation:
         self._final_known = sensed.copy()
         self.events: list[list[Event]] = [[] for _ in range(n)]
         self._records: list[tuple[np.ndarray, np.ndarray]] = []
+        refused = np.array([bool(why) for why in self.reasons])
+        if refused.any():  # they end before the first step, where they stand
+            for i in np.flatnonzero(refused):
+                self.events[i].append(Event(0.0, "refused", (float(start[i, 0]), float(start[i, 1]))))
+            self.outcome[refused] = _CODE[Outcome.REFUSED]
+            self._end(refused)
 
     @property
     def t(self) -> float:
@@ -407,6 +441,11 @@ class Simulation:
             away = xy - w.escape_from
             pushing &= np.hypot(away[:, 0], away[:, 1]) < p.escape_distance
             force = force + (p.escape_force * pushing)[:, None] * w.escape_dir
+        if w.governed.any():
+            force = governor.govern(w.governed, force, xy, vel_xy, w.model.obstacle_centres, w.model.obstacle_radii,
+                                    w.known & w.model.obstacle_valid, w.bounds, mass=w.fleet.mass,
+                                    body=w.fleet.body_radius, margin=w.stop_margin, brake=w.brake,
+                                    speed_cap=w.speed_cap, a_cap=w.a_cap)  # fmt: skip
         rotors = control(state, force, w.altitude, w.fleet, w.gains)
 
         ended = self._check(w, xy, force, clearance, tilt_cos, pushing)
@@ -588,7 +627,7 @@ class Simulation:
         point, first = centre, None
         while np.hypot(*(point - centre)) <= reach:
             grid = point + offsets
-            u = evaluate(model, grid, known).potential
+            u = potentials(model, grid, known)
             ties = np.flatnonzero(u <= u.min() + 1e-9 * (1.0 + float(np.abs(u).max())))
             if ties[0] == 0:
                 return point, True, first
@@ -685,6 +724,7 @@ class Simulation:
                     final_position=(float(state[i, S.X]), float(state[i, S.Y]), float(state[i, S.Z])),
                     trajectory=np.array(per_vehicle[i]).reshape(-1, len(COLUMNS)),
                     events=tuple(self.events[i]),
+                    reason=self.reasons[i],
                 )
             )
         return out
@@ -758,6 +798,14 @@ def _check_rows(xy, goal, tolerance, bounds, clearance, tilt_cos, flip_cos, stat
                 cycle_xy_sum[i, 0] = cycle_xy_sum[i, 1] = 0.0
                 cycle_count[i] = 0
                 cycle_goal_distance[i] = goal_distance
+
+
+def _top_speed(params: PlannerParams) -> float:
+    """The governor's top speed, m/s: the saturated attraction's pull against the damping,
+    ``k_a d_l / xi`` (eqs (6), (46)); none without a saturation or a damping."""
+    if not math.isfinite(params.d_l) or params.damping <= 0:
+        return math.inf
+    return params.k_a * params.d_l / params.damping
 
 
 def _restart_cycle(w: _Working, row: int, xy: np.ndarray, goal_distance: float) -> None:

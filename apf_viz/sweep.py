@@ -39,7 +39,7 @@ from apf_viz.processes import spawned_pool
 from apf_viz.scene import Scene
 from apf_viz.simulation import Outcome, RunResult, Simulation, make_vehicle, sim_params
 
-SCHEMA = 1
+SCHEMA = 2
 """The version of :func:`SweepResult.to_json`'s document."""
 BATCH_VEHICLES = 64
 """Most vehicles flown together in one batch."""
@@ -49,7 +49,7 @@ OUTCOMES: tuple[str, ...] = tuple(o.value for o in Outcome if o is not Outcome.R
 """Every outcome a flight can end with, in the table's order."""
 RUN_KEYS: tuple[str, ...] = (
     "scene", "family", "seed", "planner", "outcome", "solvable", "shortest_path_m", "path_length_m", "path_ratio",
-    "time_s", "min_clearance_m", "final_x_m", "final_y_m", "events",
+    "time_s", "min_clearance_m", "final_x_m", "final_y_m", "events", "reason",
 )  # fmt: skip
 """The fields of a run record, in the CSV's order."""
 
@@ -65,7 +65,9 @@ class Item:
     scene_id: str
     """The file's stem, or the generated scene's id (``clutter-s0007``)."""
     family: str
-    """``"file"``, or the family's label (``clutter``, ``clutter+count=40``)."""
+    """The family's label (``clutter``, ``clutter+count=40``); for scene files, the name
+    of the folder they were swept from (``worlds`` for ``sweep worlds/``), or ``"file"``
+    for a file named alone."""
     seed: int | None
     scene: Scene
 
@@ -106,7 +108,7 @@ class SweepResult:
     """The scenes by id."""
 
     def to_json(self) -> dict[str, Any]:
-        """``{"schema": 1, "runs": [...], "summary": [...], "errors": [...]}``."""
+        """``{"schema": 2, "runs": [...], "summary": [...], "errors": [...], "unsolvable": [...]}``."""
         return {"schema": SCHEMA, "runs": self.runs, "summary": self.summary, "errors": self.errors,
                 "unsolvable": self.unsolvable}  # fmt: skip
 
@@ -140,10 +142,12 @@ def gather(
 
     for ref in refs:
         path = Path(ref)
+        family = "file"
         if path.is_dir():
             files = sorted(path.glob("*.toml"))
             if not files:
                 raise SweepError(f"{path}: a folder with no scene files (*.toml)")
+            family = path.resolve().name or "file"  # a set of files reads as a set: its folder's name
         elif path.exists():
             files = [path]
         else:
@@ -162,7 +166,7 @@ def gather(
             except scenes.SceneError as e:
                 errors.append({"file": str(f), "message": str(e)})
                 continue
-            add(Item(f.stem, "file", None, scene), str(f))
+            add(Item(f.stem, family, None, scene), str(f))
     specs = [fams.parse_spec(text) for text in families] if families or refs else []
     if not families and not refs:
         specs = [fams.parse_spec(text) for text in fams.DEFAULT_FAMILIES]
@@ -177,7 +181,7 @@ def write_scenes(items: Iterable[Item], folder: Path) -> int:
     folder.mkdir(parents=True, exist_ok=True)
     n = 0
     for item in items:
-        if item.family != "file":
+        if item.seed is not None:  # generated (a scene file has no seed)
             scenes.save(item.scene, folder / f"{item.scene_id}.toml")
             n += 1
     return n
@@ -248,6 +252,7 @@ def _record(item: Item, r: RunResult) -> dict[str, Any]:
         "final_x_m": _num(x, 4),
         "final_y_m": _num(y, 4),
         "events": [e.kind for e in r.events],
+        "reason": r.reason or None,
     }
 
 
@@ -472,6 +477,8 @@ def read_runs_csv(text: str) -> list[dict[str, Any]]:
                 rec[k] = [e for e in v.split(";") if e]
             elif k in ("scene", "family", "planner", "outcome"):
                 rec[k] = v
+            elif k == "reason":
+                rec[k] = v or None
             elif k == "solvable":
                 rec[k] = v == "True"
             elif k == "seed":

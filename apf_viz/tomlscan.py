@@ -26,6 +26,9 @@ class TooComplex(ValueError):
         self.line, self.problem = line, problem
         super().__init__(f"line {line}: {problem}")
 
+    def __reduce__(self):  # pickled as its own arguments (a worker's error reaches the parent as itself)
+        return (type(self), (self.line, self.problem))
+
 
 _WS = re.compile(r"[ \t]*")
 _WS_NEWLINES_COMMENTS = re.compile(r"(?:[ \t\n]|#[^\n]*)*")

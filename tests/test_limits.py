@@ -26,8 +26,8 @@ from helpers import apf_here
 
 from apf_viz import scene as sc
 from apf_viz.app.runner import Runner
-from apf_viz.checks import ParamError
-from apf_viz.planners import MAX_DISCS
+from apf_viz.planners import MAX_DISCS, get_planner, virtual_discs
+from apf_viz.simulation import Outcome
 
 ROOT = Path(__file__).resolve().parent.parent
 FIG7 = (ROOT / "scenes" / "paper_fig7.toml").read_text()
@@ -158,15 +158,21 @@ def test_coincident_obstacles_are_refused_quickly(tmp_path, capsys):
     assert time.perf_counter() - t0 < 10
 
 
-def test_obstacles_too_close_for_the_virtual_planners_discs_are_refused_before_the_flight(tmp_path, capsys):
-    # 1,500 obstacles within a few metres, all distinct: every pair would get a virtual
-    # disc (1.1 million), beyond what a field may hold.
+def test_a_field_of_more_discs_than_allowed_is_refused_before_the_flight(tmp_path, capsys):
+    # 1,500 obstacles within a few metres, all distinct: 100 of Zhu's agents for each
+    # neighbouring pair would be some 400,000 discs, beyond what a field may hold.
     cluster = [(30.0 + (i % 40) * 0.05, 30.0 + (i // 40) * 0.05) for i in range(1500)]
     path = scene_file(tmp_path, with_obstacles(cluster, radius=0.01))
     t0 = time.perf_counter()
     with no_hang(60):
-        refused(capsys, "run", path, "--planner", "virtual", words=("robot_width", f"{MAX_DISCS:,}"))
+        refused(capsys, "run", path, "--planner", "zhu", "--set", "zhu_agents=100",
+                words=("zhu_agents", f"{MAX_DISCS:,}"))
     assert time.perf_counter() - t0 < 20
+    # The paper's discs close neighbouring pairs only (fewer than three an obstacle): the
+    # same cluster is within the virtual planner's limits, where every pair closer than
+    # its robot width (1.1 million) was not.
+    discs = virtual_discs(sc.load(path).obstacle_array(), get_planner("virtual").defaults)
+    assert 1500 <= len(discs.radii) < 3 * 1500
 
 
 def test_a_recording_or_physics_step_beyond_the_budget_is_refused(capsys):
@@ -339,25 +345,28 @@ def test_a_server_on_every_interface_prints_the_loopback_address(host, loopback,
 
 
 def crowded_scene() -> sc.Scene:
-    """1,500 distinct obstacles in a 2 m patch: more virtual discs than a field may hold."""
+    """1,500 distinct obstacles in a 2 m patch, flown by Zhu's planner with 100 agents a
+    chain: more discs than a field may hold."""
     cluster = tuple(sc.Obstacle(30.0 + (i % 40) * 0.05, 30.0 + (i // 40) * 0.05, 0.01) for i in range(1500))
     return sc.Scene(name="crowded", bounds=(0.0, 100.0, 0.0, 100.0), start=(50.0, 5.0), goal=(50.0, 95.0),
-                    obstacles=cluster, planner="virtual")  # fmt: skip
+                    obstacles=cluster, planner="zhu", overrides={"planner": {"zhu_agents": 100}})  # fmt: skip
 
 
-def test_a_load_beyond_the_limits_is_refused_and_leaves_the_world_as_it_was():
-    runner = Runner(sc.load("paper_fig7"), planner="virtual")
+def test_a_world_beyond_its_planners_limits_loads_and_the_planner_says_it_is_refused():
+    # Before, the load itself was refused; now the world loads and the planner that cannot
+    # be built for it is reported, in its status, as not flown (the others fly).
+    runner = Runner(sc.load("paper_fig7"), planner="virtual", compare=True)
     runner.advance(1.0)
-    world, flight, before = runner.world, runner.flight, runner.snapshot
     t0 = time.perf_counter()
-    with pytest.raises(ParamError, match="robot_width"), no_hang(60):
+    with no_hang(60):
         runner.call(lambda r: r.load(crowded_scene(), "crowded"))
-    assert time.perf_counter() - t0 < 20, "refused before the field is built"
-    assert runner.world is world and runner.flight is flight
-    runner.advance(0.5)
-    after = runner.snapshot
-    assert after.loads == before.loads and after.scene.name == before.scene.name
-    assert after.t == pytest.approx(1.5)
+        runner.advance(0.5)
+    assert time.perf_counter() - t0 < 30, "refused before the field is built"
+    views = {v.planner: v for v in runner.snapshot.vehicles}
+    assert runner.snapshot.scene.name == "crowded" and runner.snapshot.primary.planner == "zhu"
+    assert views["zhu"].outcome is Outcome.REFUSED
+    assert views["zhu"].message.startswith("Not flown") and "planner.zhu_agents" in views["zhu"].message
+    assert views["modified"].outcome is Outcome.RUNNING and views["harmonic"].outcome is not Outcome.REFUSED
 
 
 def test_a_load_the_runner_had_not_started_when_the_wait_ran_out_never_happens():
@@ -426,9 +435,10 @@ class _Client:
         ("latin1.toml", FIG7.encode() + b"# \xe9\xff\n", "UTF-8"),
         ("bigint.toml", (FIG7 + "\n[quadrotor]\nmass = 1" + "0" * 5000 + "\n").encode(), "number"),
         ("n" * 5000 + ".toml", b'name = 3\n', "missing"),
-        ("crowded.toml", sc.dumps(crowded_scene()).encode(), "robot_width"),
+        ("many.toml", (FIG7 + "\n" + "\n".join(f"[[obstacles]]\nposition = [{i % 90 + 5}, {i // 90 + 1}]"
+                                                for i in range(sc.MAX_OBSTACLES + 1))).encode(), "10,000"),  # fmt: skip
     ],
-    ids=["deep", "huge", "latin1", "bigint", "long-name", "crowded"],
+    ids=["deep", "huge", "latin1", "bigint", "long-name", "many"],
 )
 def test_a_hostile_upload_is_one_short_notification_and_the_world_is_unchanged(name, content, words, one_app):
     app = one_app

@@ -121,7 +121,7 @@ def test_a_vehicle_that_leaves_the_world_ends_out_of_bounds_and_stays():
 
 
 def test_a_vehicle_circling_in_a_limit_cycle_is_trapped_long_before_the_time_limit():
-    r = fly(fams.load_scene("corridor-s0006"), "zhu")  # circles at the mouth (a timeout at 240 s before)
+    r = fly(fams.load_scene("cup-s0013"), "zhu")  # circles in the cup's mouth (it would run to the time limit)
     assert r.outcome is Outcome.LOCAL_MINIMUM and [e.kind for e in r.events] == ["limit_cycle"]
     assert r.time_s < 60
     x, y = r.events[0].position
@@ -203,7 +203,8 @@ def test_the_wilson_interval():
 def test_a_folder_of_scene_files_sweeps_as_each_file_flies_alone(small):
     result, folder = small
     by_scene = sw.sweep([folder], planners=["modified", "virtual"], workers=1)
-    assert {r["family"] for r in by_scene.runs} == {"file"} and {r["seed"] for r in by_scene.runs} == {None}
+    # A folder of files reads as a set: its runs' family is the folder's name.
+    assert {r["family"] for r in by_scene.runs} == {folder.name} and {r["seed"] for r in by_scene.runs} == {None}
     for r in by_scene.runs[1::3]:  # a sample, outcome for outcome and to the step
         alone = fly(sc.load(folder / f"{r['scene']}.toml"), r["planner"])
         assert r["outcome"] == alone.outcome.value and r["time_s"] == pytest.approx(alone.time_s)
@@ -244,7 +245,7 @@ def test_the_sweep_command_prints_the_documented_json(tmp_path):
                           capture_output=True, text=True, timeout=600)  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     doc = json.loads(proc.stdout)
-    assert doc["schema"] == 1 and set(doc) >= {"runs", "summary", "errors"}
+    assert doc["schema"] == 2 and set(doc) >= {"runs", "summary", "errors"}
     assert [r["scene"] for r in doc["runs"]] == ["pair-s0000", "pair-s0001"]
     assert doc["errors"] == [{"file": str(bad / "broken.toml"), "message": f"{bad / 'broken.toml'}: goal: missing"}]
     row = doc["summary"][0]

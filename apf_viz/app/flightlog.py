@@ -25,7 +25,7 @@ import numpy as np
 from apf_viz.app.world import World
 from apf_viz.guides import Guidance, MapSolver, Mode
 from apf_viz.params import SimParams
-from apf_viz.planners import FieldModel, build_model, evaluate, get_planner
+from apf_viz.planners import FieldModel, build_or_refuse, evaluate, get_planner
 from apf_viz.quadrotor import S
 from apf_viz.simulation import Outcome, RunResult, Simulation, Vehicle
 from apf_viz.trajectory import COLUMNS, Col
@@ -310,7 +310,7 @@ class Flight:
         had sensed."""
         assert tr.final_state is not None
         v = world.vehicle(tr.planner)
-        model = build_model(get_planner(tr.planner), v.params, world.scene.obstacle_array(), world.scene.goal)
+        model, _ = build_or_refuse(get_planner(tr.planner), v.params, world.scene.obstacle_array(), world.scene.goal)
         known = np.array([[oid in tr.known_ids for oid in world.obstacle_ids]], dtype=bool)
         return FieldAt.of(model, tr.final_state[None, :], known.reshape(1, len(world.obstacle_ids)))[0]
 
@@ -325,7 +325,8 @@ class Flight:
             x, y = tr.final_state[S.X], tr.final_state[S.Y]
             gx, gy = world.scene.goal
             return math.hypot(x - gx, y - gy) > world.scene.goal_tolerance
-        return outcome in (Outcome.RUNNING, Outcome.LOCAL_MINIMUM, Outcome.NO_PATH)  # an edit may open a way
+        # An edit may open a way, or bring a refused planner's world within its limits.
+        return outcome in (Outcome.RUNNING, Outcome.LOCAL_MINIMUM, Outcome.NO_PATH, Outcome.REFUSED)
 
     def _sample(self) -> None:
         """Add the current point to every flying vehicle's trail and plots."""

@@ -153,13 +153,14 @@ class Snapshot:
         return next((v for v in self.vehicles if v.planner == self.planner), self.vehicles[0])
 
 
-def message(outcome: Outcome, t: float, xy: np.ndarray, events: tuple[Event, ...]) -> str:
+def message(outcome: Outcome, t: float, xy: np.ndarray, events: tuple[Event, ...], reason: str = "") -> str:
     """The outcome of a vehicle at ``xy``, m, at ``t``, s, in words for the status. A
     position is where the vehicle is, the final position ``apf-viz run`` prints
     (``stuck at (50.00, 38.87)``, here to a decimetre: ``(50.0, 38.9)``), not the
     point the stall test's descent of the field found: a vehicle stuck in a minimum can
     swing round it within the stall radius, metres from that point. A limit cycle (the
-    last of ``events``) is named by the centre of the orbit."""
+    last of ``events``) is named by the centre of the orbit; a refused planner by its
+    ``reason``."""
     x, y = float(xy[0]), float(xy[1])
     where = f"({x:.1f}, {y:.1f}) m"
     if outcome is Outcome.GOAL:
@@ -179,6 +180,8 @@ def message(outcome: Outcome, t: float, xy: np.ndarray, events: tuple[Event, ...
         return f"Timed out after {t:.1f} s"
     if outcome is Outcome.NO_PATH:
         return f"No path to the goal on its map: found at ({x:.1f}, {y:.1f}) m"
+    if outcome is Outcome.REFUSED:
+        return f"Not flown: this world is beyond the planner ({reason})"
     return "Flying"
 
 
@@ -196,7 +199,7 @@ def _flying_views(world: World, flight: Flight) -> dict[int, VehicleView]:
         s = state[i]
         outcome, events = outcomes[i], tuple(sim.events[i])
         t = flight.t if outcome is Outcome.RUNNING else flight.offset + sim.end_tick[i] * sim.params.control_dt
-        text = message(outcome, t, s[S.XY], events)
+        text = message(outcome, t, s[S.XY], events, sim.reasons[i])
         guidance = sim.guidance(i)
         f = fields[i].guided(guidance, tr.vehicle.params.damping, s[S.VXY])  # its map's pull, if it flies by it
         views[id(tr)] = _view(tr, s, f.attraction, f.repulsion, f.virtual, f.total, f.potential, known[i, :m],
@@ -211,7 +214,7 @@ def _ended_view(world: World, flight: Flight, tr: Track) -> VehicleView:
     r = tr.segments[-1] if tr.segments else flight.result(tr)
     s = tr.final_state if tr.final_state is not None else np.zeros(S.SIZE)
     known = np.array([oid in tr.known_ids for oid in world.obstacle_ids], dtype=bool)
-    text = message(r.outcome, r.time_s, s[S.XY], r.events)
+    text = message(r.outcome, r.time_s, s[S.XY], r.events, r.reason)
     f = tr.at_end
     if f is None:  # never flown (no segment yet): nothing acts on it
         zero = np.zeros(2)

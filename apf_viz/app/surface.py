@@ -23,7 +23,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import KDTree
 
 from apf_viz.guides import harmonic_surface
-from apf_viz.planners import FieldModel, build_model, evaluate, get_planner, potential_grid
+from apf_viz.planners import FieldModel, build_or_refuse, evaluate, get_planner, potential_grid
 from apf_viz.scene import Scene
 from apf_viz.simulation import make_vehicle
 
@@ -120,7 +120,9 @@ def model_of(scene: Scene, planner: str, overrides: dict | None = None) -> Field
     """The field model (N = 1) of ``planner`` over ``scene`` with the parameter
     ``overrides`` (by table, as :func:`apf_viz.simulation.make_vehicle` takes them)."""
     v = make_vehicle(scene, planner, overrides)
-    return build_model(get_planner(planner), v.params, scene.obstacle_array(), scene.goal)
+    # A planner refused for this scene: the field of its law over the real obstacles.
+    model, _ = build_or_refuse(get_planner(planner), v.params, scene.obstacle_array(), scene.goal)
+    return model
 
 
 def critical_points(u: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
