@@ -115,6 +115,24 @@ class Clutter:
 
 
 @dataclass(frozen=True)
+class Import:
+    """Write a scene file from a Gazebo/SDF world or a ROS map_server map (README, Bringing your own world)."""
+
+    source: Annotated[Path, tyro.conf.Positional, tyro.conf.arg(metavar="SOURCE")]
+    """A Gazebo/SDF world (.world, .sdf) or a ROS map_server map (.yaml naming its PGM or PNG image)."""
+    out: Annotated[Path, tyro.conf.arg(metavar="FILE.toml")]
+    """Scene file to write (TOML)."""
+    start: Annotated[tuple[float, float] | None, tyro.conf.arg(metavar="X Y", help_behavior_hint="(required)")] = None
+    """Start position, m, in the source's frame (a map: the frame its origin is given in), before --scale."""
+    goal: Annotated[tuple[float, float] | None, tyro.conf.arg(metavar="X Y", help_behavior_hint="(required)")] = None
+    """Goal position, m, in the source's frame, before --scale."""
+    scale: float = 1.0
+    """Multiplies every length of the source: positions, radii, a map's resolution and origin."""
+    name: Annotated[str | None, tyro.conf.arg(metavar="NAME")] = None
+    """The scene's name (default: the source file's stem)."""
+
+
+@dataclass(frozen=True)
 class Serve:
     """Serve the browser app (what `apf-viz` with no arguments does)."""
 
@@ -187,6 +205,7 @@ Command = (
     | Annotated[Sweep, tyro.conf.subcommand("sweep")]
     | Annotated[Bench, tyro.conf.subcommand("bench")]
     | Annotated[Clutter, tyro.conf.subcommand("clutter")]
+    | Annotated[Import, tyro.conf.subcommand("import")]
     | Annotated[Serve, tyro.conf.subcommand("serve")]
 )
 
@@ -517,6 +536,29 @@ def clutter(cmd: Clutter) -> None:
     print(f"wrote {cmd.out}: {len(scene.obstacles)} obstacles, seed {cmd.seed}")
 
 
+def import_source(cmd: Import) -> None:
+    from apf_viz import importer
+
+    kind = importer.kind_of(cmd.source)  # an unknown format: one line, before anything else
+    if not (math.isfinite(cmd.scale) and cmd.scale > 0):
+        raise UsageError(f"--scale: must be a finite number > 0, got {cmd.scale!r}")
+    frame = "the world's frame" if kind == "sdf" else "the map's frame (where its origin is given)"
+    for option, value in (("--start", cmd.start), ("--goal", cmd.goal)):
+        if value is None:
+            raise UsageError(f"{option}: missing: {'an SDF world' if kind == 'sdf' else 'a map'} names no start or"
+                             f" goal; give {option} X Y (m, in {frame}, before --scale)")  # fmt: skip
+    assert cmd.start is not None and cmd.goal is not None
+    _check_output("--out", cmd.out, (".toml",))
+    done = importer.import_source(cmd.source, cmd.start, cmd.goal, scale=cmd.scale, name=cmd.name)
+    try:
+        importer.write_scene(done.text, cmd.out)
+    except OSError as e:
+        raise UsageError(f"--out {brief(str(cmd.out))}: cannot write: {e.strerror or e}") from None
+    print(f"wrote {cmd.out}: {done.summary}")
+    if done.warning:
+        print(f"apf-viz: warning: {printable(done.warning)}", file=sys.stderr)
+
+
 def serve(cmd: Serve) -> None:
     if cmd.planner is not None and cmd.planner not in PLANNERS:
         raise UsageError(f"--planner: {UnknownPlanner(cmd.planner)}")
@@ -545,7 +587,7 @@ def main(argv: list[str] | None = None) -> None:
         argv = ["serve"]
     cmd = tyro.cli(Command, args=argv, prog="apf-viz", config=(tyro.conf.FlagCreatePairsOff,))
     handlers = {Run: run, Compare: compare, Scenes: list_scenes, Sweep: run_sweep, Bench: bench, Clutter: clutter,
-                Serve: serve}  # fmt: skip
+                Import: import_source, Serve: serve}  # fmt: skip
     try:
         handlers[type(cmd)](cmd)
     except (scenes.SceneError, UsageError) as e:
