@@ -23,9 +23,12 @@ world's four edges are such constraints for the vehicle's centre (``out_of_bound
 is the centre leaving the box), and the speed itself is held to the terminal speed of
 the saturated attraction against the damping, ``k_a d_l / xi`` (eqs (6), (46)-(47)): a
 vehicle is not to go faster than its own pull flies it, whatever a repulsion threw it
-to. The acceleration is projected onto each constraint in turn (a few cyclic passes),
-then held to what the tilt limit allows, keeping the most binding constraint's
-braking whole and shortening the rest.
+to. The acceleration is first held to what the tilt limit allows with its braking
+(its part against the velocity: the damping, eq (6)) kept whole, so that a field far
+stronger than the tilt allows loses its pull before its damping and the vehicle
+settles where a field it can follow would have; it is then projected onto each
+constraint in turn (a few cyclic passes), and held to the tilt again keeping the most
+binding constraint's braking whole.
 """
 
 from __future__ import annotations
@@ -95,9 +98,7 @@ def _govern(governed, force, xy, vel, centres, radii, known, bounds, mass, body,
         ax, ay = force[i, 0] / mass[i], force[i, 1] / mass[i]
         px, py, vx, vy = xy[i, 0], xy[i, 1], vel[i, 0], vel[i, 1]
         b, cap = brake[i], a_cap[i]
-        norm = math.hypot(ax, ay)
-        if norm > cap:  # what the tilt limit would leave of it anyway
-            ax, ay = ax * cap / norm, ay * cap / norm
+        ax, ay = _within(ax, ay, vx, vy, cap)
         count = 0
         # Obstacles the vehicle knows: the barrier of each (see the module).
         for k in range(m):
@@ -139,21 +140,43 @@ def _govern(governed, force, xy, vel, centres, radii, known, bounds, mass, body,
                     if excess > 0:
                         ax -= excess * nx[j]
                         ay -= excess * ny[j]
-            norm = math.hypot(ax, ay)
-            if norm > cap:  # keep the most binding constraint's braking whole, shorten the rest
+            if math.hypot(ax, ay) > cap:  # keep the most binding constraint's braking whole, shorten the rest
                 j = 0
                 for q in range(1, count):
                     if limit[q] < limit[j]:
                         j = q
-                along = ax * nx[j] + ay * ny[j]
-                if abs(along) >= cap:
-                    ax, ay = math.copysign(cap, along) * nx[j], math.copysign(cap, along) * ny[j]
-                else:
-                    rx, ry = ax - along * nx[j], ay - along * ny[j]
-                    rest = math.hypot(rx, ry)
-                    scale = math.sqrt(cap * cap - along * along) / rest if rest > 0 else 0.0
-                    ax, ay = along * nx[j] + scale * rx, along * ny[j] + scale * ry
+                ax, ay = _keeping(ax, ay, -nx[j], -ny[j], cap)
         out[i, 0], out[i, 1] = ax * mass[i], ay * mass[i]
+
+
+@numba.njit(cache=True, nogil=True)
+def _within(ax, ay, vx, vy, cap):
+    """``(ax, ay)`` held to ``cap``, m/s^2, its braking (the part against the velocity
+    ``(vx, vy)``) kept whole and the rest shortened: scaled down as a whole, a field far
+    stronger than the tilt allows (beside a wall of discs) would keep its pull round the
+    walls and lose its damping, and the vehicle would orbit at speed instead of settling."""
+    if math.hypot(ax, ay) <= cap:
+        return ax, ay
+    speed = math.hypot(vx, vy)
+    if speed > 1e-9:
+        ux, uy = -vx / speed, -vy / speed
+        if ax * ux + ay * uy > 0:
+            return _keeping(ax, ay, ux, uy, cap)
+    norm = math.hypot(ax, ay)
+    return ax * cap / norm, ay * cap / norm
+
+
+@numba.njit(cache=True, nogil=True)
+def _keeping(ax, ay, ux, uy, cap):
+    """``(ax, ay)`` (longer than ``cap``) held to ``cap`` with its part along the unit
+    ``(ux, uy)`` kept (up to ``cap``) and the rest shortened."""
+    along = ax * ux + ay * uy
+    if abs(along) >= cap:
+        return math.copysign(cap, along) * ux, math.copysign(cap, along) * uy
+    rx, ry = ax - along * ux, ay - along * uy
+    rest = math.hypot(rx, ry)
+    scale = math.sqrt(cap * cap - along * along) / rest if rest > 0 else 0.0
+    return along * ux + scale * rx, along * uy + scale * ry
 
 
 @numba.njit(cache=True, nogil=True)

@@ -113,17 +113,46 @@ def harmonic(grid: NavGrid, goal: tuple[float, float]) -> np.ndarray:
 def geodesic(grid: NavGrid, goal: tuple[float, float], cost: np.ndarray | None = None) -> np.ndarray:
     """The cheapest path's cost to the goal from every node, m ``(ny, nx)``, over 16
     moves: a move costs its length times the larger of its two nodes' ``cost``
-    (default: 1 at free nodes, :data:`BLOCKED_COST` at blocked ones, so that the field
-    is defined everywhere and a vehicle pushed into an inflated obstacle is led
-    straight out of it)."""
+    (default: 1 at free nodes, :data:`BLOCKED_COST` at blocked ones: no route crosses
+    an obstacle where a free one exists). Each blocked node then takes its nearest free
+    node's value plus a gentle rise (:func:`_sloped`), so that the field is defined
+    everywhere and a vehicle pushed into an inflated obstacle is led straight out of it."""
     if cost is None:
         cost = np.where(grid.blocked, BLOCKED_COST, 1.0)
     gi, gj = grid.node(*goal)
-    return _dijkstra(np.ascontiguousarray(cost, dtype=float), gi, gj, grid.cell, _MOVES)
+    field = _dijkstra(np.ascontiguousarray(cost, dtype=float), gi, gj, grid.cell, _MOVES)
+    return _sloped(field, grid)
 
 
-BLOCKED_COST = 20.0
-"""How many times a metre through an inflated obstacle costs more than one through free space."""
+BLOCKED_SLOPE = 4.0
+"""How fast a geodesic field rises into an inflated obstacle, m per m (the dearest free
+node's cost): the field a vehicle samples beside an obstacle leads along the route and a
+little away from the obstacle, where the crossing's cost itself would swamp the route."""
+
+
+def _sloped(field: np.ndarray, grid: NavGrid) -> np.ndarray:
+    """``field`` with each blocked node's value replaced by its nearest free node's plus
+    :data:`BLOCKED_SLOPE` times the distance to it: the routes are those of the costs
+    (no free path crosses an obstacle), the field's slope beside an obstacle a gentle one
+    (interpolated between a free node and a blocked one, a crossing's cost of
+    :data:`BLOCKED_COST` a metre would point the vehicle straight away from the
+    obstacle, whatever the route)."""
+    blocked = grid.blocked
+    if not blocked.any() or blocked.all():
+        return field
+    distance, (ii, jj) = cast(tuple[np.ndarray, np.ndarray],
+                              ndimage.distance_transform_edt(blocked, return_indices=True))  # fmt: skip
+    out = field.copy()
+    out[blocked] = field[ii[blocked], jj[blocked]] + BLOCKED_SLOPE * grid.cell * distance[blocked]
+    return out
+
+
+BLOCKED_COST = 1e6
+"""How many times a metre through an inflated obstacle costs more than one through free
+space: more than any detour through free space can cost (a maze's way round to the
+cell beyond a wall can be a hundred times the wall's thickness), so that the cheapest
+path never crosses an obstacle where a free one exists, and still finite, so that a
+vehicle pushed into an inflated obstacle is led straight out of it."""
 
 
 @numba.njit(cache=True)

@@ -67,10 +67,12 @@ class PlannerParams:
     nav_cell: float = 0.5
     """Spacing of the grid the navigation fields are computed on, m (``harmonic``,
     ``escape``)."""
-    nav_margin: float = 0.0
+    nav_margin: float = 0.2
     """Room beyond the airframe's half-size by which the obstacles are inflated on that
-    grid, m: no larger than the sweep's solvability margin (0.5 m) less one cell, so that
-    a passage the sweep calls solvable stays open on the grid."""
+    grid, m: the governor's ``stop_margin``, so that a route leads only through passages
+    the governor lets the vehicle fly; at most the sweep's solvability margin (0.5 m)
+    less half a cell, so that a passage the sweep calls solvable (0.96 m + 2 x 0.5 m
+    between surfaces) keeps a free band at least a cell wide on the grid."""
     nav_keep_off: float = 1.5
     """Where there is room, the escape's route keeps this far from the inflated
     obstacles, m (nearer costs more) (``escape``)."""

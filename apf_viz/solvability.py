@@ -18,7 +18,9 @@ How it is measured (:func:`check`):
    straight segment that is checked exactly against every disc (the segment's
    distance to each centre at least its radius plus ``clearance``), then each
    remaining corner pulled towards the straight line of its neighbours while both of
-   its segments stay exactly clear.
+   its segments stay exactly clear. A grid path that cannot be made exactly clear (a
+   step between two free nodes grazing a disc between them) is sought again on a grid
+   of half the spacing, down to :data:`MIN_CELL_M`.
 
 The path returned has been checked against the discs exactly, not only on the grid: a
 scene is called solvable only with such a path. A scene whose grid has no path, or
@@ -49,6 +51,10 @@ MARGIN_M = 0.5
 """Room kept round the airframe, m (beyond its half-size, 0.48 m)."""
 CELL_M = 0.25
 """Grid spacing of the occupancy map, m."""
+MIN_CELL_M = 0.1
+"""The finest grid tried, m: where a path on the grid cannot be made exactly clear (a
+step between two free nodes can graze a disc between them, beside a wavy wall of
+touching discs), the grid is halved and the path sought again, down to this."""
 
 
 @dataclass(frozen=True)
@@ -123,6 +129,8 @@ def check(
     end = goal if free_point(goal, obstacles, clearance) else raw[-1]
     raw = np.vstack([start, raw[1:-1], end]) if len(raw) > 1 else np.vstack([start, end])
     path = _shortened(raw, obstacles, clearance)
+    if path is None and cell > MIN_CELL_M:  # a step between free nodes grazed a disc: look closer
+        return check(scene, margin, cell / 2, body)
     if path is None:
         return _with(unsolvable, "the grid path could not be made exactly clear")
     path = _pulled(path, obstacles, clearance, (xmin, xmax, ymin, ymax))
