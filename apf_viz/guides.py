@@ -8,7 +8,8 @@ direction: a harmonic potential is nearly flat far from the goal (it falls like 
 of the distance in the open and exponentially along a corridor), but its direction is
 as good there as anywhere, so the force stays usable everywhere. The force flown is
 :func:`track`'s: the speed that pull would reach against the damping, along its
-direction, slower where there is little room to brake.
+direction; the simulation's speed governor (:mod:`apf_viz.governor`) then holds it to
+what lets the vehicle stop before every obstacle it knows.
 
 - :class:`HarmonicGuide` (``harmonic``): the harmonic potential's direction, always.
   By default it senses the whole world at once (``sensing_range`` 1,000 m): a complete
@@ -268,6 +269,11 @@ def _harmonic(grid: nav.NavGrid, goal: tuple[float, float], room: np.ndarray) ->
     return nav.harmonic(grid, goal)
 
 
+def _no_room(grid: nav.NavGrid) -> np.ndarray:
+    """No room computed (``harmonic``'s map has no use for one)."""
+    return np.zeros((0, 0))
+
+
 def _room(grid: nav.NavGrid) -> np.ndarray:
     """Distance from each node of ``grid`` to the nearest blocked node, m."""
     return np.asarray(ndimage.distance_transform_edt(~grid.blocked), dtype=float) * grid.cell
@@ -287,19 +293,19 @@ def _pull(params: PlannerParams, goal: np.ndarray, xy: np.ndarray, gx: float, gy
     return np.array([magnitude * ux, magnitude * uy])
 
 
-def track(params: PlannerParams, pull: np.ndarray, velocity: np.ndarray, room: float) -> np.ndarray:
+def track(params: PlannerParams, pull: np.ndarray, velocity: np.ndarray) -> np.ndarray:
     """The force, N, that flies along ``pull``'s direction at the speed the pull would
-    reach against the damping (``|pull| / xi``), or slower where the room ahead, m, is
-    too short to stop in at ``brake`` (``sqrt(2 brake room)``; ``room`` is the distance
-    to the nearest inflated obstacle, in any direction): ``2 xi (v_des - v) + xi v``,
-    the last term cancelling the damping the simulation adds, the whole capped at
-    ``1.5 k_a d_l``."""
+    reach against the damping (``|pull| / xi``): ``2 xi (v_des - v) + xi v``, the last
+    term cancelling the damping the simulation adds, the whole capped at ``1.5 k_a d_l``.
+    How fast it may go where obstacles are near is the governor's to say
+    (:mod:`apf_viz.governor`): it brakes for each obstacle by its distance and the
+    speed towards it, where a limit by the distance to the nearest one in any direction
+    slowed the vehicle to 1 m/s along every corridor."""
     xi = params.damping
     magnitude = float(np.hypot(*pull))
     if magnitude == 0 or xi <= 0:
         return pull
-    speed = min(magnitude / xi, math.sqrt(2 * params.brake * max(room, 0.0)))
-    wanted = pull * (speed / magnitude)
+    wanted = pull / xi  # the terminal speed |pull| / xi along it
     force = 2 * xi * (wanted - velocity) + xi * velocity
     limit = 1.5 * params.k_a * params.d_l if math.isfinite(params.d_l) else 1.5 * magnitude  # room to brake
     norm = float(np.hypot(*force))
@@ -314,7 +320,7 @@ class HarmonicGuide:
         self.params = params
         self.goal = np.asarray(goal, dtype=float)
         self.map = _Map(bounds, obstacles, goal, body_radius + params.nav_margin, params.nav_cell, _harmonic,
-                        _room, lineage="harmonic", solver=solver)  # fmt: skip
+                        _no_room, lineage="harmonic", solver=solver)  # fmt: skip
         self.mode = Mode(escaping=True)
         self.clock = 0.0
         """When its simulation began on the flight's clock, s (the app flies a flight in
@@ -332,9 +338,7 @@ class HarmonicGuide:
         assert grid is not None and psi is not None
         value, gx, gy = nav.sample(psi, grid.x0, grid.y0, grid.cell, float(xy[0]), float(xy[1]))
         potential = -self.params.k_a * self.params.d_l * math.log(max(value, 1e-300))
-        assert self.map.room is not None
-        room = nav.sample(self.map.room, grid.x0, grid.y0, grid.cell, float(xy[0]), float(xy[1]))[0]
-        return track(self.params, _pull(self.params, self.goal, xy, gx, gy), velocity, room), potential
+        return track(self.params, _pull(self.params, self.goal, xy, gx, gy), velocity), potential
 
     def connected(self, xy: np.ndarray) -> bool:
         """Is there a free path on the map from ``xy`` to the goal (``psi > 0`` there)?"""
@@ -469,9 +473,7 @@ class EscapeGuide:
             return None
         ka, dl = self.params.k_a, self.params.d_l
         potential = 0.5 * ka * value * value if value <= dl else ka * dl * (value - 0.5 * dl)
-        assert self.map.room is not None
-        room = nav.sample(self.map.room, grid.x0, grid.y0, grid.cell, float(xy[0]), float(xy[1]))[0]
-        return track(self.params, _pull(self.params, self.goal, xy, -gx, -gy), velocity, room), potential
+        return track(self.params, _pull(self.params, self.goal, xy, -gx, -gy), velocity), potential
 
     def guidance(self, xy: np.ndarray) -> Guidance:
         m = self.mode
@@ -510,7 +512,7 @@ def harmonic_surface(bounds, obstacles: np.ndarray, goal, params: PlannerParams,
     vehicle knows), as :meth:`HarmonicGuide.pull` gives it but infinite where ``psi`` is
     0 (inside the inflated obstacles, on the world's edge, cut off from the goal)."""
     m = _Map(bounds, np.asarray(obstacles, dtype=float).reshape(-1, 3), goal, body_radius + params.nav_margin,
-             params.nav_cell, _harmonic, lambda grid: np.zeros((0, 0)))  # fmt: skip
+             params.nav_cell, _harmonic, _no_room)  # fmt: skip
     m.update(np.ones(len(m.obstacles), dtype=bool))
     assert m.grid is not None and m.field is not None
     psi = nav.sample_many(m.field, m.grid, x, y)

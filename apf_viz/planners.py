@@ -80,9 +80,10 @@ class PlannerParams:
     """The escape hands back to the modified field once the vehicle is this much nearer
     the goal than where it was trapped, m (``escape``)."""
     brake: float = 1.0
-    """While escaping, the vehicle flies its route no faster than it could stop, at this
-    deceleration, m/s^2, within the room to the nearest inflated obstacle: nothing else
-    keeps it off one then, and its route turns round them (``escape``, ``harmonic``)."""
+    """The deceleration the speed governor keeps in hand, m/s^2: the vehicle approaches
+    each obstacle it knows no faster than it could stop at ``brake`` short of it
+    (:mod:`apf_viz.governor`; ``harmonic``, ``escape``), a fifth of what the tilt limit
+    allows, so that the braking asked for is the braking flown."""
     edge_guard: float = 5.0
     """Nearer the world's edge than this, m, heading out, the vehicle is trapped at the
     edge and escapes by its map (``escape``): the modified field's pull past the goal
