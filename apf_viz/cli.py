@@ -1,4 +1,4 @@
-"""The command line: ``apf-viz [serve] | run | compare | scenes | bench | clutter``.
+"""The command line: ``apf-viz [serve] | run | compare | scenes | sweep | bench | clutter | import``.
 
 Every command exits 0 after a simulation whatever its outcome, and 2 for bad input (a
 bad scene file, an unknown planner or parameter) with one line on stderr that names
