@@ -88,9 +88,11 @@ class PlannerParams:
     """Nearer the world's edge than this, m, heading out, the vehicle is trapped at the
     edge and escapes by its map (``escape``): the modified field's pull past the goal
     carries the vehicle about 5 m at its top speed."""
-    patience: float = 30.0
+    patience: float = 12.0
     """On the modified field, no nearer the goal by 1 m for this long, s, the vehicle is
-    trapped (an orbit too wide for the limit-cycle test) and escapes by its map (``escape``)."""
+    trapped (an orbit too wide for the limit-cycle test, a swing through a walled
+    chamber's minimum) and escapes by its map (``escape``): at 30 s, escape spent half
+    its flight in a BARN-like start chamber."""
     stop_margin: float = 0.2
     """The speed governor keeps the vehicle able to stop this far beyond the airframe's
     half-size from every known obstacle, m (:mod:`apf_viz.governor`; ``harmonic``,
