@@ -126,6 +126,49 @@ class Obstacle:
     """Radius of the physical body, m."""
 
 
+EDIT_KINDS: dict[str, tuple[set[str], set[str]]] = {
+    "add": ({"position"}, {"radius", "obstacle"}),
+    "move": ({"obstacle"}, {"position", "radius"}),
+    "delete": ({"obstacle"}, set()),
+    "goal": ({"position"}, set()),
+    "set": ({"key", "value"}, set()),
+    "planner": ({"planner"}, set()),
+}
+"""The kinds of edit (``what``) of an ``[[edits]]`` table: the keys each requires and
+those it may have besides ``t`` and ``what``."""
+EDIT_CONTROLLER_KEYS = ("controller.max_tilt_deg",)
+"""The controller parameters an edit may set (the app's Gains panel has them too)."""
+MAX_EDITS = 20_000
+"""Most edits in a scene (a drag in the app is an edit every 50 ms: 20,000 are 17 minutes of dragging)."""
+
+
+@dataclass(frozen=True)
+class Edit:
+    """A change of the world at a time of the flight: one entry of ``[[edits]]``. The
+    app records one for each change made while it flies, and ``apf-viz run`` and
+    ``compare`` make it at that time, as the app did (README, "Scene files")."""
+
+    t: float
+    """Simulated time since the start, s: the edit is made before the first control
+    period that begins at or after it."""
+    what: str
+    """``add``, ``move``, ``delete`` (an obstacle), ``goal`` (the goal moved), ``set``
+    (a gain) or ``planner`` (the vehicle flies on under another planner)."""
+    obstacle: int | None = None
+    """Which obstacle: its index in the obstacles as they are at ``t`` (``add``: the
+    index it takes, default the end)."""
+    position: tuple[float, float] | None = None
+    """The new position of the obstacle or the goal, m."""
+    radius: float | None = None
+    """The obstacle's new radius, m (``add``: default 0.5)."""
+    key: str | None = None
+    """``set``: a planner parameter (``k_r``) or ``controller.max_tilt_deg``."""
+    value: float | int | None = None
+    """``set``: its new value, in the parameter's unit."""
+    planner: str | None = None
+    """``planner``: the planner that flies from ``t`` on."""
+
+
 @dataclass(frozen=True)
 class Scene:
     """A world, a start, a goal, obstacles and parameter overrides."""
@@ -148,6 +191,8 @@ class Scene:
     overrides: Mapping[str, Mapping[str, float | int]] = field(default_factory=dict)
     """Parameter overrides by table (``planner``, ``quadrotor``, ``controller``,
     ``sim``) and field name."""
+    edits: tuple[Edit, ...] = ()
+    """Changes made at times of the flight, in time order (``[[edits]]``)."""
 
     def obstacle_array(self) -> np.ndarray:
         """Obstacles as ``(M, 3)``: x, y, radius in m."""
@@ -222,7 +267,7 @@ def _overrides(source: str, table: str, values: dict) -> dict[str, float | int]:
 
 def parse(data: dict, source: str = "<scene>") -> Scene:
     """A :class:`Scene` from the parsed TOML ``data``; ``source`` names it in errors."""
-    top = {"name", "description", "world", "start", "goal", "obstacles", *params.TABLES}
+    top = {"name", "description", "world", "start", "goal", "obstacles", "edits", *params.TABLES}
     _table(source, "", data, top, {"name", "world", "start", "goal"})
     name = data["name"]
     if not isinstance(name, str) or not name.strip():
@@ -309,6 +354,7 @@ def parse(data: dict, source: str = "<scene>") -> Scene:
     tolerance = _length(source, "goal.tolerance", data["goal"].get("tolerance", 0.5))
     if tolerance <= 0:
         raise SceneError(source, "goal.tolerance", f"must be > 0, got {tolerance}")
+    edits = _edits(source, data.get("edits", []), bounds, points["start"], points["goal"], parsed, overrides, body)
 
     return Scene(
         name=name,
@@ -321,7 +367,124 @@ def parse(data: dict, source: str = "<scene>") -> Scene:
         obstacles=tuple(parsed),
         planner=planner,
         overrides=overrides,
+        edits=edits,
     )
+
+
+def _edits(source: str, entries: Any, bounds: tuple[float, ...], start: tuple[float, ...], goal: tuple[float, ...],
+           obstacles: list[Obstacle], overrides: dict[str, dict], body: float) -> tuple[Edit, ...]:  # fmt: skip
+    """The ``[[edits]]`` of a scene, checked in order against the world as the edits
+    before each leave it: times in order within ``[0, t_max]``, obstacles that exist at
+    that time, and every position by the rules the scene's own obstacles and goal obey."""
+    if not isinstance(entries, list):
+        raise SceneError(source, "edits", "must be an array of tables ([[edits]])")
+    if len(entries) > MAX_EDITS:
+        raise SceneError(source, "edits", f"{len(entries):,} edits, more than the {MAX_EDITS:,} a scene may hold")
+    t_max = params.override(params.table_of("sim")(), overrides.get("sim", {})).t_max
+    world = [(o.x, o.y, o.radius) for o in obstacles]
+    where: dict[tuple[float, float], int] = {}
+    for x, y, _ in world:
+        where[(x, y)] = where.get((x, y), 0) + 1
+    out: list[Edit] = []
+    last = 0.0
+    for i, entry in enumerate(entries):
+        key = f"edits[{i}]"
+        if not isinstance(entry, dict):
+            raise SceneError(source, key, f"must be a table, got {type(entry).__name__}")
+        what = entry.get("what")
+        if what not in EDIT_KINDS:
+            raise SceneError(source, f"{key}.what", f"unknown edit {shown(what)} (choose from {', '.join(EDIT_KINDS)})")
+        required, optional = EDIT_KINDS[what]
+        _table(source, key, entry, {"t", "what", *required, *optional}, {"t", *required})
+        if what == "move" and not {"position", "radius"} & set(entry):
+            raise SceneError(source, key, "a move gives a position, a radius or both")
+        t = _number(source, f"{key}.t", entry["t"])
+        if not 0.0 <= t <= t_max:
+            raise SceneError(source, f"{key}.t", f"{t!r} is outside the flight, [0, t_max = {t_max!r}] s")
+        if t < last:
+            raise SceneError(source, f"{key}.t", f"{t!r} is before the edit above ({last!r}): edits go in time order")
+        last = t
+        index = None
+        if "obstacle" in entry:
+            index = entry["obstacle"]
+            top = len(world) if what == "add" else len(world) - 1
+            if isinstance(index, bool) or not isinstance(index, int):
+                raise SceneError(source, f"{key}.obstacle", f"must be an index (an integer), got {shown(index)}")
+            if not 0 <= index <= top:
+                raise SceneError(source, f"{key}.obstacle", f"no obstacle {index} at {t!r} s: there are {len(world)}"
+                                 " then (indices from 0)" if what != "add" else
+                                 f"{index} is not where an obstacle can go at {t!r} s (0 to {top})")  # fmt: skip
+        position = None
+        if "position" in entry:
+            p = _vector(source, f"{key}.position", entry["position"], 2)
+            position = (p[0], p[1])
+        radius = None
+        if "radius" in entry:
+            radius = _length(source, f"{key}.radius", entry["radius"])
+            if radius < 0:
+                raise SceneError(source, f"{key}.radius", f"must be >= 0, got {radius}")
+        value = None
+        name = entry.get("key")
+        if what == "set":
+            value = _edit_value(source, key, name, entry["value"])
+        planner = entry.get("planner")
+        if what == "planner" and (not isinstance(planner, str) or planner not in PLANNERS):
+            raise SceneError(source, f"{key}.planner", f"unknown planner {shown(planner)} (choose from"
+                             f" {', '.join(PLANNERS)})")  # fmt: skip
+        if what in ("add", "move"):
+            old = world[index] if what == "move" and index is not None else None
+            x, y = position if position is not None else (old[0], old[1]) if old is not None else (0.0, 0.0)
+            r = radius if radius is not None else old[2] if old is not None else 0.5
+            if old is not None:
+                where[(old[0], old[1])] -= 1
+            if where.get((x, y), 0) > 0:
+                raise SceneError(source, f"{key}.position", f"{[x, y]} is where another obstacle is: coincident"
+                                 " obstacles are refused")  # fmt: skip
+            for part, p in (("start", start), ("goal", goal)):
+                gap = math.hypot(p[0] - x, p[1] - y) - r
+                if gap < body:
+                    raise SceneError(source, f"{key}.position" if position is not None else f"{key}.radius",
+                                     f"the obstacle ({x!r}, {y!r}, radius {r!r} m) would be {max(gap, 0.0):.2f} m from"
+                                     f" the {part} {list(p)}, within the vehicle's {body:.2f} m")  # fmt: skip
+            where[(x, y)] = where.get((x, y), 0) + 1
+            if what == "add":
+                if len(world) >= MAX_OBSTACLES:
+                    raise SceneError(source, key, f"one obstacle more than the {MAX_OBSTACLES:,} a scene may hold")
+                world.insert(len(world) if index is None else index, (x, y, r))
+            else:
+                assert index is not None
+                world[index] = (x, y, r)
+        elif what == "delete":
+            assert index is not None
+            gone = world.pop(index)
+            where[(gone[0], gone[1])] -= 1
+        elif what == "goal":
+            assert position is not None
+            if not (bounds[0] <= position[0] <= bounds[1] and bounds[2] <= position[1] <= bounds[3]):
+                raise SceneError(source, f"{key}.position", f"{list(position)} is outside the world bounds"
+                                 f" {list(bounds)}")  # fmt: skip
+            for j, (x, y, r) in enumerate(world):
+                if math.hypot(position[0] - x, position[1] - y) - r < body:
+                    raise SceneError(source, f"{key}.position", f"{list(position)} is within the vehicle's"
+                                     f" {body:.2f} m of obstacle {j} at {t!r} s")  # fmt: skip
+            goal = position
+        out.append(Edit(t, what, index, position, radius, name if what == "set" else None, value, planner))
+    return tuple(out)
+
+
+def _edit_value(source: str, key: str, name: Any, value: Any) -> float | int:
+    """The value of a ``set`` edit, checked as the parameter ``name`` is in its table."""
+    table, dot, field_name = name.rpartition(".") if isinstance(name, str) else ("", "", "")
+    if not isinstance(name, str) or (dot and name not in EDIT_CONTROLLER_KEYS):
+        raise SceneError(source, f"{key}.key", f"must be a planner parameter (k_r) or one of"
+                         f" {', '.join(EDIT_CONTROLLER_KEYS)}, got {shown(name)}")  # fmt: skip
+    cls = params.table_of(table if dot else "planner")
+    try:
+        checked = params.override(cls(), {field_name: value})
+    except ParamError as e:
+        raise SceneError(source, f"{key}.key" if e.key == field_name and "unknown" in e.problem else f"{key}.value",
+                         e.problem) from None  # fmt: skip
+    return getattr(checked, field_name)
 
 
 def loads(text: str, source: str = "<scene>") -> Scene:
@@ -418,7 +581,19 @@ def to_dict(scene: Scene) -> dict:
         values = planner if table == "planner" else dict(scene.overrides.get(table, {}))
         if values:
             data[table] = values
+    if scene.edits:
+        data["edits"] = [edit_dict(e) for e in scene.edits]
     return data
+
+
+def edit_dict(edit: Edit) -> dict[str, Any]:
+    """One ``[[edits]]`` table: ``t`` and ``what``, then the keys the edit gives."""
+    out: dict[str, Any] = {"t": edit.t, "what": edit.what}
+    for name in ("obstacle", "position", "radius", "key", "value", "planner"):
+        value = getattr(edit, name)
+        if value is not None:
+            out[name] = list(value) if name == "position" else value
+    return out
 
 
 def _toml_value(value: Any) -> str:
@@ -479,6 +654,9 @@ def transformed(scene: Scene, angle_deg: float = 0.0, offset: tuple[float, float
         start=move(scene.start),
         goal=move(scene.goal),
         obstacles=tuple(Obstacle(*move((o.x, o.y)), o.radius) for o in scene.obstacles),
+        edits=tuple(
+            e if e.position is None else dataclasses.replace(e, position=move(e.position)) for e in scene.edits
+        ),
     )
 
 

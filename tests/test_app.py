@@ -24,16 +24,16 @@ from apf_viz import export
 from apf_viz import scene as sc
 from apf_viz.app import commands as cmd
 from apf_viz.app import surface as surfaces
-from apf_viz.app.flightlog import Flight
 from apf_viz.app.runner import Runner
 from apf_viz.app.viewstate import ViewState
-from apf_viz.app.world import World
 from apf_viz.controller import MAX_TILT_DEG
+from apf_viz.flightlog import Flight
 from apf_viz.params import SimParams
 from apf_viz.planners import PLANNERS, evaluate
 from apf_viz.quadrotor import S
 from apf_viz.simulation import Outcome, make_vehicle, simulate
 from apf_viz.trajectory import Col
+from apf_viz.world import World
 
 ROOT = Path(__file__).resolve().parent.parent
 FIG7 = ROOT / "scenes" / "paper_fig7.toml"
@@ -160,7 +160,10 @@ def test_dragging_an_obstacle_destroys_a_local_minimum_and_the_vehicle_flies_on(
     assert result.outcome is Outcome.GOAL
     t = result["t"]
     assert np.all(np.diff(t) >= 0) and t[-1] == pytest.approx(result.time_s)
-    assert [e.kind for e in result.events][-1] == "local_minimum"
+    kinds = [e.kind for e in result.events]
+    assert kinds[-2:] == ["local_minimum", "obstacle_moved"], "stuck, then freed by the edit, which the record holds"
+    moved = result.events[-1]
+    assert moved.t == pytest.approx(stuck.t) and moved.position == (25.0, 50.0) and moved.obstacle == 0
 
 
 def test_an_ended_vehicle_keeps_the_forces_and_discs_of_its_final_state(fig7):

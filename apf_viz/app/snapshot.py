@@ -12,14 +12,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from apf_viz.app.flightlog import FieldAt, Flight, HistorySample, Track
-from apf_viz.app.world import World
 from apf_viz.controller import ControllerParams
+from apf_viz.flightlog import FieldAt, Flight, HistorySample, Track
 from apf_viz.guides import Guidance
 from apf_viz.planners import PLANNERS, PlannerParams
 from apf_viz.quadrotor import S
 from apf_viz.scene import Scene
 from apf_viz.simulation import Event, Outcome
+from apf_viz.world import World
 
 
 def _frozen(a: np.ndarray | list | tuple, dtype: type = float) -> np.ndarray:
@@ -58,7 +58,7 @@ class VehicleView:
     message: str
     """The outcome in words: "Goal reached in 31.2 s", "Stuck in a local minimum at (50.0, 34.1)"."""
     trail: np.ndarray
-    """Past positions, m, ``(T, 3)``, one every :data:`~apf_viz.app.flightlog.TRAIL_DT`
+    """Past positions, m, ``(T, 3)``, one every :data:`~apf_viz.flightlog.TRAIL_DT`
     of simulated time."""
     guidance: Guidance | None = None
     """What its navigation field is doing (``harmonic``, ``escape``; None for the others,

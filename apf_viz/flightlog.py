@@ -1,6 +1,6 @@
-"""A flight in the app: every vehicle's track across the rebuilds that edits make.
+"""A flight across edits: every vehicle's track across the rebuilds that edits make.
 
-The app flies the same :class:`~apf_viz.simulation.Simulation` as ``apf-viz run``. An
+The app and ``apf-viz run`` fly the same :class:`~apf_viz.simulation.Simulation`. An
 edit mid-flight ends the current *segment*; the vehicles that can fly on resume in a
 new simulation of the edited world, from their state and with what they had sensed
 (``Simulation(state=..., known=...)``), so the planner reacts at once. A vehicle
@@ -10,7 +10,11 @@ collided, diverged or ran out of time stays where it ended until a new flight.
 :class:`Flight` keeps the segments and stitches them: :meth:`Flight.results` gives one
 result per vehicle since the start, :meth:`Flight.spans` the same cut where the
 planner was switched mid-flight (each stretch labelled with the planner that flew it),
-and each track keeps its trail and the status plots' history.
+and each track keeps its trail and the status plots' history. Every edit is kept as
+data (:class:`~apf_viz.scene.Edit`, :attr:`Flight.edits`) and as an event of every
+vehicle's record at its time (:class:`EditEvent`): :meth:`Flight.scene` is the scene
+the flight began in with its edits, which :func:`replay` flies again headless, edit
+for edit at the same control periods, to the same trajectory.
 """
 
 from __future__ import annotations
@@ -22,18 +26,58 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from apf_viz.app.world import World
 from apf_viz.guides import Guidance, MapSolver, Mode
 from apf_viz.params import SimParams
 from apf_viz.planners import FieldModel, build_model, evaluate, get_planner
 from apf_viz.quadrotor import S
-from apf_viz.simulation import Outcome, RunResult, Simulation, Vehicle
+from apf_viz.scene import Edit, Scene
+from apf_viz.simulation import Event, Outcome, RunResult, Simulation, Vehicle
 from apf_viz.trajectory import COLUMNS, Col
+from apf_viz.world import World
 
 TRAIL_DT = 0.1
 """Simulated time between two points of a trail, and of the status plots, s."""
 HISTORY_LEN = 600
 """Samples of the status plots kept (at :data:`TRAIL_DT`: the last 60 s)."""
+
+
+EDIT_KINDS: dict[str, str] = {
+    "add": "obstacle_added",
+    "move": "obstacle_moved",
+    "delete": "obstacle_deleted",
+    "goal": "goal_moved",
+    "set": "gain_changed",
+    "planner": "planner_switched",
+}
+"""The event of a flight's record for each kind of :class:`~apf_viz.scene.Edit`."""
+
+
+@dataclass(frozen=True)
+class EditEvent(Event):
+    """An edit made during the flight, as an event of each vehicle's record (the JSON
+    export's ``events``): ``kind`` one of :data:`EDIT_KINDS`' values, or
+    ``scene_loaded`` at 0 s for a flight begun by loading a scene. ``position``, m, is
+    the obstacle's (its new one; a deleted obstacle's where it was) or the goal's, and
+    for a gain, a planner or a scene the vehicle's own."""
+
+    obstacle: int | None = None
+    """The obstacle's index in the obstacles as they were when it was edited (added: the index it took)."""
+    radius: float | None = None
+    """The obstacle's radius, m."""
+    key: str | None = None
+    """The gain set (``k_r``, ``controller.max_tilt_deg``)."""
+    value: float | int | str | None = None
+    """The gain's new value in its unit; the planner that flies on; the scene loaded."""
+
+    @staticmethod
+    def of(edit: Edit, where: tuple[float, float], gone: tuple[float, float, float] | None = None) -> EditEvent:
+        """The event of ``edit`` for a vehicle at ``where``, m; ``gone``: a deleted
+        obstacle's x, y and radius, m."""
+        position = edit.position if edit.position is not None else gone[:2] if gone is not None else where
+        radius = edit.radius if edit.radius is not None else gone[2] if gone is not None else None
+        value = edit.planner if edit.what == "planner" else edit.value
+        return EditEvent(edit.t, EDIT_KINDS[edit.what], (float(position[0]), float(position[1])), None,
+                         edit.obstacle, radius, edit.key, value)  # fmt: skip
 
 
 class Trail:
@@ -147,6 +191,8 @@ class Track:
     """Its guide's mode at the end of the last finished segment (escaping, where it was
     trapped), times on the flight's clock; None for an unguided planner."""
     trail: Trail = field(default_factory=Trail)
+    trail_split: int = 0
+    """Points of :attr:`trail` flown before the last edit (drawn as flown in the world before it)."""
     history: deque[HistorySample] = field(default_factory=lambda: deque(maxlen=HISTORY_LEN))
 
 
@@ -179,11 +225,24 @@ def joined(vehicle: Vehicle, parts: list[RunResult]) -> RunResult:
 
 
 class Flight:
-    """Every vehicle of ``world`` flying from its start; :meth:`rebuild` after an edit."""
+    """Every vehicle of ``world`` flying from its start; :meth:`rebuild` after an edit.
 
-    def __init__(self, world: World):
+    ``loaded`` names the scene file of a flight begun by loading it (an event
+    ``scene_loaded`` at 0 s opens every record). With ``background_maps`` (the app) the
+    navigation maps of an edited world are solved on a thread of their own while the
+    vehicles fly on (:class:`~apf_viz.guides.MapSolver`); without (``apf-viz run``)
+    each is solved at the step that needs it, so a replay is the same on every machine."""
+
+    def __init__(self, world: World, *, loaded: str | None = None, background_maps: bool = True):
         self.sim_params: SimParams = world.sim_params
         self.tracks = [Track(p, world.vehicle(p)) for p in world.planners]
+        self.origin = world
+        """The world the flight began in."""
+        self.world = world
+        """The world it flies now (each :meth:`rebuild` gives the next)."""
+        self.edits: list[Edit] = []
+        """The edits made since the start, in order, each at its time (:meth:`scene`)."""
+        self.loaded = loaded
         self.offset = 0.0
         """Time since the start at which the current segment began, s."""
         self.sim: Simulation | None = None
@@ -191,7 +250,7 @@ class Flight:
         """The tracks of :attr:`sim`, in its vehicles' order."""
         self.sim_ids: tuple[int, ...] = ()
         """The ids of the obstacles of :attr:`sim`, in its columns' order."""
-        self.maps = MapSolver()
+        self.maps = MapSolver() if background_maps else None
         """Solves the navigation maps of an edited world while the vehicles fly on (harmonic, escape)."""
         self._start(world, state=None, known=None)
         self._sample()
@@ -204,6 +263,16 @@ class Flight:
     @property
     def flying(self) -> bool:
         return self.sim is not None
+
+    @property
+    def ticks(self) -> int:
+        """Control periods since the start."""
+        return round(self.t / self.sim_params.control_dt)
+
+    def scene(self) -> Scene:
+        """The scene the flight began in, with every edit made since in ``[[edits]]``:
+        ``apf-viz run`` flies it again, edit for edit (:func:`replay`)."""
+        return dataclasses.replace(self.origin.as_scene(), edits=tuple(self.edits))
 
     def step(self) -> None:
         """One control period of every vehicle still flying."""
@@ -225,9 +294,11 @@ class Flight:
         flies on under the world's planner (a planner switched mid-flight). If the new
         world cannot be flown (a field too large to build), this raises and the flight
         is as it was."""
+        edits = self.world.edits_to(world, self.t)
         saved = (self.sim, self.live, self.sim_ids, self.offset,
                  [(tr.live, tr.planner, tr.vehicle, len(tr.segments), tr.final_state, tr.known_ids, tr.mode)
                   for tr in self.tracks])  # fmt: skip
+        where = {id(tr): self._where(tr) for tr in self.tracks}
         try:
             self._rebuild(world)
         except BaseException:
@@ -245,6 +316,42 @@ class Flight:
                 )
                 del tr.segments[segments:]
             raise
+        self._record(self.world, edits, where)
+        self.world = world
+
+    def _where(self, tr: Track) -> tuple[float, float]:
+        """Where ``tr``'s vehicle is now, m."""
+        if tr.live and self.sim is not None:
+            s = self.sim.snapshot_state()[self.live.index(tr)]
+        elif tr.final_state is not None:
+            s = tr.final_state
+        else:
+            s = np.array([*tr.vehicle.scene.start, tr.vehicle.scene.altitude, *np.zeros(S.SIZE - 3)])
+        return float(s[S.X]), float(s[S.Y])
+
+    def _record(self, before: World, edits: list[Edit], where: dict[int, tuple[float, float]]) -> None:
+        """Keep ``edits`` (made to ``before``) and add their events to every vehicle's
+        record, at the end of its last segment (the one the edit closed, or where it
+        ended); the trails flown so far are flown in the world before them."""
+        if not edits:
+            return
+        self.edits.extend(edits)
+        obstacles = [(o.x, o.y, o.radius) for o in before.scene.obstacles]
+        gone: list[tuple[float, float, float] | None] = []
+        for e in edits:  # the obstacles as each edit finds them
+            gone.append(obstacles[e.obstacle] if e.what == "delete" and e.obstacle is not None else None)
+            if e.what == "delete" and e.obstacle is not None:
+                del obstacles[e.obstacle]
+            elif e.what == "add" and e.position is not None:
+                r = 0.5 if e.radius is None else e.radius
+                obstacles.insert(len(obstacles) if e.obstacle is None else e.obstacle, (*e.position, r))
+        for tr in self.tracks:
+            tr.trail_split = len(tr.trail.points)
+            if not tr.segments:
+                continue
+            events = tuple(EditEvent.of(e, where[id(tr)], g) for e, g in zip(edits, gone, strict=True))
+            last = tr.segments[-1]
+            tr.segments[-1] = dataclasses.replace(last, events=last.events + events)
 
     def _rebuild(self, world: World) -> None:
         self._close()
@@ -356,7 +463,14 @@ class Flight:
 
     def result(self, tr: Track) -> RunResult:
         """``tr``'s flight since the start as one :class:`RunResult`."""
-        return joined(tr.vehicle, self.parts(tr))
+        return self._opened(joined(tr.vehicle, self.parts(tr)), tr)
+
+    def _opened(self, r: RunResult, tr: Track) -> RunResult:
+        """``r`` with the event ``scene_loaded`` first, for a flight begun by a load."""
+        if self.loaded is None:
+            return r
+        start = (float(self.origin.scene.start[0]), float(self.origin.scene.start[1]))
+        return dataclasses.replace(r, events=(EditEvent(0.0, "scene_loaded", start, value=self.loaded), *r.events))
 
     def results(self) -> list[RunResult]:
         """Every vehicle's flight since the start, in the planners' order."""
@@ -375,6 +489,30 @@ class Flight:
                 elif part.steps > 0 or not stretches:
                     stretches.append([part])
             if not stretches:
-                out.append(joined(tr.vehicle, []))
-            out.extend(joined(group[-1].vehicle, group) for group in stretches)
+                out.append(self._opened(joined(tr.vehicle, []), tr))
+            for k, group in enumerate(stretches):
+                r = joined(group[-1].vehicle, group)
+                out.append(self._opened(r, tr) if k == 0 else r)
         return out
+
+
+def replay(scene: Scene, planners: list[str], *, compare: bool | None = None) -> list[RunResult]:
+    """Fly ``scene`` with ``planners`` (one: as ``apf-viz run``; several, or
+    ``compare``: as ``apf-viz compare`` and the app's compare mode) to the end, making
+    its ``[[edits]]`` at their times: each at the first control period at or after its
+    time (every vehicle has ended: at once, the flight's clock stands still then), each
+    one a rebuild of the flight as the app makes it (:meth:`Flight.rebuild`). Each
+    result's scene is ``scene``; raises ``ValueError`` for an edit the world refuses."""
+    together = len(planners) > 1 if compare is None else compare
+    world = World.open(scene, planners[0], compare=together, flown=tuple(planners) if together else ())
+    flight = Flight(world, background_maps=False)
+    dt = flight.sim_params.control_dt
+    for edit in scene.edits:
+        due = math.ceil(edit.t / dt - 1e-6)  # the first control period at or after it (times written as flown)
+        while flight.flying and flight.ticks < due:
+            flight.step()
+        world = world.applied(edit)
+        flight.rebuild(world)
+    while flight.flying:
+        flight.step()
+    return [dataclasses.replace(r, vehicle=dataclasses.replace(r.vehicle, scene=scene)) for r in flight.results()]
