@@ -9,6 +9,7 @@ flags accumulate: ``--set k_r=950 --set sim.t_max=60`` applies both, in order.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -21,10 +22,11 @@ from typing import Annotated
 
 import tyro
 
-from apf_viz import export, params
+from apf_viz import export, outcomes, params
 from apf_viz import scene as scenes
 from apf_viz.checks import ParamError, brief, printable
 from apf_viz.families import load_scene
+from apf_viz.flightlog import event_words
 from apf_viz.params import SimParams
 from apf_viz.planners import PLANNERS, UnknownPlanner, build_model, choose_planner, get_planner
 from apf_viz.simulation import RunResult, Simulation, Vehicle, make_vehicle, sim_params
@@ -269,6 +271,23 @@ def _fly(scene_ref: str, vehicles: list[Vehicle], sim: SimParams) -> list[RunRes
     return simulation.run()
 
 
+def _replay(scene_ref: str, scene: scenes.Scene, planners: list[str], sets: dict[str, dict],
+            compare: bool) -> list[RunResult]:  # fmt: skip
+    """Fly ``scene``'s ``[[edits]]`` at their times, as the app made them
+    (:func:`apf_viz.flightlog.replay`), with the ``--set`` overrides over the scene's."""
+    from apf_viz.flightlog import replay
+
+    tables = {t: {**dict(scene.overrides.get(t, {})), **sets.get(t, {})} for t in {*scene.overrides, *sets}}
+    flown = dataclasses.replace(scene, overrides={t: v for t, v in tables.items() if v})
+    try:
+        results = replay(flown, planners, compare=compare)
+    except ParamError as e:
+        raise UsageError(f"{brief(scene_ref)}: planner.{e.key}: {e.problem}") from None
+    except ValueError as e:  # an edit the world refuses once the --set overrides apply
+        raise UsageError(f"{brief(scene_ref)}: edits: {e}") from None
+    return [dataclasses.replace(r, vehicle=dataclasses.replace(r.vehicle, scene=scene)) for r in results]
+
+
 def _buildable(v: Vehicle) -> bool:
     try:
         build_model(get_planner(v.planner), v.params, v.scene.obstacle_array(), v.scene.goal)
@@ -286,10 +305,11 @@ def _planner(name: str | None, scene: scenes.Scene) -> str:
 
 def _describe(r: RunResult) -> str:
     where = f"({r.final_position[0]:.2f}, {r.final_position[1]:.2f})"
+    speed = float(math.hypot(r["vx"][-1], r["vy"][-1])) if len(r.trajectory) else 0.0
     return {
         "goal": f"goal: reached in {r.time_s:.2f} s",
-        "local_minimum": f"local_minimum: stuck at {where} after {r.time_s:.2f} s"
-        + (" (a limit cycle)" if r.events and r.events[-1].kind == "limit_cycle" else ""),
+        "local_minimum": f"local_minimum: {outcomes.trapped(r.final_position[:2], speed, r.events, 2)},"
+        f" after {r.time_s:.2f} s",
         "collision": f"collision at {where} after {r.time_s:.2f} s",
         "out_of_bounds": f"out_of_bounds: left the world at {where} after {r.time_s:.2f} s",
         "diverged": f"diverged at {where} after {r.time_s:.2f} s",
@@ -317,7 +337,7 @@ def print_summary(r: RunResult) -> None:
         f"  physics steps   {r.steps}",
     ]
     for e in r.events:
-        lines.append(f"  {e.t:8.2f} s      {e.kind.replace('_', ' ')} at ({e.position[0]:.2f}, {e.position[1]:.2f})")
+        lines.append(f"  {e.t:8.2f} s      {event_words(e)}")
     print("\n".join(lines))
 
 
@@ -382,7 +402,7 @@ def run(cmd: Run) -> None:
     vehicle = _vehicle(scene, planner, sets, strict=True)
     sim = _sim(scene, sets)
     _check_output("--out", cmd.out, export.TRAJECTORY_FORMATS)
-    (result,) = _fly(cmd.scene, [vehicle], sim)
+    (result,) = _replay(cmd.scene, scene, [planner], sets, False) if scene.edits else _fly(cmd.scene, [vehicle], sim)
     if cmd.out is not None:
         _write(cmd.out, [result], sim)
     if cmd.json:
@@ -402,7 +422,7 @@ def compare(cmd: Compare) -> None:
     sim = _sim(scene, sets)
     _check_output("--out", cmd.out, export.TRAJECTORY_FORMATS)
     _check_output("--figure", cmd.figure, (".png",))
-    results = _fly(cmd.scene, vehicles, sim)
+    results = _replay(cmd.scene, scene, names, sets, True) if scene.edits else _fly(cmd.scene, vehicles, sim)
     if cmd.out is not None:
         _write(cmd.out, results, sim)
     if cmd.figure is not None:

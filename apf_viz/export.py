@@ -1,8 +1,10 @@
 """Trajectories to CSV and JSON (and back), and top-down figures of runs.
 
 CSV: one header row, ``planner`` then every column of
-:data:`apf_viz.trajectory.COLUMNS` as ``name [unit]``; one row per recorded sample,
-floats written with the shortest text that reads back to the same number.
+:data:`apf_viz.trajectory.COLUMNS` as ``name [unit]``, then ``events``; one row per
+recorded sample, floats written with the shortest text that reads back to the same
+number; ``events`` holds what happened since the row before (an edit, a saddle
+escape, the trap), each as ``kind t=... x=... y=...`` and its details, ``; `` apart.
 
 JSON: one object, ``{"apf_viz": version, "scene": <the scene's TOML tables>,
 "runs": [{"planner", "params", "sim", "summary", "events", "columns", "trajectory"}]}``.
@@ -26,12 +28,15 @@ import numpy as np
 from apf_viz import params
 from apf_viz import scene as scenes
 from apf_viz._version import __version__
+from apf_viz.flightlog import event_text
 from apf_viz.params import SimParams
 from apf_viz.planners import PLANNERS, get_planner
 from apf_viz.simulation import RunResult
-from apf_viz.trajectory import COLUMNS
+from apf_viz.trajectory import COLUMNS, Col
 
 HEADER: tuple[str, ...] = ("planner", *(f"{name} [{unit}]" for name, unit in COLUMNS))
+"""The planner and the trajectory's columns as the CSV's header names them (the JSON's ``columns``)."""
+CSV_HEADER: tuple[str, ...] = (*HEADER, "events")
 """The CSV header row."""
 
 TRAJECTORY_FORMATS = (".csv", ".json")
@@ -41,24 +46,44 @@ TRAJECTORY_FORMATS = (".csv", ".json")
 def trajectory_csv(results: Sequence[RunResult]) -> str:
     """The trajectories of ``results`` as CSV text (one block of rows per run)."""
     out = io.StringIO()
-    out.write(",".join(HEADER) + "\n")
+    out.write(",".join(CSV_HEADER) + "\n")
     for r in results:
         prefix = r.vehicle.planner + ","
-        for row in r.trajectory.tolist():
-            out.write(prefix + ",".join(map(repr, row)) + "\n")
+        rows = r.trajectory.tolist()
+        times = r.trajectory[:, Col.t] if len(rows) else np.zeros(0)
+        # Each event in the first row at or after it (after the last row: in the last row).
+        at = np.minimum(np.searchsorted(times, [e.t - 1e-9 for e in r.events]), max(len(rows) - 1, 0))
+        notes: dict[int, list[str]] = {}
+        for k, e in zip(at.tolist(), r.events, strict=True):
+            notes.setdefault(k, []).append(event_text(e))
+        for k, row in enumerate(rows):
+            out.write(prefix + ",".join(map(repr, row)) + "," + "; ".join(notes.get(k, ())) + "\n")
     return out.getvalue()
 
 
 def read_csv(text: str) -> dict[str, np.ndarray]:
-    """Trajectories from :func:`trajectory_csv` text, by planner: ``(T, len(COLUMNS))``."""
+    """Trajectories from :func:`trajectory_csv` text, by planner: ``(T, len(COLUMNS))``
+    (the ``events`` column is not read)."""
     reader = csv.reader(io.StringIO(text))
     header = next(reader)
-    if tuple(header) != HEADER:
+    if tuple(header) not in (CSV_HEADER, HEADER):
         raise ValueError(f"not an apf-viz trajectory CSV: header {header[:3]}...")
     rows: dict[str, list[list[float]]] = {}
     for line in reader:
-        rows.setdefault(line[0], []).append([float(v) for v in line[1:]])
+        rows.setdefault(line[0], []).append([float(v) for v in line[1 : len(HEADER)]])
     return {k: np.array(v) for k, v in rows.items()}
+
+
+def read_csv_events(text: str) -> dict[str, list[str]]:
+    """The ``events`` column of :func:`trajectory_csv` text, by planner: every event's text, in order."""
+    reader = csv.reader(io.StringIO(text))
+    next(reader)
+    out: dict[str, list[str]] = {}
+    for line in reader:
+        events = out.setdefault(line[0], [])
+        if len(line) > len(HEADER):
+            events.extend(e for e in line[len(HEADER)].split("; ") if e)
+    return out
 
 
 def _finite(value: Any) -> Any:
@@ -107,6 +132,9 @@ def read_json(text: str) -> tuple[scenes.Scene, dict[str, np.ndarray], list[dict
     for table in params.TABLES:  # the only numbers that can be "inf"
         if isinstance(data.get(table), dict):
             data[table] = {k: (v if k == "name" else _unfinite(v)) for k, v in data[table].items()}
+    if isinstance(data.get("edits"), list):  # a gain set to inf
+        data["edits"] = [{k: (_unfinite(v) if k == "value" else v) for k, v in e.items()} if isinstance(e, dict) else e
+                         for e in data["edits"]]  # fmt: skip
     scene = scenes.parse(data, "<json scene>")
     runs = doc["runs"]
     return scene, {r["planner"]: np.array(r["trajectory"], dtype=float).reshape(-1, len(COLUMNS)) for r in runs}, runs

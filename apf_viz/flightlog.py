@@ -80,6 +80,38 @@ class EditEvent(Event):
                          edit.obstacle, radius, edit.key, value)  # fmt: skip
 
 
+def event_words(e: Event, digits: int = 2) -> str:
+    """An event of a record in words (``apf-viz run``'s summary): "obstacle 2 added at
+    (30.00, 60.00), radius 1.00 m", "k_r set to 270", "local minimum at (50.00, 39.29)"."""
+    x, y = e.position
+    at = f"({x:.{digits}f}, {y:.{digits}f})"
+    if not isinstance(e, EditEvent):
+        return f"{e.kind.replace('_', ' ')} at {at}"
+    size = f", radius {e.radius:.{digits}f} m" if e.radius is not None else ""
+    return {
+        "obstacle_added": f"obstacle {e.obstacle} added at {at}{size}",
+        "obstacle_moved": f"obstacle {e.obstacle} moved to {at}{size}",
+        "obstacle_deleted": f"obstacle {e.obstacle} deleted at {at}",
+        "goal_moved": f"goal moved to {at}",
+        "gain_changed": f"{e.key} set to {e.value!r}, the vehicle at {at}",
+        "planner_switched": f"planner switched to {e.value}, the vehicle at {at}",
+        "scene_loaded": f"scene loaded: {e.value}",
+    }.get(e.kind, f"{e.kind.replace('_', ' ')} at {at}")
+
+
+def event_text(e: Event) -> str:
+    """An event as the CSV's ``events`` column writes it: its kind, time and details as
+    ``key=value`` separated by spaces (no commas)."""
+    parts = [e.kind, f"t={e.t!r}", f"x={e.position[0]!r}", f"y={e.position[1]!r}"]
+    if e.direction is not None:
+        parts += [f"dx={e.direction[0]!r}", f"dy={e.direction[1]!r}"]
+    if isinstance(e, EditEvent):
+        parts += [f"{k}={v!r}" if not isinstance(v, str) else f"{k}={v}"
+                  for k, v in (("obstacle", e.obstacle), ("radius", e.radius), ("key", e.key), ("value", e.value))
+                  if v is not None]  # fmt: skip
+    return " ".join(parts)
+
+
 class Trail:
     """Past positions of a vehicle, m, in an array grown by doubling; rows once written
     are never written again, so :attr:`points` can hand out views, not copies."""
@@ -285,6 +317,9 @@ class Flight:
             self._sample()
         if not sim.running:
             self._close()
+            # The control period in which the last vehicle ended is over: the flight's clock
+            # stands after it, so that an edit made now is told from one made before it.
+            self.offset += dt
             for tr in self.tracks:
                 tr.live = False
 
@@ -338,18 +373,21 @@ class Flight:
         self.edits.extend(edits)
         obstacles = [(o.x, o.y, o.radius) for o in before.scene.obstacles]
         gone: list[tuple[float, float, float] | None] = []
+        named: list[Edit] = []
         for e in edits:  # the obstacles as each edit finds them
             gone.append(obstacles[e.obstacle] if e.what == "delete" and e.obstacle is not None else None)
             if e.what == "delete" and e.obstacle is not None:
                 del obstacles[e.obstacle]
             elif e.what == "add" and e.position is not None:
-                r = 0.5 if e.radius is None else e.radius
-                obstacles.insert(len(obstacles) if e.obstacle is None else e.obstacle, (*e.position, r))
+                at = len(obstacles) if e.obstacle is None else e.obstacle
+                obstacles.insert(at, (*e.position, 0.5 if e.radius is None else e.radius))
+                e = dataclasses.replace(e, obstacle=at)  # the event names the index it took
+            named.append(e)
         for tr in self.tracks:
             tr.trail_split = len(tr.trail.points)
             if not tr.segments:
                 continue
-            events = tuple(EditEvent.of(e, where[id(tr)], g) for e, g in zip(edits, gone, strict=True))
+            events = tuple(EditEvent.of(e, where[id(tr)], g) for e, g in zip(named, gone, strict=True))
             last = tr.segments[-1]
             tr.segments[-1] = dataclasses.replace(last, events=last.events + events)
 

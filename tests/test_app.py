@@ -148,7 +148,7 @@ def test_dragging_an_obstacle_destroys_a_local_minimum_and_the_vehicle_flies_on(
         runner.advance(5.0)
     stuck = runner.snapshot
     assert stuck.primary.outcome is Outcome.LOCAL_MINIMUM
-    assert stuck.primary.message.startswith("Stuck in a local minimum at (50.0,")
+    assert stuck.primary.message.startswith("Stalled at (50.0,")
     runner.submit(cmd.MoveObstacle(0, 25.0, 50.0))
     runner.advance(0.0)
     assert runner.snapshot.primary.outcome is Outcome.RUNNING
@@ -188,19 +188,47 @@ def test_an_ended_vehicle_keeps_the_forces_and_discs_of_its_final_state(fig7):
     assert done.outcome is Outcome.GOAL and done.discs.tolist() == [[50.0, 50.0, 7.0]]
 
 
-def test_the_stuck_message_says_where_the_vehicle_is_as_apf_viz_run_does(fig7):
-    """The app named the point the stall test's descent reached, (50.0, 39.3), while
-    `apf-viz run` prints the vehicle's final position, (50.00, 38.87)."""
+def test_the_stuck_message_says_where_the_vehicle_is_and_where_the_minimum_is_as_apf_viz_run_does(fig7):
+    """The vehicle stalls 0.42 m short of Fig. 7's minimum, still moving at 0.27 m/s:
+    the app and `apf-viz run` name both places, join them, and do not call it stuck
+    (the app named the descent's point alone, `run` the final position alone)."""
+    from apf_viz import outcomes
     from apf_viz.cli import _describe
 
     runner = Runner(fig7, planner="modified")
     while runner.snapshot.primary.outcome is Outcome.RUNNING:
         runner.advance(10.0)
     (result,) = simulate([make_vehicle(fig7, "modified")], SimParams())
-    run_x, run_y = map(float, re.search(r"stuck at \(([-\d.]+), ([-\d.]+)\)", _describe(result)).groups())
-    app_x, app_y = map(float, re.search(r"at \(([-\d.]+), ([-\d.]+)\) m", runner.snapshot.primary.message).groups())
-    assert (app_x, app_y) == (round(run_x, 1), round(run_y, 1))
+    number = r"\(([-\d.]+), ([-\d.]+)\)"
+    pattern = rf"stalled at {number}, ([\d.]+) m from the minimum at {number} it is settling into"
+    run = re.search(pattern, _describe(result), re.I)
+    app = re.search(pattern, runner.snapshot.primary.message, re.I)
+    assert run and app, (_describe(result), runner.snapshot.primary.message)
+    assert [float(v) for v in app.groups()] == [round(float(v), 1) for v in run.groups()], "the same words"
+    (minimum,) = [e for e in result.events if e.kind == "local_minimum"]
+    assert (float(run.group(4)), float(run.group(5))) == pytest.approx(minimum.position, abs=0.005)
+    assert (float(run.group(1)), float(run.group(2))) == pytest.approx(result.final_position[:2], abs=0.005)
     assert runner.snapshot.primary.xy == pytest.approx(result.final_position[:2])
+    speed = runner.snapshot.primary.speed
+    assert speed > outcomes.STALL_SPEED and "stuck" not in runner.snapshot.primary.message.lower()
+    assert f"still moving at {speed:.2f} m/s" in runner.snapshot.primary.message
+    assert runner.snapshot.primary.label == "settling into a local minimum"
+
+
+def test_a_vehicle_in_its_minimum_and_slower_than_the_stall_speed_is_stuck():
+    from apf_viz import outcomes
+    from apf_viz.simulation import Event
+
+    events = (Event(3.0, "saddle_escape", (1.0, 1.0), (0.0, 1.0)), Event(20.0, "local_minimum", (48.01, 39.07)))
+    assert outcomes.trapped((48.2, 39.1), 0.05, events) == "stuck in a local minimum at (48.0, 39.1)"
+    assert outcomes.trapped((51.49, 39.2), 0.05, events) == (
+        "stalled at (51.5, 39.2), 3.5 m from the minimum at (48.0, 39.1) it is settling into"
+    )
+    assert outcomes.trapped((48.2, 39.1), 0.5, events, 2).endswith("it is settling into, still moving at 0.50 m/s")
+    assert outcomes.label((48.2, 39.1), 0.05, events) == "stuck in a local minimum"
+    assert outcomes.label((48.2, 39.1), 0.5, events) == "settling into a local minimum"
+    cycle = (Event(40.0, "limit_cycle", (50.0, 17.7)),)
+    assert outcomes.trapped((52.0, 18.0), 1.0, cycle) == "trapped in a limit cycle round (50.0, 17.7)"
 
 
 def test_edits_are_undone_and_redone_in_order_and_a_drag_is_one_step(fig7):
@@ -739,7 +767,7 @@ def test_exports_are_written_under_the_exports_folder_with_generated_names(app):
     app.runner.advance(2.0)
     path, data = app.exporter.trajectory("csv")
     assert path.parent == app.exporter.folder and re.fullmatch(r"near_modified_\d{8}-\d{6}\.csv", path.name)
-    assert data.decode().splitlines()[0] == ",".join(export.HEADER)
+    assert data.decode().splitlines()[0] == ",".join(export.CSV_HEADER)
     traj = export.read_csv(data.decode())["modified"]
     assert 2.0 - SimParams().record_dt <= traj[-1, Col.t] < 2.0  # samples every record_dt, up to now
     path2, data2 = app.exporter.trajectory("json")
@@ -894,3 +922,58 @@ def test_a_screenshot_the_browser_does_not_render_says_so_and_writes_nothing(app
     assert app.exporter.send_screenshot(client) is None
     assert client.notes and client.notes[0][0] == "Screenshot failed" and "did not render" in client.notes[0][1]
     assert client.downloads == [] and not app.exporter.folder.exists()
+
+
+def test_a_flight_edited_mid_flight_replays_headless_with_the_same_events_and_trajectory(app, tmp_path, capsys):
+    """Fig. 7 flown by the modified APF in the app: an obstacle added at 6 s, another
+    moved and K_r changed at 9 s, one deleted once the vehicle is stuck (which frees
+    it). The app's exports hold every edit with its time; the scene it exports replays
+    with `apf-viz run` to the same events and the same trajectory, bit for bit."""
+    from helpers import apf_here
+
+    app.runner.load(sc.load(FIG7), "paper_fig7")
+    app.runner.submit(cmd.SetPlanner("modified"))
+    app.runner.advance(6.0)
+    app.runner.submit(cmd.AddObstacle(30.0, 60.0, 1.0))
+    app.runner.advance(3.0)
+    app.runner.submit(cmd.MoveObstacle(app.runner.snapshot.obstacle_ids[0], 41.0, 50.0))
+    app.runner.submit(cmd.SetParam("k_r", 950.0))
+    while app.runner.snapshot.primary.outcome is Outcome.RUNNING:
+        app.runner.advance(5.0)
+    assert app.runner.snapshot.primary.outcome is Outcome.LOCAL_MINIMUM
+    stuck_at = app.runner.snapshot.t
+    app.runner.submit(cmd.DeleteObstacle(app.runner.snapshot.obstacle_ids[1]))
+    app.runner.advance(0.0)
+    while app.runner.snapshot.primary.outcome is Outcome.RUNNING:
+        app.runner.advance(5.0)
+    assert app.runner.snapshot.primary.outcome is Outcome.GOAL
+
+    # The record: each edit an event at its time, in the JSON and the CSV.
+    _, data = app.exporter.trajectory("json")
+    _, _, (run,) = export.read_json(data.decode())
+    edits = [(e["t"], e["kind"]) for e in run["events"] if e["kind"] not in ("local_minimum", "saddle_escape")]
+    assert edits == [(6.0, "obstacle_added"), (pytest.approx(9.0), "obstacle_moved"),
+                     (pytest.approx(9.0), "gain_changed"), (stuck_at, "obstacle_deleted")]  # fmt: skip
+    added = next(e for e in run["events"] if e["kind"] == "obstacle_added")
+    assert added["position"] == [30.0, 60.0] and added["radius"] == 1.0 and added["obstacle"] == 2
+    gain = next(e for e in run["events"] if e["kind"] == "gain_changed")
+    assert gain["key"] == "k_r" and gain["value"] == 950.0
+    _, csv_data = app.exporter.trajectory("csv")
+    noted = export.read_csv_events(csv_data.decode())["modified"]
+    assert [n.split()[0] for n in noted if n.split()[0] in ("obstacle_added", "obstacle_deleted")] == [
+        "obstacle_added", "obstacle_deleted"]  # fmt: skip
+    assert any(n.startswith("obstacle_added t=6.0 x=30.0 y=60.0") for n in noted)
+
+    # The scene exported: the flight's start and its edits, replayed by apf-viz run.
+    path, toml = app.exporter.replay_scene()
+    scene = sc.loads(toml.decode(), path.name)
+    assert [e.what for e in scene.edits] == ["add", "move", "set", "delete"]
+    assert scene.obstacles == sc.load(FIG7).obstacles, "the obstacles the flight began with"
+    out = tmp_path / "replayed.json"
+    code, stdout, stderr = apf_here(capsys, "run", str(path), "--planner", "modified", "--out", str(out))
+    assert code == 0, stderr
+    assert "obstacle 2 added at (30.00, 60.00), radius 1.00 m" in stdout and "k_r set to 950.0" in stdout
+    _, _, (replayed,) = export.read_json(out.read_text())
+    assert replayed["events"] == run["events"]
+    assert replayed["summary"] == run["summary"]
+    np.testing.assert_array_equal(np.array(replayed["trajectory"]), np.array(run["trajectory"]))

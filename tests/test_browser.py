@@ -253,7 +253,7 @@ def test_the_trajectory_download_is_a_csv_with_the_documented_header(page, app):
         page.get_by_role("button", name="Trajectory CSV").click()
     download = info.value
     text = Path(download.path()).read_text()
-    assert text.splitlines()[0] == ",".join(export.HEADER)
+    assert text.splitlines()[0] == ",".join(export.CSV_HEADER)
     assert download.suggested_filename.startswith("near_modified_") and download.suggested_filename.endswith(".csv")
     written = app.exporter.folder / download.suggested_filename
     assert written.read_text() == text, "the same file is written under exports/"

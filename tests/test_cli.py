@@ -59,7 +59,7 @@ def test_run_json_and_csv_export(tmp_path):
     assert summary["planner"] == "virtual" and summary["outcome"] == "goal"
     assert summary["steps"] == round(summary["time_s"] / 0.001)
     header = out.read_text().splitlines()[0].split(",")
-    assert header == ["planner"] + [f"{n} [{u}]" for n, u in COLUMNS]
+    assert header == ["planner"] + [f"{n} [{u}]" for n, u in COLUMNS] + ["events"]
     assert header[:4] == ["planner", "t [s]", "x [m]", "y [m]"]
     data = export.read_csv(out.read_text())["virtual"]
     assert data[-1, trajectory.XY] == pytest.approx(summary["final_position"][:2], abs=1e-3)
@@ -70,7 +70,8 @@ def test_run_text_summary_and_json_trajectory(tmp_path):
     out = tmp_path / "t.json"
     proc = apf("run", FIG[8], "--planner", "modified", "--out", str(out))
     assert proc.returncode == 0, proc.stderr
-    assert "local_minimum: stuck at (50.00," in proc.stdout and "min clearance" in proc.stdout
+    assert "local_minimum: stalled at (50.00," in proc.stdout and "min clearance" in proc.stdout
+    assert "from the minimum at (50.00," in proc.stdout and "it is settling into, still moving at" in proc.stdout
     scene, trajectories, runs = export.read_json(out.read_text())
     assert scene == sc.load(FIG[8])
     assert runs[0]["params"]["planner"]["k_r"] == 900.0 and runs[0]["sim"]["dt"] == 0.001

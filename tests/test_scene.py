@@ -169,6 +169,65 @@ BAD = {
 }
 
 
+EDIT = "\n[[edits]]\n"
+BAD_EDITS = {  # the [[edits]] table: each entry checked against the world the edits before it leave
+    "edits not an array": ("edits = 3\n" + GOOD, "edits", "array of tables"),
+    "unknown edit": (GOOD + EDIT + 't = 1.0\nwhat = "zap"\n', "edits[0].what", "unknown edit"),
+    "unknown key": (GOOD + EDIT + 't = 1.0\nwhat = "add"\nposition = [20.0, 20.0]\ncolour = 1\n',
+                    "edits[0].colour", "unknown key"),
+    "missing time": (GOOD + EDIT + 'what = "add"\nposition = [20.0, 20.0]\n', "edits[0].t", "missing"),
+    "time a string": (GOOD + EDIT + 't = "soon"\nwhat = "delete"\nobstacle = 0\n', "edits[0].t", "number"),
+    "time before the start": (GOOD + EDIT + 't = -1.0\nwhat = "delete"\nobstacle = 0\n', "edits[0].t", "outside"),
+    "time after t_max": (GOOD + "[sim]\nt_max = 60.0\n" + EDIT + 't = 61.0\nwhat = "delete"\nobstacle = 0\n',
+                         "edits[0].t", "t_max = 60.0"),
+    "times out of order": (GOOD + EDIT + 't = 5.0\nwhat = "add"\nposition = [20.0, 20.0]\n' + EDIT
+                           + 't = 4.0\nwhat = "delete"\nobstacle = 0\n', "edits[1].t", "time order"),
+    "no such obstacle": (GOOD + EDIT + 't = 1.0\nwhat = "move"\nobstacle = 1\nposition = [20.0, 20.0]\n',
+                         "edits[0].obstacle", "no obstacle 1"),
+    "an obstacle deleted before": (GOOD + EDIT + 't = 1.0\nwhat = "delete"\nobstacle = 0\n' + EDIT
+                                   + 't = 2.0\nwhat = "delete"\nobstacle = 0\n', "edits[1].obstacle", "no obstacle 0"),
+    "index not an integer": (GOOD + EDIT + 't = 1.0\nwhat = "delete"\nobstacle = 0.0\n', "edits[0].obstacle",
+                             "integer"),
+    "a move of nothing": (GOOD + EDIT + 't = 1.0\nwhat = "move"\nobstacle = 0\n', "edits[0]", "position, a radius"),
+    "an obstacle onto the start": (GOOD + EDIT + 't = 1.0\nwhat = "move"\nobstacle = 0\nposition = [50.0, 10.2]\n',
+                                   "edits[0].position", "start"),
+    "coincident obstacles": (GOOD + EDIT + 't = 1.0\nwhat = "add"\nposition = [43.0, 50.0]\n', "edits[0].position",
+                             "coincident"),
+    "a goal outside": (GOOD + EDIT + 't = 1.0\nwhat = "goal"\nposition = [50.0, 150.0]\n', "edits[0].position",
+                       "outside"),
+    "a goal on an obstacle": (GOOD + EDIT + 't = 1.0\nwhat = "goal"\nposition = [43.0, 50.3]\n',
+                              "edits[0].position", "obstacle 0"),
+    "an unknown gain": (GOOD + EDIT + 't = 1.0\nwhat = "set"\nkey = "k_q"\nvalue = 1.0\n', "edits[0].key",
+                        "unknown parameter"),
+    "a bad gain value": (GOOD + EDIT + 't = 1.0\nwhat = "set"\nkey = "k_r"\nvalue = -1.0\n', "edits[0].value",
+                         ">= 0"),
+    "a table not editable": (GOOD + EDIT + 't = 1.0\nwhat = "set"\nkey = "sim.dt"\nvalue = 0.01\n',
+                             "edits[0].key", "controller.max_tilt_deg"),
+    "an unknown planner": (GOOD + EDIT + 't = 1.0\nwhat = "planner"\nplanner = "astar"\n', "edits[0].planner",
+                           "unknown planner"),
+}  # fmt: skip
+BAD.update({f"[[edits]]: {k}": v for k, v in BAD_EDITS.items()})
+
+
+def test_edits_round_trip_and_name_each_obstacle_as_the_edits_before_leave_it():
+    text = (GOOD + EDIT + 't = 2.0\nwhat = "add"\nposition = [20.0, 30.0]\nradius = 2.0\n'
+            + EDIT + 't = 2.0\nwhat = "add"\nobstacle = 0\nposition = [70, 30]\n'
+            + EDIT + 't = 4.5\nwhat = "move"\nobstacle = 2\nradius = 1.5\n'
+            + EDIT + 't = 5.0\nwhat = "delete"\nobstacle = 1\n'
+            + EDIT + 't = 6.0\nwhat = "goal"\nposition = [60.0, 90.0]\n'
+            + EDIT + 't = 7.0\nwhat = "set"\nkey = "d_l"\nvalue = inf\n'
+            + EDIT + 't = 7.0\nwhat = "set"\nkey = "controller.max_tilt_deg"\nvalue = 20\n'
+            + EDIT + 't = 8.0\nwhat = "planner"\nplanner = "zhu"\n')  # fmt: skip
+    scene = sc.loads(text, "edited.toml")
+    assert [e.what for e in scene.edits] == ["add", "add", "move", "delete", "goal", "set", "set", "planner"]
+    assert scene.edits[1] == sc.Edit(2.0, "add", 0, (70.0, 30.0))  # integers read as floats, as elsewhere
+    assert scene.edits[2] == sc.Edit(4.5, "move", 2, radius=1.5)  # obstacle 2 is the one added first
+    assert scene.edits[5].value == math.inf and scene.edits[6].value == 20.0
+    assert sc.loads(sc.dumps(scene)) == scene
+    moved = sc.transformed(scene, 90.0)
+    assert moved.edits[0].position == pytest.approx((70.0, 20.0)) and moved.edits[2].position is None
+
+
 @pytest.mark.parametrize("kind", list(BAD))
 def test_bad_scene_raises_an_error_naming_file_and_key(kind, tmp_path):
     text, key, problem = BAD[kind]

@@ -1,4 +1,5 @@
-"""Exports from the app: trajectories (CSV, JSON) and screenshots (PNG).
+"""Exports from the app: trajectories (CSV, JSON), the flight's scene with its edits
+(TOML, which ``apf-viz run`` replays), screenshots (PNG) and videos (MP4).
 
 Each file is written under the exports folder with a name the app makes (scene,
 planner, time: nothing the browser sends chooses a path) and sent to the browser that
@@ -20,6 +21,7 @@ import numpy as np
 import viser
 
 from apf_viz import export
+from apf_viz import scene as scenes
 from apf_viz.app.snapshot import Snapshot
 from apf_viz.scene import Scene
 
@@ -69,7 +71,8 @@ class Exporter:
             spans = r.spans()  # a planner switched mid-flight: each stretch under its own planner
             flown = "+".join(dict.fromkeys(x.vehicle.planner for x in spans))
             world = r.world
-            return spans, world.sim_params, world.as_scene(), ("compare" if world.compare else flown)
+            # The scene the flight began in, with its edits: the record replays (apf-viz run).
+            return spans, world.sim_params, r.flight.scene(), ("compare" if world.compare else flown)
 
         results, sim, scene, who = self._call(read)
         results = [dataclasses.replace(x, vehicle=dataclasses.replace(x.vehicle, scene=scene)) for x in results]
@@ -78,6 +81,29 @@ class Exporter:
         data = text.encode("utf-8")
         path.write_bytes(data)
         return path, data
+
+    def replay_scene(self) -> tuple[Path, bytes]:
+        """The scene the current flight began in, with every edit made since in
+        ``[[edits]]`` (TOML), written under :attr:`folder`: ``apf-viz run FILE`` (or
+        ``compare``) flies it again, edit for edit; its path and bytes."""
+
+        def read(r: Any) -> tuple:
+            world = r.world
+            return r.flight.scene(), ("compare" if world.compare else world.planner)
+
+        scene, who = self._call(read)
+        path = self.name(scene, who, ".toml")
+        data = scenes.dumps(scene).encode("utf-8")
+        path.write_bytes(data)
+        return path, data
+
+    def send_replay_scene(self, client: viser.ClientHandle | None) -> Path:
+        path, data = self.replay_scene()
+        if client is not None:
+            client.send_file_download(path.name, data, save_immediately=True)
+            client.add_notification("Flight exported as a scene", f"Written to {path}: apf-viz run {path.name} flies "
+                                    "it again, edits and all", auto_close_seconds=8.0)  # fmt: skip
+        return path
 
     def send_trajectory(self, fmt: str, client: viser.ClientHandle | None) -> Path:
         path, data = self.trajectory(fmt)

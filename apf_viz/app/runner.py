@@ -353,9 +353,9 @@ class Runner:
                 if world.compare:  # the sliders and the surface follow the chosen planner
                     self.world = new
                     self._dirty = True
-                elif self._flying_alone():  # the vehicle flies on under the new planner
+                elif self._flying_alone() and self.flight.t > 0:  # the vehicle flies on under the new planner
                     self._edit(new)
-                else:  # the flight has ended: the new planner flies from the start
+                else:  # not begun, or ended: the new planner flies from the start
                     self._edit(new, restart=True)
             case SetCompare(on=on):
                 self._edit(world.with_compare(on), restart=True)

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from apf_viz import outcomes
 from apf_viz.controller import ControllerParams
 from apf_viz.flightlog import FieldAt, Flight, HistorySample, Track
 from apf_viz.guides import Guidance
@@ -60,6 +61,10 @@ class VehicleView:
     trail: np.ndarray
     """Past positions, m, ``(T, 3)``, one every :data:`~apf_viz.flightlog.TRAIL_DT`
     of simulated time."""
+    label: str = ""
+    """Its outcome in a few words for its label on the canvas ("" while it flies)."""
+    trail_split: int = 0
+    """The first points of :attr:`trail`, this many, were flown before the last edit."""
     guidance: Guidance | None = None
     """What its navigation field is doing (``harmonic``, ``escape``; None for the others,
     and for a guided vehicle that ended before the last edit):
@@ -153,22 +158,19 @@ class Snapshot:
         return next((v for v in self.vehicles if v.planner == self.planner), self.vehicles[0])
 
 
-def message(outcome: Outcome, t: float, xy: np.ndarray, events: tuple[Event, ...]) -> str:
-    """The outcome of a vehicle at ``xy``, m, at ``t``, s, in words for the status. A
-    position is where the vehicle is, the final position ``apf-viz run`` prints
-    (``stuck at (50.00, 38.87)``, here to a decimetre: ``(50.0, 38.9)``), not the
-    point the stall test's descent of the field found: a vehicle stuck in a minimum can
-    swing round it within the stall radius, metres from that point. A limit cycle (the
-    last of ``events``) is named by the centre of the orbit."""
+def message(outcome: Outcome, t: float, xy: np.ndarray, events: tuple[Event, ...], speed: float = 0.0) -> str:
+    """The outcome of a vehicle at ``xy``, m, moving at ``speed``, m/s, at ``t``, s, in
+    words for the status, as ``apf-viz run`` prints it (to a decimetre here). A trapped
+    vehicle is named where it is and the minimum where it is, and "stuck" only when it
+    is in the minimum and slower than :data:`apf_viz.outcomes.STALL_SPEED`
+    (:func:`apf_viz.outcomes.trapped`); a limit cycle by the centre of the orbit."""
     x, y = float(xy[0]), float(xy[1])
     where = f"({x:.1f}, {y:.1f}) m"
     if outcome is Outcome.GOAL:
         return f"Goal reached in {t:.1f} s"
-    if outcome is Outcome.LOCAL_MINIMUM and events and events[-1].kind == "limit_cycle":
-        cx, cy = events[-1].position
-        return f"Trapped in a limit cycle round ({cx:.1f}, {cy:.1f}) m"
     if outcome is Outcome.LOCAL_MINIMUM:
-        return f"Stuck in a local minimum at {where}"
+        words = outcomes.trapped((x, y), speed, events)
+        return words[0].upper() + words[1:]
     if outcome is Outcome.COLLISION:
         return f"Collided with an obstacle at {where}"
     if outcome is Outcome.OUT_OF_BOUNDS:
@@ -180,6 +182,26 @@ def message(outcome: Outcome, t: float, xy: np.ndarray, events: tuple[Event, ...
     if outcome is Outcome.NO_PATH:
         return f"No path to the goal on its map: found at ({x:.1f}, {y:.1f}) m"
     return "Flying"
+
+
+LABELS = {
+    "goal": "goal reached",
+    "collision": "collided",
+    "out_of_bounds": "left the world",
+    "diverged": "diverged",
+    "timeout": "timed out",
+    "no_path": "no path",
+}
+"""An ended vehicle's outcome in a few words, for its label (a trap: :func:`apf_viz.outcomes.label`)."""
+
+
+def label(outcome: Outcome, xy: np.ndarray, events: tuple[Event, ...], speed: float) -> str:
+    """The words on an ended vehicle's label ("" while it flies)."""
+    if outcome is Outcome.RUNNING:
+        return ""
+    if outcome is Outcome.LOCAL_MINIMUM:
+        return outcomes.label((float(xy[0]), float(xy[1])), speed, events)
+    return LABELS.get(outcome.value, outcome.value.replace("_", " "))
 
 
 def _flying_views(world: World, flight: Flight) -> dict[int, VehicleView]:
@@ -196,11 +218,13 @@ def _flying_views(world: World, flight: Flight) -> dict[int, VehicleView]:
         s = state[i]
         outcome, events = outcomes[i], tuple(sim.events[i])
         t = flight.t if outcome is Outcome.RUNNING else flight.offset + sim.end_tick[i] * sim.params.control_dt
-        text = message(outcome, t, s[S.XY], events)
+        speed = float(np.hypot(s[S.VX], s[S.VY]))
+        text = message(outcome, t, s[S.XY], events, speed)
+        words = label(outcome, s[S.XY], events, speed)
         guidance = sim.guidance(i)
         f = fields[i].guided(guidance, tr.vehicle.params.damping, s[S.VXY])  # its map's pull, if it flies by it
         views[id(tr)] = _view(tr, s, f.attraction, f.repulsion, f.virtual, f.total, f.potential, known[i, :m],
-                              f.discs, outcome, text, m, guidance)  # fmt: skip
+                              f.discs, outcome, text, m, guidance, words)  # fmt: skip
     return views
 
 
@@ -211,12 +235,16 @@ def _ended_view(world: World, flight: Flight, tr: Track) -> VehicleView:
     r = tr.segments[-1] if tr.segments else flight.result(tr)
     s = tr.final_state if tr.final_state is not None else np.zeros(S.SIZE)
     known = np.array([oid in tr.known_ids for oid in world.obstacle_ids], dtype=bool)
-    text = message(r.outcome, r.time_s, s[S.XY], r.events)
+    speed = float(np.hypot(s[S.VX], s[S.VY]))
+    text = message(r.outcome, r.time_s, s[S.XY], r.events, speed)
+    words = label(r.outcome, s[S.XY], r.events, speed)
     f = tr.at_end
     if f is None:  # never flown (no segment yet): nothing acts on it
         zero = np.zeros(2)
-        return _view(tr, s, zero, np.zeros((m, 2)), zero, zero, 0.0, known, np.zeros((0, 3)), r.outcome, text, m)
-    return _view(tr, s, f.attraction, f.repulsion, f.virtual, f.total, f.potential, known, f.discs, r.outcome, text, m)
+        return _view(tr, s, zero, np.zeros((m, 2)), zero, zero, 0.0, known, np.zeros((0, 3)), r.outcome, text, m,
+                     words=words)  # fmt: skip
+    return _view(tr, s, f.attraction, f.repulsion, f.virtual, f.total, f.potential, known, f.discs, r.outcome, text, m,
+                 words=words)  # fmt: skip
 
 
 def _view(
@@ -233,6 +261,7 @@ def _view(
     text: str,
     m: int,
     guidance: Guidance | None = None,
+    words: str = "",
 ) -> VehicleView:
     return VehicleView(
         planner=tr.planner,
@@ -250,6 +279,8 @@ def _view(
         message=text,
         trail=tr.trail.points,
         guidance=guidance,
+        label=words,
+        trail_split=tr.trail_split,
     )
 
 

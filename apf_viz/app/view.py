@@ -79,13 +79,6 @@ LABEL_HEIGHT = 9.0
 ended close together are set :data:`LABEL_STEP` apart towards -y, each joined to its
 vehicle by a line, so that none hides another from any side or from above."""
 LABEL_STEP = 6.0
-OUTCOME_WORDS = {
-    "goal": "goal reached",
-    "local_minimum": "stuck in a local minimum",
-    "collision": "collided",
-    "diverged": "diverged",
-    "timeout": "timed out",
-}
 
 
 def quadrotor_parts(params: QuadrotorParams) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
@@ -474,7 +467,7 @@ class SceneView:
             nodes.set(nodes.label, "visible", False)
             nodes.set(nodes.leader, "visible", False)
         else:
-            text = f"{v.planner}: {OUTCOME_WORDS.get(v.outcome.value, v.outcome.value)}"
+            text = f"{v.planner}: {v.label}"
             nodes.set(nodes.label, "text", text, key="label.text")
             nodes.label.position = tuple(label_at)
             nodes.leader.points = np.array([[pos, label_at]], dtype=np.float32)
