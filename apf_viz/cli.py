@@ -54,6 +54,12 @@ class Run:
     controller, sim (sim.dt=0.0005)."""
     out: Annotated[Path | None, tyro.conf.arg(metavar="FILE")] = None
     """Write the trajectory here: .csv (header row with units) or .json (with scene and parameters)."""
+    video: Annotated[Path | None, tyro.conf.arg(metavar="FILE")] = None
+    """Write the flight seen from above as a video: .mp4 or .gif (a progress bar on stderr)."""
+    video_rate: Annotated[float | None, tyro.conf.arg(metavar="N")] = None
+    """Frames per simulated second of the video (default 20 for MP4, 5 for GIF; at least 5 and 2)."""
+    video_speed: Annotated[float, tyro.conf.arg(metavar="X")] = 1.0
+    """Simulated seconds per second of video (1: real time)."""
     json: bool = False
     """Print the summary as one JSON object."""
 
@@ -72,6 +78,12 @@ class Compare:
     """Write every planner's trajectory here (.csv or .json)."""
     figure: Annotated[Path | None, tyro.conf.arg(metavar="FILE.png")] = None
     """Draw a top-down figure of the paths (PNG), as in the paper's Figs. 7-9."""
+    video: Annotated[Path | None, tyro.conf.arg(metavar="FILE")] = None
+    """Write the flights seen from above as a video: .mp4 or .gif (a progress bar on stderr)."""
+    video_rate: Annotated[float | None, tyro.conf.arg(metavar="N")] = None
+    """Frames per simulated second of the video (default 20 for MP4, 5 for GIF; at least 5 and 2)."""
+    video_speed: Annotated[float, tyro.conf.arg(metavar="X")] = 1.0
+    """Simulated seconds per second of video (1: real time)."""
     json: bool = False
     """Print a JSON list of summaries."""
 
@@ -272,20 +284,61 @@ def _fly(scene_ref: str, vehicles: list[Vehicle], sim: SimParams) -> list[RunRes
 
 
 def _replay(scene_ref: str, scene: scenes.Scene, planners: list[str], sets: dict[str, dict],
-            compare: bool) -> list[RunResult]:  # fmt: skip
+            compare: bool) -> tuple[list[RunResult], scenes.Scene]:  # fmt: skip
     """Fly ``scene``'s ``[[edits]]`` at their times, as the app made them
-    (:func:`apf_viz.flightlog.replay`), with the ``--set`` overrides over the scene's."""
-    from apf_viz.flightlog import replay
+    (:func:`apf_viz.flightlog.replay_flight`), with the ``--set`` overrides over the
+    scene's: the results (their scene ``scene``) and the scene with each edit at the
+    time it was made (an edit listed after the flight ended is made when it ended)."""
+    from apf_viz.flightlog import replay_flight
 
     tables = {t: {**dict(scene.overrides.get(t, {})), **sets.get(t, {})} for t in {*scene.overrides, *sets}}
     flown = dataclasses.replace(scene, overrides={t: v for t, v in tables.items() if v})
     try:
-        results = replay(flown, planners, compare=compare)
+        flight = replay_flight(flown, planners, compare=compare)
     except ParamError as e:
         raise UsageError(f"{brief(scene_ref)}: planner.{e.key}: {e.problem}") from None
     except ValueError as e:  # an edit the world refuses once the --set overrides apply
         raise UsageError(f"{brief(scene_ref)}: edits: {e}") from None
-    return [dataclasses.replace(r, vehicle=dataclasses.replace(r.vehicle, scene=scene)) for r in results]
+    results = [dataclasses.replace(r, vehicle=dataclasses.replace(r.vehicle, scene=scene)) for r in flight.results()]
+    return results, dataclasses.replace(scene, edits=tuple(flight.edits))
+
+
+def _flown(scene_ref: str, scene: scenes.Scene, vehicles: list[Vehicle], sim: SimParams, sets: dict[str, dict],
+           compare: bool) -> tuple[list[RunResult], scenes.Scene]:  # fmt: skip
+    """The flight of ``vehicles``: replayed edit for edit if ``scene`` has ``[[edits]]``."""
+    if scene.edits:
+        return _replay(scene_ref, scene, [v.planner for v in vehicles], sets, compare)
+    return _fly(scene_ref, vehicles, sim), scene
+
+
+def _check_video(path: Path | None, rate: float | None, speed: float) -> None:
+    """Refuse a video path or rate before anything is simulated."""
+    if path is None:
+        return
+    from apf_viz import video
+
+    _check_output("--video", path, video.FORMATS)
+    suffix = path.suffix.lower()
+    low = video.MIN_RATE[suffix]
+    if rate is not None and not (math.isfinite(rate) and low <= rate <= 120):
+        raise UsageError(f"--video-rate: a {suffix} video takes {low:g} to 120 frames a simulated second, got {rate:g}")
+    if not (math.isfinite(speed) and 0.01 <= speed <= 100):
+        raise UsageError(f"--video-speed: must be in 0.01..100 simulated seconds per second of video, got {speed:g}")
+
+
+def _write_video(path: Path, scene: scenes.Scene, results: list[RunResult], rate: float | None, speed: float,
+                 map_planner: str) -> None:  # fmt: skip
+    """Write the video (a progress bar, then one line saying what was written, on stderr)."""
+    from apf_viz import video
+
+    try:
+        info = video.write_video(path, scene, results, map_planner=map_planner, rate=rate, speed=speed)
+    except OSError as e:
+        raise UsageError(f"--video {brief(str(path))}: cannot write: {e.strerror or e}") from None
+    w, h = info.size
+    print(f"apf-viz: wrote {brief(str(path))}: {info.frames} frames, {info.rate:g} per simulated second over"
+          f" {info.duration_s:.2f} s, played at {info.fps:g} frames/s, {w} x {h} px, in {info.wall_s:.1f} s",
+          file=sys.stderr)  # fmt: skip
 
 
 def _buildable(v: Vehicle) -> bool:
@@ -402,9 +455,12 @@ def run(cmd: Run) -> None:
     vehicle = _vehicle(scene, planner, sets, strict=True)
     sim = _sim(scene, sets)
     _check_output("--out", cmd.out, export.TRAJECTORY_FORMATS)
-    (result,) = _replay(cmd.scene, scene, [planner], sets, False) if scene.edits else _fly(cmd.scene, [vehicle], sim)
+    _check_video(cmd.video, cmd.video_rate, cmd.video_speed)
+    (result,), flown = _flown(cmd.scene, scene, [vehicle], sim, sets, False)
     if cmd.out is not None:
         _write(cmd.out, [result], sim)
+    if cmd.video is not None:
+        _write_video(cmd.video, flown, [result], cmd.video_rate, cmd.video_speed, planner)
     if cmd.json:
         print(json.dumps(result.summary(), allow_nan=False))
     else:
@@ -422,9 +478,13 @@ def compare(cmd: Compare) -> None:
     sim = _sim(scene, sets)
     _check_output("--out", cmd.out, export.TRAJECTORY_FORMATS)
     _check_output("--figure", cmd.figure, (".png",))
-    results = _replay(cmd.scene, scene, names, sets, True) if scene.edits else _fly(cmd.scene, vehicles, sim)
+    _check_video(cmd.video, cmd.video_rate, cmd.video_speed)
+    results, flown = _flown(cmd.scene, scene, vehicles, sim, sets, True)
     if cmd.out is not None:
         _write(cmd.out, results, sim)
+    if cmd.video is not None:
+        chosen = scene.planner if scene.planner in names else names[0]
+        _write_video(cmd.video, flown, results, cmd.video_rate, cmd.video_speed, chosen)
     if cmd.figure is not None:
         try:
             export.figure(results, cmd.figure)

@@ -535,12 +535,19 @@ class Flight:
 
 
 def replay(scene: Scene, planners: list[str], *, compare: bool | None = None) -> list[RunResult]:
+    """The results of :func:`replay_flight`, each with ``scene`` as its scene."""
+    flight = replay_flight(scene, planners, compare=compare)
+    return [dataclasses.replace(r, vehicle=dataclasses.replace(r.vehicle, scene=scene)) for r in flight.results()]
+
+
+def replay_flight(scene: Scene, planners: list[str], *, compare: bool | None = None) -> Flight:
     """Fly ``scene`` with ``planners`` (one: as ``apf-viz run``; several, or
     ``compare``: as ``apf-viz compare`` and the app's compare mode) to the end, making
     its ``[[edits]]`` at their times: each at the first control period at or after its
     time (every vehicle has ended: at once, the flight's clock stands still then), each
-    one a rebuild of the flight as the app makes it (:meth:`Flight.rebuild`). Each
-    result's scene is ``scene``; raises ``ValueError`` for an edit the world refuses."""
+    one a rebuild of the flight as the app makes it (:meth:`Flight.rebuild`). The
+    flight, flown (its :meth:`Flight.scene` has each edit at the time it was made);
+    raises ``ValueError`` for an edit the world refuses."""
     together = len(planners) > 1 if compare is None else compare
     world = World.open(scene, planners[0], compare=together, flown=tuple(planners) if together else ())
     flight = Flight(world, background_maps=False)
@@ -553,4 +560,4 @@ def replay(scene: Scene, planners: list[str], *, compare: bool | None = None) ->
         flight.rebuild(world)
     while flight.flying:
         flight.step()
-    return [dataclasses.replace(r, vehicle=dataclasses.replace(r.vehicle, scene=scene)) for r in flight.results()]
+    return flight

@@ -280,7 +280,8 @@ class Planner:
     name: str
     title: str
     color: tuple[int, int, int]
-    """RGB 0-255 of this planner's paths and vehicle, in figures and in the app."""
+    """RGB 0-255 of this planner's paths and vehicle, in figures and in the app: at
+    least 40 (CIE76) from every force arrow's colour (:mod:`apf_viz.colours`)."""
     uses: tuple[str, ...]
     """The :class:`PlannerParams` fields this planner reads."""
     defaults: PlannerParams
@@ -303,7 +304,7 @@ PLANNERS: dict[str, Planner] = {
         Planner(
             "khatib",
             "Khatib's APF, eqs (5)-(9)",
-            (214, 39, 40),
+            (255, 0, 120),
             ("k_a", "eta", "d_o", "damping", "sensing_range"),
             PlannerParams(k_a=0.15, d_l=math.inf),
             khatib_repulsion=True,
@@ -311,7 +312,7 @@ PLANNERS: dict[str, Planner] = {
         Planner(
             "modified",
             "Modified APF, eqs (10)-(17), (44)-(53)",
-            (255, 127, 14),
+            (150, 85, 30),
             _MODIFIED,
             _MODIFIED_DEFAULTS,
             khatib_repulsion=False,
@@ -319,7 +320,7 @@ PLANNERS: dict[str, Planner] = {
         Planner(
             "zhu",
             "Zhu et al. (2008), internal agents",
-            (44, 160, 44),
+            (0, 150, 150),
             _MODIFIED + ("zhu_agents", "zhu_agent_radius"),
             _MODIFIED_DEFAULTS,
             khatib_repulsion=False,
@@ -328,7 +329,7 @@ PLANNERS: dict[str, Planner] = {
         Planner(
             "virtual",
             "Modified APF with virtual obstacles (proposed)",
-            (31, 119, 180),
+            (255, 0, 225),
             _MODIFIED + ("robot_width",),
             _MODIFIED_DEFAULTS,
             khatib_repulsion=False,
@@ -337,7 +338,7 @@ PLANNERS: dict[str, Planner] = {
         Planner(
             "harmonic",
             "Harmonic potential of the map (Connolly et al. 1990)",
-            (148, 103, 189),
+            (60, 60, 255),
             ("k_a", "d_l", "damping", "sensing_range", "nav_cell", "nav_margin", "brake"),
             PlannerParams(sensing_range=1000.0),
             khatib_repulsion=False,
@@ -347,7 +348,7 @@ PLANNERS: dict[str, Planner] = {
         Planner(
             "escape",
             "Modified APF, escaping traps by its sensed map",
-            (23, 190, 207),
+            (75, 90, 30),
             _MODIFIED + ("nav_cell", "nav_margin", "nav_keep_off", "leave_margin", "edge_guard", "patience", "brake"),
             _MODIFIED_DEFAULTS,
             khatib_repulsion=False,

@@ -21,7 +21,7 @@ from apf_viz import scene as sc
 from apf_viz.app import commands as cmd
 from apf_viz.app import surface as surfaces
 from apf_viz.app.server import App
-from apf_viz.app.view import ARROW_COLORS
+from apf_viz.colours import ARROW_COLORS
 from apf_viz.planners import PLANNERS, potential_grid
 from apf_viz.simulation import Outcome
 

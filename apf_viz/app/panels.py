@@ -35,9 +35,10 @@ from apf_viz.app.exports import Exporter
 from apf_viz.app.snapshot import Snapshot
 from apf_viz.app.surface import EDGE_COLOR, TRAP_COLORS, Drawn
 from apf_viz.app.toasts import Notice, UploadToasts
-from apf_viz.app.view import ARROW_COLORS, MINIMUM_COLOR, SADDLE_COLOR, ground_point
+from apf_viz.app.view import MINIMUM_COLOR, SADDLE_COLOR, ground_point
 from apf_viz.app.viewstate import ViewOptions, ViewState
 from apf_viz.checks import brief, printable
+from apf_viz.colours import ARROW_COLORS
 from apf_viz.controller import MAX_TILT_DEG
 from apf_viz.planners import PLANNERS
 from apf_viz.quadrotor import S

@@ -28,30 +28,10 @@ from apf_viz.app.commands import Command, MoveGoal, MoveObstacle, MoveStart, rep
 from apf_viz.app.snapshot import Snapshot, VehicleView
 from apf_viz.app.surface_service import SurfaceService
 from apf_viz.app.viewstate import ViewOptions, ViewState
+from apf_viz.colours import ARROW_PAINT
 from apf_viz.quadrotor import QuadrotorParams, S
 from apf_viz.scene import Scene
 
-ARROW_PAINT: dict[str, tuple[int, int, int]] = {
-    "attraction": (0, 160, 10),
-    "repulsion": (215, 10, 0),
-    "virtual": (80, 28, 135),
-    "navigation": (0, 110, 210),
-    "total": (255, 150, 0),
-}
-"""The colours given to the force arrows' material, by force."""
-ARROW_COLORS: dict[str, tuple[int, int, int]] = {
-    "attraction": (81, 200, 78),
-    "repulsion": (229, 60, 29),
-    "virtual": (158, 97, 191),
-    "navigation": (70, 150, 230),
-    "total": (225, 199, 70),
-}
-"""The colours the force arrows show, by force (the legend shows them): those of
-:data:`ARROW_PAINT` lit from above and tone-mapped (ACES) by the browser's renderer,
-measured in headless Chromium on the arrows' shafts from the app's first view. Lighting
-lifts every channel (no arrow is darker than about 70 in any channel), so a colour
-given as the legend's came out paler: the red (231, 76, 60) rendered pink. The
-navigation arrow's colour is estimated from that lift, not measured."""
 ARROW_RADIUS: dict[str, float] = {"attraction": 0.35, "repulsion": 0.35, "virtual": 0.35, "navigation": 0.35,
                                   "total": 0.5}  # fmt: skip
 """Shaft radius of each arrow, m (the head is 2.5 times as wide and 6 times as long)."""
