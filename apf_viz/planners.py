@@ -312,7 +312,7 @@ PLANNERS: dict[str, Planner] = {
         Planner(
             "modified",
             "Modified APF, eqs (10)-(17), (44)-(53)",
-            (150, 85, 30),
+            (110, 60, 20),
             _MODIFIED,
             _MODIFIED_DEFAULTS,
             khatib_repulsion=False,

@@ -19,6 +19,7 @@ app and the command line share it.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
@@ -314,9 +315,10 @@ class World:
             out.append(Edit(t, "planner", planner=after.planner))
         return out
 
+    @functools.cached_property
     def changes(self) -> str:
         """What was edited since the scene was loaded, in words: "1 obstacle added, 2
-        moved, the goal moved, K_r changed" ("" if nothing)."""
+        moved, the goal moved, k_r changed" ("" if nothing); worked out once per world."""
         loaded = self.loaded
         if loaded is None:
             return ""

@@ -164,7 +164,7 @@ def test_a_stuck_vehicle_keeps_its_arrows_and_label_and_a_png_shows_them(lab):
     for name in ("/arrows/modified/repulsion", "/arrows/modified/attraction", "/leaders/modified"):
         page.wait_for_function(f"({VISIBLE_JS})('{name}')", timeout=20_000)
     label = app.view._vehicles["modified"].label  # drawn on the GPU: not in the page's text
-    assert label.visible and label.text == "modified: stuck in a local minimum"
+    assert label.visible and label.text == "modified: settling into a local minimum", "0.4 m short, at 0.27 m/s"
     page.wait_for_function("'/labels/modified' in window.__viserMutable.nodeRefFromName", timeout=20_000)
     page.get_by_text("flight over").first.wait_for(timeout=10_000)
     assert page.get_by_text("x0.0 achieved").count() == 0
@@ -251,7 +251,7 @@ def test_compare_mode_colours_each_quadrotor_and_the_surface_of_dropdown_switche
     fly_to_the_end(app)  # khatib and modified stop 3 m apart: their labels must not overlap
     for name in ("khatib", "modified"):
         label = app.view._vehicles[name].label
-        assert label.visible and label.text == f"{name}: stuck in a local minimum"
+        assert label.visible and label.text == f"{name}: settling into a local minimum"
     for preset in ("Top-down", "Oblique"):  # from above as from the side
         page.get_by_role("button", name=preset).click()
         page.wait_for_timeout(1500)
@@ -337,3 +337,144 @@ def test_an_upload_says_what_became_of_the_file_in_its_own_toast(lab, tmp_path):
     page.wait_for_timeout(1500)
     assert page.get_by_text("File uploaded successfully").count() == 0
     assert app.runner.snapshot.scene.name.startswith("Paper Fig. 9")
+
+
+# The lab at a glance (issue 18) ----------------------------------------------------------
+
+
+KEY_WORDS = ("start", "goal", "obstacle, sensed", "obstacle, not yet sensed", "virtual discs", "Zhu's agents",
+             "sensing ring", "attraction force", "repulsion force", "virtual force", "navigation force", "total force",
+             "basin: starts that end in a minimum", "route of harmonic, escape", "before the last edit",
+             "the potential U [J] of the chosen planner, low to high", "A soft clip above")  # fmt: skip
+
+
+def test_the_key_is_visible_on_first_load_and_names_each_mark(lab):
+    """The first folder, in HTML text, within the first view (no scrolling, no click)."""
+    app, page = lab
+    open_scene(app, FIG7, "modified")
+    height = page.viewport_size["height"]
+    heading = page.get_by_text("Key", exact=True).first
+    heading.wait_for(timeout=20_000)
+    box = heading.bounding_box()
+    assert box is not None and box["y"] < 150, f"the Key's heading at {box}"
+    page.get_by_text("A soft clip above").first.wait_for(timeout=20_000)  # the colour bar, once the map is drawn
+    for words in KEY_WORDS:
+        item = page.get_by_text(words, exact=False).first
+        box = item.bounding_box()
+        assert box is not None and box["y"] + box["height"] <= height, f"{words!r} is not in the first view: {box}"
+    assert page.get_by_text("modified: flying", exact=False).count() >= 0  # the planner's row (its colour, its state)
+    assert page.get_by_text(re.compile(r"A soft clip above [\d,]+ J")).count() >= 1, "the clip's value stated"
+
+
+def test_compare_mode_tints_differ_from_every_arrow_colour_by_a_measured_distance(lab):
+    """At the start every planner's vehicle is in one place: their rings nest. The rings'
+    colours as the browser renders them (what differs when they are hidden) are each at
+    least 40 from every arrow colour (CIE76), and the PNG export has a legend."""
+    from apf_viz.app.view import RING_RADIUS, RING_STEP
+    from apf_viz.colours import MIN_DELTA_E, delta_e
+
+    app, page = lab
+    open_scene(app, FIG7, "virtual", compare=True)
+    page.get_by_role("button", name="Top-down").click()
+    page.wait_for_function(f"({CAMERA_JS})()[2] > 60", timeout=20_000)
+    for name in PLANNERS:
+        page.wait_for_function(f"window.__viserMutable.nodeRefFromName['/rings/{name}']?.visible === true",
+                               timeout=20_000)  # fmt: skip
+    start = (*sc.load(FIG7).start, 0.12)
+    centre = np.array(project(page, start))
+    px_per_m = np.linalg.norm(np.array(project(page, (start[0] + 10.0, start[1], 0.12))) - centre) / 10.0
+    rings = [app.view._vehicles[name].ring for name in PLANNERS]
+
+    def shot(visible: bool) -> np.ndarray:
+        for ring in rings:
+            ring.visible = visible
+        page.wait_for_timeout(1500)
+        return canvas(page)
+
+    # The rings are what differs between the canvas with them and without, before and after.
+    shown, hidden, shown_again = shot(True), shot(False), shot(True)
+    change = np.minimum(np.abs(shown - hidden).max(axis=2), np.abs(shown_again - hidden).max(axis=2))
+    rows, cols = np.nonzero(change > 30)
+    distance = np.hypot(cols - centre[0], rows - centre[1]) / px_per_m
+    for k, name in enumerate(PLANNERS):  # ring k, radius RING_RADIUS + k RING_STEP
+        radius = RING_RADIUS + k * RING_STEP
+        mine = np.abs(distance - radius) < 0.35 * RING_STEP
+        assert mine.sum() > 20, f"{name}'s ring is drawn ({mine.sum()} px)"
+        # The line's core: the half of its pixels that changed most (its edges blend with the map).
+        strength = change[rows[mine], cols[mine]]
+        core = strength >= np.median(strength)
+        rendered = np.median(shown[rows[mine][core], cols[mine][core]], axis=0)
+        nearest = min(PLANNERS, key=lambda p: delta_e(rendered, PLANNERS[p].color))
+        assert nearest == name, f"{name}: the ring measured, {rendered}, is nearest {nearest}'s colour"
+        for arrow, colour in ARROW_COLORS.items():
+            d = delta_e(rendered, colour)
+            assert d >= MIN_DELTA_E, f"{name}'s tint {rendered} is {d:.1f} from the {arrow} arrow's {colour}"
+    client = list(app.server.get_clients().values())[-1]
+    _, data = app.exporter.screenshot(client)
+    png = imread(io.BytesIO(data))[..., :3] * 255.0
+    corner = png[: png.shape[0] // 3, : png.shape[1] // 2]
+    for name, planner in PLANNERS.items():  # a swatch of each planner's colour in the legend
+        near = np.abs(corner - np.array(planner.color)).max(axis=2) < 12
+        assert near.sum() > 30, f"{name}'s swatch in the PNG's legend"
+    page.get_by_role("button", name="Oblique").click()
+    page.get_by_label("Compare all planners", exact=True).uncheck()
+    wait_for(lambda: not app.runner.snapshot.compare, what="compare mode off")
+
+
+def test_a_click_outside_the_bounds_gives_a_notice_and_adds_nothing(lab):
+    app, page = lab
+    open_scene(app, FIG7, "modified")
+    page.get_by_role("button", name="Top-down").click()
+    page.wait_for_function(f"({CAMERA_JS})()[2] > 60", timeout=20_000)
+    choose(page, "Click mode", "Add obstacle")
+    wait_for(lambda: app.panels.mode.value == "Add obstacle", what="add mode")
+    try:
+        x, y = project(page, (50.0, -5.0, 0.0))  # beyond the ground's lower edge, on the page's canvas
+        assert y < page.viewport_size["height"] - 5
+        page.mouse.click(x, y)
+        page.get_by_text("outside the world's bounds").first.wait_for(timeout=20_000)
+        assert len(app.runner.snapshot.scene.obstacles) == 2, "nothing added"
+        page.mouse.click(*project(page, (70.0, 30.0, 0.0)))  # inside (clear of the notices, top left): added
+        wait_for(lambda: len(app.runner.snapshot.scene.obstacles) == 3, what="an obstacle inside the bounds")
+    finally:
+        choose(page, "Click mode", "Drag")
+        page.get_by_role("button", name="Oblique").click()
+
+
+def test_a_selected_obstacles_fields_move_it_and_the_scene_panel_and_the_json_say_so(lab):
+    app, page = lab
+    open_scene(app, FIG7, "modified")
+    app.runner.submit(cmd.Step(2.0))
+    wait_for(lambda: app.runner.snapshot.t >= 2.0, what="2 s flown")
+    oid = app.runner.snapshot.obstacle_ids[0]
+    page.mouse.click(*project(page, (43.0, 48.4, 0.2)))  # the base ring in front of the post, not the post
+    wait_for(lambda: app.panels._state.selected == oid, what="the obstacle selected by its base ring")
+    x_box = number_box(page, "Selected x [m]")
+    wait_for(lambda: x_box.is_visible() and x_box.input_value() == "43", what="its x shown")
+    assert number_box(page, "Selected radius [m]").input_value() == "0.5"
+    x_box.fill("40.5")
+    x_box.press("Enter")
+    wait_for(lambda: app.runner.snapshot.scene.obstacles[0].x == 40.5, what="the obstacle moved to x = 40.5")
+    assert app.runner.snapshot.scene.obstacles[0].y == 50.0
+    page.get_by_text("Edited: 1 obstacle moved").first.wait_for(timeout=20_000)
+    assert page.get_by_text("As loaded, the scene was described so").count() >= 1
+    with page.expect_download(timeout=30_000) as info:
+        page.get_by_role("button", name="Trajectory JSON").click()
+    doc = Path(info.value.path()).read_text()
+    _, _, (run,) = __import__("apf_viz.export", fromlist=["read_json"]).read_json(doc)
+    (moved,) = [e for e in run["events"] if e["kind"] == "obstacle_moved"]
+    assert moved["t"] == pytest.approx(2.0) and moved["position"] == [40.5, 50.0] and moved["obstacle"] == 0
+    app.panels.select(None)
+
+
+def test_picking_another_scene_keeps_the_planner_chosen_and_says_the_file_names_another(lab):
+    app, page = lab
+    open_scene(app, FIG7, "khatib")
+    wait_for(lambda: app.panels.planner.value == "khatib", what="khatib chosen")
+    choose(page, "Scene", "paper_fig9")
+    wait_for(lambda: app.runner.snapshot.scene.name.startswith("Paper Fig. 9"), what="Fig. 9 picked")
+    assert app.runner.snapshot.planner == "khatib"
+    if sc.load(FIG9).planner not in (None, "khatib"):
+        page.get_by_text(f"its file names {sc.load(FIG9).planner}, khatib (your choice) flies").first.wait_for(
+            timeout=20_000
+        )

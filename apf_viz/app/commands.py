@@ -114,6 +114,8 @@ class MoveObstacle(Command):
     y: float
     gesture: int | None = field(default=None, kw_only=True)
     """The drag this move belongs to: the moves of one drag are one step to undo."""
+    radius: float | None = field(default=None, kw_only=True)
+    """A new radius, m (None: as it is)."""
 
 
 @dataclass(frozen=True)

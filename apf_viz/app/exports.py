@@ -105,6 +105,39 @@ class Exporter:
                                     "it again, edits and all", auto_close_seconds=8.0)  # fmt: skip
         return path
 
+    def video(self, progress: Any = None) -> tuple[Path, bytes]:
+        """The current flight seen from above as an MP4 (:func:`apf_viz.video.write_video`,
+        as ``apf-viz run --video`` writes it), written under :attr:`folder`: read on the
+        runner's thread, drawn on this one; its path and bytes."""
+        from apf_viz import video
+
+        def read(r: Any) -> tuple:
+            world = r.world
+            return r.flight.scene(), r.results(), world.planner, ("compare" if world.compare else world.planner)
+
+        scene, results, planner, who = self._call(read)
+        path = self.name(scene, who, ".mp4")
+        video.write_video(path, scene, results, map_planner=planner, progress=False)
+        return path, path.read_bytes()
+
+    def send_video(self, client: Any) -> Path | None:
+        """Write the video and send it to ``client``, saying so in one notification
+        (a spinner while it is drawn: seconds per minute of flight)."""
+        from apf_viz.app.toasts import Notice
+
+        notice = Notice(client)
+        notice.show("Writing the video", "The flight so far, seen from above, 20 frames per simulated second",
+                    loading=True)  # fmt: skip
+        try:
+            path, data = self.video()
+        except (OSError, ValueError) as e:
+            notice.show("Video not written", str(e)[:300], color="red", seconds=8.0)
+            return None
+        if client is not None:
+            client.send_file_download(path.name, data, save_immediately=True)
+        notice.show("Video exported", f"Written to {path}", seconds=6.0)
+        return path
+
     def send_trajectory(self, fmt: str, client: viser.ClientHandle | None) -> Path:
         path, data = self.trajectory(fmt)
         if client is not None:
@@ -123,10 +156,13 @@ class Exporter:
         view_w, view_h = size or _view_size(client)
         width, height = width or view_w, height or view_h
         image = client.get_render(height=height, width=width, transport_format="png", timeout=RENDER_TIMEOUT_S)
-        buf = io.BytesIO()
-        imsave(buf, np.asarray(image), format="png")
-        data = buf.getvalue()
         snap = self._snapshot()
+        image = np.asarray(image)
+        if snap.compare:  # which colour is which planner, and how each ended
+            image = with_legend(image, snap)
+        buf = io.BytesIO()
+        imsave(buf, image, format="png")
+        data = buf.getvalue()
         path = self.name(snap.scene, "compare" if snap.compare else snap.planner, ".png")
         path.write_bytes(data)
         return path, data
@@ -159,3 +195,35 @@ def _view_size(client: Any) -> tuple[int, int]:
     except (AssertionError, AttributeError):  # viser asserts that the camera has reported
         return 1280, 720
     return (w, h) if w > 0 and h > 0 else (1280, 720)
+
+
+def legend_lines(snap: Snapshot) -> list[tuple[tuple[int, int, int], str]]:
+    """The screenshot's legend in compare mode: each planner's colour, and its outcome
+    and time ("khatib: settling into a local minimum at 19.9 s", "zhu: flying, 12.0 s")."""
+    out = []
+    for v in snap.vehicles:
+        state = f"{v.label} at {v.ended_at:.1f} s" if v.ended_at is not None else f"flying, {snap.t:.1f} s"
+        out.append((v.color, f"{v.planner}: {state}"))
+    return out
+
+
+def with_legend(image: np.ndarray, snap: Snapshot) -> np.ndarray:
+    """``image`` ``(H, W, 3 or 4)`` uint8 with the compare legend (:func:`legend_lines`)
+    drawn in its top-left corner: a swatch of each planner's colour and its line of text."""
+    from matplotlib import font_manager
+    from PIL import Image, ImageDraw, ImageFont
+
+    picture = Image.fromarray(np.ascontiguousarray(image[..., :3]).astype(np.uint8))
+    size = max(11, picture.height // 50)
+    font = ImageFont.truetype(font_manager.findfont("DejaVu Sans"), size)
+    lines = legend_lines(snap)
+    pad, gap = size // 2, size // 3
+    width = max(int(font.getlength(text)) for _, text in lines) + size + 3 * pad
+    height = len(lines) * (size + gap) + 2 * pad
+    draw = ImageDraw.Draw(picture, "RGBA")
+    draw.rectangle((pad, pad, pad + width, pad + height), fill=(255, 255, 255, 225), outline=(120, 120, 120, 255))
+    for k, (colour, text) in enumerate(lines):
+        top = 2 * pad + k * (size + gap)
+        draw.rectangle((2 * pad, top, 2 * pad + size, top + size), fill=(*colour, 255))
+        draw.text((3 * pad + size, top - size // 8), text, font=font, fill=(20, 20, 20, 255))
+    return np.asarray(picture)

@@ -35,7 +35,15 @@ from apf_viz.app.exports import Exporter
 from apf_viz.app.snapshot import Snapshot
 from apf_viz.app.surface import EDGE_COLOR, TRAP_COLORS, Drawn
 from apf_viz.app.toasts import Notice, UploadToasts
-from apf_viz.app.view import MINIMUM_COLOR, SADDLE_COLOR, ground_point
+from apf_viz.app.view import (
+    MINIMUM_COLOR,
+    OBSTACLE_COLOR,
+    SADDLE_COLOR,
+    SELECTED_COLOR,
+    UNKNOWN_COLOR,
+    UNKNOWN_OPACITY,
+    ground_point,
+)
 from apf_viz.app.viewstate import ViewOptions, ViewState
 from apf_viz.checks import brief, printable
 from apf_viz.colours import ARROW_COLORS
@@ -122,21 +130,65 @@ def _number(value: float) -> str:
     return f"{value:g}" if math.isfinite(value) else str(value)
 
 
-def scene_info(scene: Scene, source: str) -> str:
+def scene_info(scene: Scene, source: str, changes: str = "", loaded: Scene | None = None) -> str:
     """The Scene panel: the scene's name, description and stated outcomes (markdown),
-    and the page's title, which names the app and the scene."""
+    and the page's title, which names the app and the scene. After edits (``changes``,
+    in words) it says so first, and that the description and outcomes are those of the
+    scene as it was loaded (``loaded``), which the edits may have made untrue."""
     name = scene.name or source or "scene"
+    shown = loaded if loaded is not None else scene
     lines = [f"<title>apf-viz: {html.escape(name)}</title>", "", f"**{_text(name)}**", ""]
-    body = re.sub(r"Expected outcomes:.*", "", scene.description).strip()
+    if changes:
+        lines += [f"**Edited**: {_text(changes)}. As loaded, the scene was described so:", ""]
+    body = re.sub(r"Expected outcomes:.*", "", shown.description).strip()
     if body:
         lines += [" ".join(_text(p) for p in body.split()), ""]
-    stated = scenes.stated_outcomes(scene)
+    stated = scenes.stated_outcomes(shown)
     if stated:
         outcomes = ", ".join(f"{_text(p)} {_text(o.replace('_', ' '))}" for p, o in stated.items())
-        lines.append(f"Stated outcomes: {outcomes}.")
+        lines.append(f"Stated outcomes{' (as loaded)' if changes else ''}: {outcomes}.")
     if source:
         lines.append(f"  \nFrom {_text(source)}.")
     return "\n".join(lines)
+
+
+def _dot(rgb: tuple[int, int, int], glyph: str = "&#9679;", opacity: float = 1.0) -> str:
+    return f'<span style="color:rgb{rgb}; opacity:{opacity:g}; font-size:1.15em">{glyph}</span>'
+
+
+def key_html(snap: Snapshot, drawn: Drawn | None, options: ViewOptions) -> str:
+    """The Key (HTML): what each mark, colour and arrow on the canvas is, in words; in
+    compare mode each planner's colour and outcome; the map's colour bar."""
+    mine = snap.primary.color
+    zhu = PLANNERS["zhu"].color
+    items = [
+        f"{_dot((52, 152, 219))} start",
+        f"{_dot((46, 204, 64))} goal",
+        f"{_dot(OBSTACLE_COLOR, '&#9646;')} obstacle, sensed",
+        f"{_dot(UNKNOWN_COLOR, '&#9646;', UNKNOWN_OPACITY + 0.2)} obstacle, not yet sensed (pale, see-through)",
+        f"{_dot(SELECTED_COLOR, '&#9646;')} obstacle, selected",
+        f"{_dot(mine, '&#9711;')} sensing ring (its range)",
+        f"{_dot(mine, '&#11044;', 0.45)} virtual discs (virtual) / {_dot(zhu, '&#11044;', 0.45)} Zhu's agents",
+        *(f"{_dot(c, '&#10230;')} {k} force" for k, c in ARROW_COLORS.items()),
+        f"{_dot(TRAP_COLORS[0], '&#9632;')} basin: starts that end in a minimum",
+        f"{_dot(MINIMUM_COLOR)} local minimum {_dot(SADDLE_COLOR)} saddle",
+        f"{_dot(mine, '&#9473;')} route of harmonic, escape",
+        f"{_dot(mine, '&#9473;')} trail, {_dot(mine, '&#9473;', 0.4)} before the last edit",
+    ]
+    cells = "".join(f"<div>{item}</div>" for item in items)
+    parts = ['<div style="font-size:0.75em; line-height:1.3; padding:0 0.6em 0.3em 0.6em">',
+             f'<div style="display:grid; grid-template-columns:1fr 1fr; column-gap:0.5em">{cells}</div>']  # fmt: skip
+    rows = []
+    for v in snap.vehicles:
+        state = f"{v.label} at {v.ended_at:.1f} s" if v.ended_at is not None else "flying"
+        rows.append(f"<div>{_dot(v.color, '&#9632;')} <b>{html.escape(v.planner)}</b>: {html.escape(state)}</div>")
+    title = "Planners (each in its colour, a ring round it)" if snap.compare else "Planner"
+    parts.append(f'<div style="margin-top:0.3em"><i>{title}</i></div>'
+                 f'<div style="display:grid; grid-template-columns:1fr 1fr; column-gap:0.5em">{"".join(rows)}</div>')
+    if drawn is not None and options.surface:
+        parts.append(colour_bar_html(drawn, options, compact=True))
+    parts.append("</div>")
+    return "".join(parts)
 
 
 def status_text(snap: Snapshot, drawn: Drawn | None, map_shown: bool = True) -> str:
@@ -173,9 +225,9 @@ def status_text(snap: Snapshot, drawn: Drawn | None, map_shown: bool = True) -> 
     return "\n".join(lines)
 
 
-def colour_bar_html(drawn: Drawn, options: ViewOptions) -> str:
-    """The map's legend (HTML): the colour bar with values in J and the display
-    transform, the basins' tints."""
+def colour_bar_html(drawn: Drawn, options: ViewOptions, compact: bool = False) -> str:
+    """The map's legend (HTML): the colour bar with values in J and what it shows in
+    words (low to high potential, soft-clipped above a stated value), the basins' tints."""
     bar = drawn.colour_bar
     gradient = ", ".join(bar.stops)
     ticks = "".join(
@@ -184,8 +236,8 @@ def colour_bar_html(drawn: Drawn, options: ViewOptions) -> str:
         for pos, value in bar.ticks
     )
     parts = [
-        '<div style="font-size:0.8em; padding:0 0.75em 0.5em 0.75em">',
-        "<div>Potential U [J]</div>",
+        '<div style="padding-top:0.3em">' if compact else '<div style="font-size:0.8em; padding:0 0.75em 0.5em">',
+        "<div><i>Heat map: the potential U [J] of the chosen planner, low to high</i></div>",
         f'<div style="height:0.9em; border-radius:2px; background:linear-gradient(to right, {gradient})"></div>',
         f'<div style="position:relative; height:1.3em">{ticks}</div>',
         f'<div style="opacity:0.75">{html.escape(bar.note)}</div>',
@@ -266,9 +318,12 @@ class Panels:
         self._status_messages: tuple[str, ...] = ()
         self._status_at = 0.0
         self._status_map: Drawn | None = None
-        self._legend = ""
         self._scene_shown: tuple | None = None
         self._history: tuple[int, int] | None = None
+
+        with gui.add_folder("Key"):
+            self.key = gui.add_html(key_html(snap, None, state.options))
+        self._key = ""
 
         with gui.add_folder("Scene"):
             self.scene_info = gui.add_markdown(scene_info(snap.scene, snap.source))
@@ -303,6 +358,11 @@ class Panels:
         with gui.add_folder("Edit"):
             self.mode = gui.add_dropdown("Click mode", MODES, initial_value=MODES[0])
             self.radius = gui.add_slider("New obstacle radius [m]", 0.2, 10.0, 0.1, 0.5)
+            self.obstacle_x = gui.add_number("Selected x [m]", 0.0, step=0.1, visible=False,
+                                             hint="The selected obstacle's centre: type to move it")  # fmt: skip
+            self.obstacle_y = gui.add_number("Selected y [m]", 0.0, step=0.1, visible=False)
+            self.obstacle_r = gui.add_number("Selected radius [m]", 0.5, min=0.05, max=1000.0, step=0.1, visible=False)
+            self._fields_shown: tuple | None = None
             self.delete = gui.add_button("Delete selected obstacle", disabled=True)
             self.undo = gui.add_button("Undo", icon=viser.Icon.ARROW_BACK_UP, disabled=True,
                                        hint="Undo the last edit (Ctrl+Z, or Cmd+Z)")  # fmt: skip
@@ -329,15 +389,11 @@ class Panels:
             self.camera = gui.add_button_group("Camera", PRESETS)
             self.surface = gui.add_checkbox("Potential map", opt.surface)
             self.map_form = gui.add_dropdown("Drawn as", MAP_FORMS, initial_value=MAP_FORMS[int(opt.relief)])
-            self.legend = gui.add_html("")
             self.contours = gui.add_checkbox("Contour lines", opt.contours)
             self.basins = gui.add_checkbox("Basins of attraction", opt.basins)
             self.field_arrows = gui.add_checkbox("Field arrows", opt.field_arrows)
             self.depth = gui.add_slider("Surface depth [m]", 2.0, 60.0, 1.0, opt.surface_depth)
             self.resolution = gui.add_slider("Surface grid", 21, 251, 10, opt.surface_resolution)
-            gui.add_markdown(f"Marks: {_swatch(MINIMUM_COLOR)} local minimum {_swatch(SADDLE_COLOR)} saddle")
-            legend = " ".join(f"{_swatch(c)} {k}" for k, c in ARROW_COLORS.items())
-            gui.add_markdown(f"Force arrows: {legend}")
             self.arrow_boxes = {k: gui.add_checkbox(f"{k} arrows", True) for k in ARROW_COLORS}
             self.arrow_scale = gui.add_slider("Arrow length [m/N]", 0.05, 5.0, 0.05, opt.arrow_scale)
             self.vehicle_scale = gui.add_slider("Vehicle drawn x", 1.0, 20.0, 0.5, opt.vehicle_scale)
@@ -348,6 +404,12 @@ class Panels:
             self.export_csv = gui.add_button("Trajectory CSV", icon=viser.Icon.FILE_SPREADSHEET)
             self.export_json = gui.add_button("Trajectory JSON", icon=viser.Icon.FILE_CODE)
             self.export_png = gui.add_button("Screenshot PNG", icon=viser.Icon.CAMERA)
+            self.export_video = gui.add_button("Export video (MP4)", icon=viser.Icon.MOVIE,
+                                               hint="The flight so far seen from above, 20 frames per simulated "
+                                               "second, as apf-viz run --video writes it")  # fmt: skip
+            self.export_replay = gui.add_button("Flight replay (TOML)", icon=viser.Icon.FILE_CODE,
+                                                hint="The scene the flight began in with its edits: apf-viz run "
+                                                "FILE flies it again")  # fmt: skip
             self.export_note = gui.add_markdown(f"Files are also written to `{exporter.folder}`.")
 
         self._bind()
@@ -406,7 +468,7 @@ class Panels:
         self.commands["redo"].on_trigger(lambda e: submit(cmd.Redo()))
         self.commands["redo_y"].on_trigger(lambda e: submit(cmd.Redo()))
 
-        def load_picked(event: Any, keep_planner: bool) -> None:
+        def load_picked(event: Any) -> None:
             entry = self.scene_names[self.scene_pick.value]
             try:
                 scene = entry if isinstance(entry, Scene) else scenes.load(entry)
@@ -415,13 +477,18 @@ class Panels:
                 if say is not None:
                     say("Scene not loaded", readable(str(e)))
                 return
-            if keep_planner:  # a reload undoes the edits, not the choice of planner
-                scene = dataclasses.replace(scene, planner=self._snapshot().planner)
+            # A pick or a reload keeps the planner the user chose; the notice says if the
+            # file names another.
+            chosen = self._snapshot().planner
+            note = ""
+            if scene.planner is not None and scene.planner != chosen:
+                note = f"; its file names {scene.planner}, {chosen} (your choice) flies: pick {scene.planner} to fly it"
+            scene = dataclasses.replace(scene, planner=chosen)
             what = str(entry if isinstance(entry, Path) else scene.name)
-            self.open_scene(scene, self.scene_pick.value, what, Notice(getattr(event, "client", None)))
+            self.open_scene(scene, self.scene_pick.value, what, Notice(getattr(event, "client", None)), note)
 
-        self.scene_pick.on_update(from_user(lambda e: load_picked(e, keep_planner=False)))
-        self.reload.on_click(lambda e: load_picked(e, keep_planner=True))
+        self.scene_pick.on_update(from_user(load_picked))
+        self.reload.on_click(load_picked)
 
         @self.upload.on_upload
         def _(event) -> None:
@@ -448,6 +515,25 @@ class Panels:
         @self.export_png.on_click
         def _(event) -> None:
             self._exporter.send_screenshot(event.client)
+
+        @self.export_video.on_click
+        def _(event) -> None:
+            self._exporter.send_video(event.client)
+
+        @self.export_replay.on_click
+        def _(event) -> None:
+            self._exporter.send_replay_scene(event.client)
+
+        def field_moved(event: Any) -> None:
+            """A number typed in the selected obstacle's fields: it moves (or takes the radius) exactly."""
+            oid = state.selected
+            x, y, r = self.obstacle_x.value, self.obstacle_y.value, self.obstacle_r.value
+            if oid is None or not all(math.isfinite(v) for v in (x, y, r)):
+                return
+            submit(cmd.MoveObstacle(oid, float(x), float(y), radius=float(r), reply=self.reply(event)))
+
+        for number in (self.obstacle_x, self.obstacle_y, self.obstacle_r):
+            number.on_update(from_user(field_moved))
 
         @self.camera.on_click
         def _(event) -> None:
@@ -522,11 +608,18 @@ class Panels:
 
     def ground_clicked(self, origin: np.ndarray, direction: np.ndarray, client: Any) -> None:
         """A click on the scene along the ray ``origin + s direction``: in add-obstacle
-        mode, an obstacle where it meets the ground."""
+        mode, an obstacle where it meets the ground, if that is inside the world's
+        bounds (else a notice says where the click was, and nothing is added)."""
         if self.mode.value != "Add obstacle":
             return
         hit = ground_point(np.asarray(origin), np.asarray(direction))
-        if hit is None:
+        xmin, xmax, ymin, ymax = self._snapshot().scene.bounds
+        if hit is None or not (xmin <= hit[0] <= xmax and ymin <= hit[1] <= ymax):
+            say = reply_to(client)
+            where = "above the horizon" if hit is None else f"at ({hit[0]:.1f}, {hit[1]:.1f}) m"
+            if say is not None:
+                say("Not added", f"The click was {where}, outside the world's bounds [{xmin:g}, {xmax:g}] x "
+                    f"[{ymin:g}, {ymax:g}] m: click on the ground inside them to add an obstacle")  # fmt: skip
             return
         self._submit(cmd.AddObstacle(float(hit[0]), float(hit[1]), float(self.radius.value), reply=reply_to(client)))
 
@@ -537,7 +630,7 @@ class Panels:
         elif self.mode.value == "Drag":
             self.select(None if self._state.selected == oid else oid)
 
-    def open_scene(self, scene: Scene, source: str, what: str, notice: Notice) -> bool:
+    def open_scene(self, scene: Scene, source: str, what: str, notice: Notice, note: str = "") -> bool:
         """Open ``scene`` in the runner now. ``notice`` says "Loading scene", which
         becomes "Scene loaded" when the world is replaced, or "Scene not loaded"
         (``what`` names it) when it is refused, and then the world is as it was: the
@@ -549,7 +642,9 @@ class Panels:
         except (ValueError, OverflowError, MemoryError, TimeoutError, RuntimeError) as e:
             notice.show("Scene not loaded", readable(f"{what}: cannot be flown: {e}"), color="red", seconds=8.0)
             return False
-        notice.show("Scene loaded", readable(f"{what}: {scene.name}"), seconds=4.0)
+        if scene.edits:
+            note += (f"; its {len(scene.edits)} edits are not made here (apf-viz run or compare replays them)")
+        notice.show("Scene loaded", readable(f"{what}: {scene.name}{note}"), seconds=8.0 if note else 4.0)
         self.select(None)
         return True
 
@@ -566,7 +661,9 @@ class Panels:
             notice.show("Scene not loaded", readable(str(e)), color="red", seconds=8.0)
             return False
         entry = f"{brief(Path(name).stem, 48)} (uploaded)"
-        if not self.open_scene(scene, entry, shown, notice):
+        chosen = self._snapshot().planner
+        note = f"; flown by {scene.planner}, the planner its file names" if scene.planner not in (None, chosen) else ""
+        if not self.open_scene(scene, entry, shown, notice, note):
             return False
         self.scene_names[entry] = scene
         self.scene_pick.options = tuple(self.scene_names)
@@ -575,6 +672,22 @@ class Panels:
     def select(self, oid: int | None) -> None:
         self._state.select(oid)
         self.delete.disabled = oid is None
+        self._sync_fields(self._snapshot())
+
+    def _sync_fields(self, snap: Snapshot) -> None:
+        """The selected obstacle's x, y and radius in its fields (hidden when none is)."""
+        oid = self._state.selected
+        o = None
+        if oid is not None and oid in snap.obstacle_ids:
+            o = snap.scene.obstacles[snap.obstacle_ids.index(oid)]
+        shown = (oid, None if o is None else (o.x, o.y, o.radius))
+        if shown == self._fields_shown:
+            return
+        self._fields_shown = shown
+        for number in (self.obstacle_x, self.obstacle_y, self.obstacle_r):
+            number.visible = o is not None
+        if o is not None:
+            self.obstacle_x.value, self.obstacle_y.value, self.obstacle_r.value = o.x, o.y, o.radius
 
     @staticmethod
     def reply(event: Any) -> Reply | None:
@@ -601,10 +714,11 @@ class Panels:
             name = snap.source
             if name in self.scene_names:
                 self.scene_pick.value = name
-        shown = (snap.scene.name, snap.scene.description, snap.source, snap.loads)
+        shown = (snap.scene.name, snap.scene.description, snap.source, snap.loads, snap.changes)
         if shown != self._scene_shown:
             self._scene_shown = shown
-            self.scene_info.content = scene_info(snap.scene, snap.source)
+            self.scene_info.content = scene_info(snap.scene, snap.source, snap.changes, snap.loaded)
+        self._sync_fields(snap)
         history = (snap.undo, snap.redo)
         if history != self._history:
             self._history = history
@@ -614,11 +728,10 @@ class Panels:
                 command.disabled = (snap.undo if name == "undo" else snap.redo) == 0
         drawn = self._drawn()
         options = self._state.options
-        if drawn is not None:
-            legend = colour_bar_html(drawn, options) if options.surface else ""
-            if legend != self._legend:
-                self._legend = legend
-                self.legend.content = legend
+        key = key_html(snap, drawn, options)
+        if key != self._key:
+            self._key = key
+            self.key.content = key
         if snap.seq == self._status_seq and drawn is self._status_map:
             return
         self._status_seq = snap.seq

@@ -365,8 +365,8 @@ class Runner:
                 self.load(scene, source)
             case AddObstacle(x=x, y=y, radius=r):
                 self._edited(world.with_obstacle(x, y, r))
-            case MoveObstacle(id=oid, x=x, y=y, gesture=g):
-                self._edited(world.with_obstacle_moved(oid, x, y), gesture=None if g is None else ("drag", g))
+            case MoveObstacle(id=oid, x=x, y=y, gesture=g, radius=r):
+                self._edited(world.with_obstacle_moved(oid, x, y, r), gesture=None if g is None else ("drag", g))
             case DeleteObstacle(id=oid):
                 self._edited(world.without_obstacle(oid))
             case MoveGoal(x=x, y=y, gesture=g):

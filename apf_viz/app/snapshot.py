@@ -63,6 +63,8 @@ class VehicleView:
     of simulated time."""
     label: str = ""
     """Its outcome in a few words for its label on the canvas ("" while it flies)."""
+    ended_at: float | None = None
+    """When it ended, s since the start (None while it flies)."""
     trail_split: int = 0
     """The first points of :attr:`trail`, this many, were flown before the last edit."""
     guidance: Guidance | None = None
@@ -151,6 +153,10 @@ class Snapshot:
     """Edits that can be undone."""
     redo: int = 0
     """Edits undone that can be made again."""
+    changes: str = ""
+    """What was edited since the scene was loaded, in words ("1 obstacle added, 2 moved"; "" if nothing)."""
+    loaded: Scene | None = None
+    """The scene as it was loaded (its description is of that scene)."""
 
     @property
     def primary(self) -> VehicleView:
@@ -224,7 +230,8 @@ def _flying_views(world: World, flight: Flight) -> dict[int, VehicleView]:
         guidance = sim.guidance(i)
         f = fields[i].guided(guidance, tr.vehicle.params.damping, s[S.VXY])  # its map's pull, if it flies by it
         views[id(tr)] = _view(tr, s, f.attraction, f.repulsion, f.virtual, f.total, f.potential, known[i, :m],
-                              f.discs, outcome, text, m, guidance, words)  # fmt: skip
+                              f.discs, outcome, text, m, guidance, words,
+                              None if outcome is Outcome.RUNNING else t)  # fmt: skip
     return views
 
 
@@ -242,9 +249,9 @@ def _ended_view(world: World, flight: Flight, tr: Track) -> VehicleView:
     if f is None:  # never flown (no segment yet): nothing acts on it
         zero = np.zeros(2)
         return _view(tr, s, zero, np.zeros((m, 2)), zero, zero, 0.0, known, np.zeros((0, 3)), r.outcome, text, m,
-                     words=words)  # fmt: skip
+                     words=words, ended_at=r.time_s)  # fmt: skip
     return _view(tr, s, f.attraction, f.repulsion, f.virtual, f.total, f.potential, known, f.discs, r.outcome, text, m,
-                 words=words)  # fmt: skip
+                 words=words, ended_at=r.time_s)  # fmt: skip
 
 
 def _view(
@@ -262,6 +269,7 @@ def _view(
     m: int,
     guidance: Guidance | None = None,
     words: str = "",
+    ended_at: float | None = None,
 ) -> VehicleView:
     return VehicleView(
         planner=tr.planner,
@@ -280,6 +288,7 @@ def _view(
         trail=tr.trail.points,
         guidance=guidance,
         label=words,
+        ended_at=ended_at,
         trail_split=tr.trail_split,
     )
 
@@ -312,4 +321,6 @@ def build(seq: int, world: World, flight: Flight, *, playing: bool, speed: float
         flying=flight.flying,
         undo=undo,
         redo=redo,
+        changes=world.changes,
+        loaded=world.loaded,
     )

@@ -84,9 +84,11 @@ class Display:
         return self.lo - self.scale * np.log1p(-np.minimum(level * self._norm, 1.0 - 1e-16))
 
     def describe(self) -> str:
-        """The transform in words, for the colour bar."""
-        return (f"colour = 1 - exp(-(U - U_min) / {self.scale:,.0f} J), scaled to 1 at U_max = {self.hi:,.0f} J: "
-                "a soft clip, the repulsion's peaks saturate smoothly")  # fmt: skip
+        """The colours in words, for the colour bar: what they show and where the soft clip begins."""
+        knee = float(self.value(SATURATION))
+        return (f"Low potential dark, high bright. A soft clip above {knee:,.0f} J: the last "
+                f"{100 * (1 - SATURATION):.0f} % of the colours span {knee:,.0f} to {self.hi:,.0f} J (the "
+                "obstacles' peaks), so the rest of the map keeps its contrast")  # fmt: skip
 
 
 @dataclass(frozen=True)

@@ -37,7 +37,13 @@ ARROW_RADIUS: dict[str, float] = {"attraction": 0.35, "repulsion": 0.35, "virtua
 """Shaft radius of each arrow, m (the head is 2.5 times as wide and 6 times as long)."""
 OBSTACLE_COLOR = (120, 120, 130)
 UNKNOWN_COLOR = (185, 185, 195)
-"""Obstacles the chosen planner's vehicle has not sensed yet."""
+"""Obstacles the chosen planner's vehicle has not sensed yet (drawn translucent, :data:`UNKNOWN_OPACITY`)."""
+UNKNOWN_OPACITY = 0.45
+BASE_MARGIN = 1.5
+"""An obstacle's base ring, a flat disc on the ground, reaches this far beyond its body, m
+(at least :data:`BASE_MIN_RADIUS`): what a click or a drag grabs at the default zoom."""
+BASE_MIN_RADIUS = 2.0
+BASE_OPACITY = 0.45
 SELECTED_COLOR = (255, 140, 0)
 MINIMUM_COLOR = (220, 20, 60)
 """Local minima of the potential surface."""
@@ -47,7 +53,12 @@ OBSTACLE_HEIGHT = 10.0
 """Drawn height of the obstacle cylinders, m."""
 TRAIL_CHUNK = 128
 """Trail points per line-segments node; only the newest node changes as it grows."""
-ROTOR_COLOR = (40, 40, 40)
+RING_RADIUS = 3.5
+"""In compare mode a ring of the planner's colour circles each vehicle on the ground, m;
+the rings of vehicles within :data:`RING_NEAR` of one another are :data:`RING_STEP` apart
+in radius, so that vehicles stuck in one place are told apart by their nested rings."""
+RING_STEP = 1.5
+RING_NEAR = 3.0
 CONTOUR_COLOR = (25, 25, 25)
 FIELD_ARROW_COLOR = (250, 250, 250)
 STEM_COLOR = (60, 60, 60)
@@ -157,9 +168,15 @@ class _VehicleNodes:
     """The outcome, once the vehicle has ended."""
     leader: viser.LineSegmentsHandle
     """The line from the vehicle to its label."""
+    ring: viser.LineSegmentsHandle
+    """Compare mode: the ring of the planner's colour round the vehicle."""
+    ring_radius: float = RING_RADIUS
     arrows: dict[str, viser.ArrowsHandle | None] = field(default_factory=dict)
     trails: list[viser.LineSegmentsHandle] = field(default_factory=list)
     trail_len: int = 0
+    before: viser.LineSegmentsHandle | None = None
+    """The trail flown before the last edit (paler), its first :attr:`trail_split` points."""
+    trail_split: int = 0
     discs: list[viser.CylinderHandle] = field(default_factory=list)
     disc_key: bytes = b""
     route: viser.LineSegmentsHandle | None = None
@@ -203,7 +220,10 @@ class SceneView:
         self.submit = submit
         self.state = state or ViewState()
         self.on_obstacle_click = on_obstacle_click
-        self._obstacles: dict[int, tuple[viser.CylinderHandle, tuple[float, float, float], bool]] = {}
+        self._obstacles: dict[int, tuple[viser.CylinderHandle, tuple[float, float, float], tuple]] = {}
+        """By id: the body, its x, y and radius, and its colour and opacity as drawn."""
+        self._bases: dict[int, viser.CylinderHandle] = {}
+        """By id: the obstacle's base ring (a larger target to click and drag)."""
         self._vehicles: dict[str, _VehicleNodes] = {}
         self._world: tuple | None = None
         self._bounds: tuple[float, float, float, float] | None = None
@@ -253,8 +273,9 @@ class SceneView:
             if {v.planner for v in snap.vehicles} != set(self._vehicles):
                 self._drop_vehicles()
             labels = label_places(snap)
+            rings = ring_radii(snap) if snap.compare else {}
             for v in snap.vehicles:
-                self._draw_vehicle(v, opt, v.planner == snap.planner, labels.get(v.planner))
+                self._draw_vehicle(v, opt, v.planner == snap.planner, labels.get(v.planner), rings.get(v.planner))
             self._last = snap
         self.notify(snap)
         if opt.surface != self._surface_shown:
@@ -303,30 +324,49 @@ class SceneView:
         ids = set(snap.obstacle_ids)
         for oid in list(self._obstacles):
             if oid not in ids:
-                self._obstacles.pop(oid)[0].remove()
+                handle = self._obstacles.pop(oid)[0]
+                self._bases.pop(oid).remove()
+                handle.remove()
         for i, (oid, o) in enumerate(zip(snap.obstacle_ids, scene.obstacles, strict=True)):
             color = SELECTED_COLOR if oid == selected else OBSTACLE_COLOR if known[i] else UNKNOWN_COLOR
+            opacity = None if known[i] or oid == selected else UNKNOWN_OPACITY
             geom = (o.x, o.y, o.radius)
             have = self._obstacles.get(oid)
             if have is not None and have[1][2] == o.radius:
-                handle = have[0]
+                handle, base = have[0], self._bases[oid]
                 if have[1] != geom:
                     handle.position = (o.x, o.y, OBSTACLE_HEIGHT / 2)
-                handle.color = color
+                    base.position = (o.x, o.y, 0.15)
+                if have[2] != (color, opacity):
+                    handle.color = color
+                    handle.opacity = opacity
+                    base.color = color
             else:
                 if have is not None:
                     have[0].remove()
+                    self._bases.pop(oid).remove()
                 handle = self.scene.add_cylinder(
                     f"/obstacles/{oid}", radius=max(o.radius, 0.05), height=OBSTACLE_HEIGHT, color=color,
-                    position=(o.x, o.y, OBSTACLE_HEIGHT / 2),
+                    position=(o.x, o.y, OBSTACLE_HEIGHT / 2), opacity=opacity,
+                )  # fmt: skip
+                base = self.scene.add_cylinder(
+                    f"/obstacle_bases/{oid}", radius=max(o.radius + BASE_MARGIN, BASE_MIN_RADIUS), height=0.3,
+                    color=color, opacity=BASE_OPACITY, position=(o.x, o.y, 0.15), cast_shadow=False,
+                    receive_shadow=False,
                 )  # fmt: skip
                 self._bind_obstacle(handle, oid)
-            self._obstacles[oid] = (handle, geom, bool(known[i]))
+                self._bind_obstacle(base, oid, anchor=handle)
+                self._bases[oid] = base
+            self._obstacles[oid] = (handle, geom, (color, opacity))
         self._start.position = (*scene.start, 0.6)
         self._goal.position = (*scene.goal, 0.6)
 
-    def _bind_obstacle(self, handle: viser.CylinderHandle, oid: int) -> None:
+    def _bind_obstacle(self, handle: viser.CylinderHandle, oid: int,
+                       anchor: viser.CylinderHandle | None = None) -> None:  # fmt: skip
+        """A click on ``handle`` selects (or deletes) obstacle ``oid``; a drag moves it.
+        ``anchor``: the handle whose position is the obstacle's (the body, for its base ring)."""
         grab: dict[str, Any] = {}
+        anchor = anchor or handle
 
         @handle.on_click
         def _(event) -> None:
@@ -338,7 +378,7 @@ class SceneView:
             camera = np.asarray(event.client.camera.position, dtype=float)
             if event.phase == "start":
                 point = np.asarray(event.start_position, dtype=float)
-                grab["offset"] = np.asarray(handle.position[:2]) - point[:2]
+                grab["offset"] = np.asarray(anchor.position[:2]) - point[:2]
                 grab["z"] = point[2:3]
                 grab["gesture"] = next(self._gestures)  # the moves of one drag: one step to undo
                 return
@@ -386,8 +426,9 @@ class SceneView:
 
     def _drop_vehicles(self) -> None:
         for nodes in self._vehicles.values():
-            for h in [nodes.frame, nodes.marker, nodes.stem, nodes.sensing, nodes.label, nodes.leader,
-                      nodes.route, nodes.trapped, *nodes.arrows.values(), *nodes.trails, *nodes.discs]:  # fmt: skip
+            for h in [nodes.frame, nodes.marker, nodes.stem, nodes.sensing, nodes.label, nodes.leader, nodes.ring,
+                      nodes.route, nodes.trapped, nodes.before, *nodes.arrows.values(), *nodes.trails,
+                      *nodes.discs]:  # fmt: skip
                 if h is not None:
                     h.remove()
         self._vehicles.clear()
@@ -398,7 +439,7 @@ class SceneView:
         (fv, ff), (rv, rf) = quadrotor_parts(QuadrotorParams())
         body = self.scene.add_mesh_simple(f"{name}/body", fv, ff, color=v.color, scale=opt.vehicle_scale,
                                           cast_shadow=False, receive_shadow=False)  # fmt: skip
-        rotors = self.scene.add_mesh_simple(f"{name}/rotors", rv, rf, color=ROTOR_COLOR, scale=opt.vehicle_scale,
+        rotors = self.scene.add_mesh_simple(f"{name}/rotors", rv, rf, color=v.color, scale=opt.vehicle_scale,
                                             cast_shadow=False, receive_shadow=False)  # fmt: skip
         marker = self.scene.add_icosphere(f"/surface_marks/{v.planner}", radius=0.8, color=v.color, visible=False)
         stem = self.scene.add_line_segments(f"/surface_stems/{v.planner}", np.zeros((1, 2, 3), np.float32),
@@ -410,15 +451,18 @@ class SceneView:
         leader = self.scene.add_line_segments(f"/leaders/{v.planner}", np.zeros((1, 2, 3), np.float32),
                                               colors=v.color, thickness=1.0, thickness_units="screen",
                                               visible=False)  # fmt: skip
-        return _VehicleNodes(frame, body, rotors, marker, stem, sensing, v.sensing_range, label, leader)
+        ring = self.scene.add_line_segments(f"/rings/{v.planner}", _circle(RING_RADIUS, 48), colors=v.color,
+                                            thickness=3.0, thickness_units="screen", visible=False)  # fmt: skip
+        return _VehicleNodes(frame, body, rotors, marker, stem, sensing, v.sensing_range, label, leader, ring)
 
-    def _draw_vehicle(self, v: VehicleView, opt: ViewOptions, primary: bool, label_at: np.ndarray | None) -> None:
+    def _draw_vehicle(self, v: VehicleView, opt: ViewOptions, primary: bool, label_at: np.ndarray | None,
+                      ring: float | None = None) -> None:  # fmt: skip
         nodes = self._vehicles.get(v.planner)
         if nodes is None:
             nodes = self._vehicles[v.planner] = self._vehicle_nodes(v, opt)
         key = (v.state.tobytes(), v.total.tobytes(), v.repulsion.tobytes(), len(v.trail), v.discs.tobytes(),
                v.sensing_range, opt, id(self._surface), primary, None if label_at is None else label_at.tobytes(),
-               v.message,
+               v.message, ring, v.trail_split,
                None if v.guidance is None else (v.guidance.route.tobytes(), v.guidance.trapped_at))  # fmt: skip
         if key == nodes.shown.get("frame"):
             return  # a vehicle that has ended: nothing to send
@@ -430,6 +474,12 @@ class SceneView:
         nodes.set(nodes.body, "scale", opt.vehicle_scale)
         nodes.set(nodes.rotors, "scale", opt.vehicle_scale)
         nodes.sensing.position = (pos[0], pos[1], 0.05)
+        if ring is not None:
+            nodes.ring.position = (pos[0], pos[1], 0.12)
+            if ring != nodes.ring_radius:
+                nodes.ring.points = _circle(ring, 48).astype(np.float32)
+                nodes.ring_radius = ring
+        nodes.set(nodes.ring, "visible", ring is not None)
         nodes.set(nodes.sensing, "visible", opt.sensing and primary)  # one circle: the chosen planner's
         if v.sensing_range != nodes.sensing_radius:
             nodes.sensing.points = _circle(v.sensing_range).astype(np.float32)
@@ -518,30 +568,45 @@ class SceneView:
                 nodes.set(handle, "visible", True)
 
     def _draw_trail(self, v: VehicleView, nodes: _VehicleNodes, opt: ViewOptions) -> None:
+        """The trail in chunks of :data:`TRAIL_CHUNK` points (only the newest changes as it
+        grows); the part flown before the last edit as one paler line (it was flown in
+        the world before the edit: an obstacle added since may stand on it)."""
         trail = v.trail
         n = len(trail)
-        if n < nodes.trail_len:  # a reset: the trail starts again
+        split = min(v.trail_split, n)
+        if n < nodes.trail_len or split != nodes.trail_split:  # a reset, or an edit: drawn again from the split
             for h in nodes.trails:
                 h.remove()
-            nodes.trails, nodes.trail_len = [], 0
-        if n != nodes.trail_len and n >= 2:
-            first_dirty = max(0, (nodes.trail_len - 1) // TRAIL_CHUNK)
-            for k in range(first_dirty, (n - 2) // TRAIL_CHUNK + 1):
-                chunk = trail[k * TRAIL_CHUNK : min(n, (k + 1) * TRAIL_CHUNK + 1)]
+            nodes.trails, nodes.trail_len = [], split
+            if nodes.before is not None:
+                nodes.before.remove()
+                nodes.before = None
+            if split >= 2:
+                segs = np.stack([trail[: split - 1], trail[1:split]], axis=1).astype(np.float32)
+                nodes.before = self.scene.add_line_segments(f"/trails/{v.planner}/before", segs, colors=_paler(v.color),
+                                                            thickness=1.5, thickness_units="screen")  # fmt: skip
+            nodes.trail_split = split
+        start = max(split - 1, 0)  # the newer part joins the paler one at the edit
+        if n != nodes.trail_len and n - start >= 2:
+            done = max(nodes.trail_len - start, 0)
+            first_dirty = max(0, (done - 1) // TRAIL_CHUNK)
+            for k in range(first_dirty, (n - start - 2) // TRAIL_CHUNK + 1):
+                chunk = trail[start + k * TRAIL_CHUNK : min(n, start + (k + 1) * TRAIL_CHUNK + 1)]
                 segs = np.stack([chunk[:-1], chunk[1:]], axis=1).astype(np.float32)
                 if k < len(nodes.trails):
                     nodes.trails[k].points = segs
                 else:
-                    name = f"/trails/{v.planner}/{k}"
+                    name = f"/trails/{v.planner}/{split}-{k}"
                     trail_handle = self.scene.add_line_segments(
                         name, segs, colors=v.color, thickness=2.5, thickness_units="screen"
                     )
                     nodes.trails.append(trail_handle)
             nodes.trail_len = n
-        if nodes.shown.get("trails") != (opt.trails, len(nodes.trails)):
-            for h in nodes.trails:
+        shown = (opt.trails, len(nodes.trails), nodes.before is not None)
+        if nodes.shown.get("trails") != shown:
+            for h in [*nodes.trails, *([nodes.before] if nodes.before is not None else [])]:
                 h.visible = opt.trails
-            nodes.shown["trails"] = (opt.trails, len(nodes.trails))
+            nodes.shown["trails"] = shown
 
     def _draw_discs(self, v: VehicleView, nodes: _VehicleNodes) -> None:
         key = v.discs.tobytes()
@@ -650,6 +715,27 @@ class SceneView:
     def _surface_handles(self) -> list:
         """Every handle of the map on the scene (the tests read their names)."""
         return [h for h in [*self._map.values(), self._glb] if h is not None]
+
+
+def _paler(rgb: tuple[int, int, int], keep: float = 0.45) -> tuple[int, int, int]:
+    """``rgb`` mixed with white, ``keep`` of it left."""
+    r, g, b = (int(round(255 - keep * (255 - c))) for c in rgb)
+    return r, g, b
+
+
+def ring_radii(snap: Snapshot) -> dict[str, float]:
+    """The radius of each vehicle's ring in compare mode, m: :data:`RING_RADIUS`, and
+    :data:`RING_STEP` more for each vehicle before it (in the planners' order) within
+    :data:`RING_NEAR` of it, so that the rings of vehicles in one place nest."""
+    out: dict[str, float] = {}
+    placed: list[tuple[np.ndarray, float]] = []
+    for v in snap.vehicles:
+        radius = RING_RADIUS
+        while any(np.hypot(*(v.xy - xy)) < RING_NEAR and abs(r - radius) < 1e-9 for xy, r in placed):
+            radius += RING_STEP
+        placed.append((v.xy, radius))
+        out[v.planner] = radius
+    return out
 
 
 def label_places(snap: Snapshot) -> dict[str, np.ndarray]:
