@@ -392,7 +392,7 @@ def _edits(source: str, entries: Any, bounds: tuple[float, ...], start: tuple[fl
         if not isinstance(entry, dict):
             raise SceneError(source, key, f"must be a table, got {type(entry).__name__}")
         what = entry.get("what")
-        if what not in EDIT_KINDS:
+        if not isinstance(what, str) or what not in EDIT_KINDS:
             raise SceneError(source, f"{key}.what", f"unknown edit {shown(what)} (choose from {', '.join(EDIT_KINDS)})")
         required, optional = EDIT_KINDS[what]
         _table(source, key, entry, {"t", "what", *required, *optional}, {"t", *required})

@@ -977,3 +977,85 @@ def test_a_flight_edited_mid_flight_replays_headless_with_the_same_events_and_tr
     assert replayed["events"] == run["events"]
     assert replayed["summary"] == run["summary"]
     np.testing.assert_array_equal(np.array(replayed["trajectory"]), np.array(run["trajectory"]))
+
+
+def test_colours_in_cie_lab_and_every_planner_far_from_every_arrow():
+    from apf_viz import colours
+
+    assert colours.lab((255, 0, 0)) == pytest.approx((53.2408, 80.0925, 67.2032), abs=1e-3)  # sRGB red, D65
+    assert colours.lab((255, 255, 255)) == pytest.approx((100.0, 0.0, 0.0), abs=1e-3)
+    assert colours.lab((0, 0, 0)) == pytest.approx((0.0, 0.0, 0.0), abs=1e-9)
+    assert colours.delta_e((255, 0, 0), (0, 0, 255)) == pytest.approx(176.3, abs=0.1)
+    for name, planner in PLANNERS.items():
+        arrow, distance = colours.nearest_arrow(planner.color)
+        assert distance >= colours.MIN_DELTA_E, f"{name} is {distance:.1f} from the {arrow} arrow"
+
+
+def test_the_scene_panel_says_what_was_edited_and_that_its_description_is_the_loaded_scenes(fig7):
+    from apf_viz.app.panels import key_html, scene_info
+
+    runner = Runner(fig7, planner="modified")
+    assert "Edited" not in scene_info(runner.snapshot.scene, "paper_fig7", runner.snapshot.changes)
+    runner.submit(cmd.AddObstacle(20.0, 70.0, 1.0))
+    runner.submit(cmd.MoveObstacle(runner.snapshot.obstacle_ids[0], 40.0, 50.0))
+    runner.submit(cmd.MoveObstacle(runner.snapshot.obstacle_ids[1], 60.0, 50.0))
+    runner.submit(cmd.SetParam("k_r", 700.0))
+    runner.advance(0.0)
+    snap = runner.snapshot
+    assert snap.changes == "1 obstacle added, 2 moved, k_r changed"
+    text = scene_info(snap.scene, "paper_fig7", snap.changes, snap.loaded)
+    assert "**Edited**: 1 obstacle added, 2 moved, k\\_r changed. As loaded" in text
+    assert "Stated outcomes (as loaded): khatib local minimum" in text
+    key = key_html(snap, None, ViewState().options)
+    for words in ("start", "goal", "obstacle, not yet sensed", "Zhu's agents", "sensing ring", "navigation force",
+                  "basin", "route", "before the last edit", "modified</b>: flying"):  # fmt: skip
+        assert words in key, words
+
+
+def test_an_edit_splits_the_trail_into_the_part_flown_before_it_and_after(app):
+    app.runner.advance(3.0)
+    app.runner.submit(cmd.AddObstacle(30.0, 30.0, 1.0))
+    app.runner.advance(2.0)
+    snap = app.runner.snapshot
+    v = snap.primary
+    assert v.trail_split == 31 and len(v.trail) == 51  # 0 to 3 s, then to 5 s, a point every 0.1 s
+    app.draw(snap)
+    nodes = app.view._vehicles["modified"]
+    assert nodes.before is not None and len(nodes.before.points) == 30, "the paler part: the first 31 points"
+    drawn = np.concatenate([h.points for h in nodes.trails])
+    assert drawn[0, 0] == pytest.approx(v.trail[30]) and drawn[-1, 1] == pytest.approx(v.trail[-1])
+
+
+def test_rings_nest_where_vehicles_share_a_place_and_the_png_legend_names_each_planner(fig7):
+    from apf_viz.app.exports import legend_lines, with_legend
+    from apf_viz.app.view import RING_RADIUS, RING_STEP, ring_radii
+
+    runner = Runner(fig7, compare=True)
+    radii = ring_radii(runner.snapshot)  # every vehicle at the start
+    assert sorted(radii.values()) == pytest.approx([RING_RADIUS + k * RING_STEP for k in range(len(PLANNERS))])
+    while runner.snapshot.flying:
+        runner.advance(10.0)
+    snap = runner.snapshot
+    lines = dict((text.split(":")[0], (colour, text)) for colour, text in legend_lines(snap))
+    assert set(lines) == set(PLANNERS)
+    assert lines["khatib"][1].startswith("khatib: settling into a local minimum at 19.9 s")
+    assert lines["zhu"][1].startswith("zhu: goal reached at ")
+    image = np.full((400, 600, 3), 200, dtype=np.uint8)
+    out = with_legend(image, snap)
+    for name, planner in PLANNERS.items():
+        assert (np.abs(out.astype(int) - planner.color).max(axis=2) == 0).sum() > 20, f"{name}'s swatch"
+
+
+def test_the_app_exports_its_flight_as_video(app):
+    import imageio.v2 as imageio
+
+    app.runner.advance(1.0)
+    app.runner.submit(cmd.MoveObstacle(0, 45.0, 30.0))
+    app.runner.advance(1.0)
+    path, data = app.exporter.video()
+    assert path.suffix == ".mp4" and path.parent == app.exporter.folder and path.read_bytes() == data
+    reader = imageio.get_reader(path, format="FFMPEG")
+    try:
+        assert reader.count_frames() == 41 and reader.get_meta_data()["fps"] == 20.0  # 0 to 2 s at 20 per second
+    finally:
+        reader.close()
