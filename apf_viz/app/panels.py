@@ -167,6 +167,7 @@ def key_html(snap: Snapshot, drawn: Drawn | None, options: ViewOptions) -> str:
         f"{_dot(OBSTACLE_COLOR, '&#9646;')} obstacle, sensed",
         f"{_dot(UNKNOWN_COLOR, '&#9646;', UNKNOWN_OPACITY + 0.2)} obstacle, not yet sensed (pale, see-through)",
         f"{_dot(SELECTED_COLOR, '&#9646;')} obstacle, selected",
+        f"{_dot((150, 150, 150), '&#9711;')} obstacle's base ring: click or drag it",
         f"{_dot(mine, '&#9711;')} sensing ring (its range)",
         f"{_dot(mine, '&#11044;', 0.45)} virtual discs (virtual) / {_dot(zhu, '&#11044;', 0.45)} Zhu's agents",
         *(f"{_dot(c, '&#10230;')} {k} force" for k, c in ARROW_COLORS.items()),

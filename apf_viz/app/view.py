@@ -44,6 +44,9 @@ BASE_MARGIN = 1.5
 (at least :data:`BASE_MIN_RADIUS`): what a click or a drag grabs at the default zoom."""
 BASE_MIN_RADIUS = 2.0
 BASE_OPACITY = 0.45
+BASE_EDGE_COLOR = (255, 255, 255)
+"""The outline drawn round each base ring, 2.5 px wide: white shows on the map's colours
+and apart from its black contour lines."""
 SELECTED_COLOR = (255, 140, 0)
 MINIMUM_COLOR = (220, 20, 60)
 """Local minima of the potential surface."""
@@ -222,8 +225,8 @@ class SceneView:
         self.on_obstacle_click = on_obstacle_click
         self._obstacles: dict[int, tuple[viser.CylinderHandle, tuple[float, float, float], tuple]] = {}
         """By id: the body, its x, y and radius, and its colour and opacity as drawn."""
-        self._bases: dict[int, viser.CylinderHandle] = {}
-        """By id: the obstacle's base ring (a larger target to click and drag)."""
+        self._bases: dict[int, tuple[viser.CylinderHandle, viser.LineSegmentsHandle]] = {}
+        """By id: the obstacle's base ring (a larger target to click and drag) and its outline."""
         self._vehicles: dict[str, _VehicleNodes] = {}
         self._world: tuple | None = None
         self._bounds: tuple[float, float, float, float] | None = None
@@ -325,7 +328,8 @@ class SceneView:
         for oid in list(self._obstacles):
             if oid not in ids:
                 handle = self._obstacles.pop(oid)[0]
-                self._bases.pop(oid).remove()
+                for part in self._bases.pop(oid):
+                    part.remove()
                 handle.remove()
         for i, (oid, o) in enumerate(zip(snap.obstacle_ids, scene.obstacles, strict=True)):
             color = SELECTED_COLOR if oid == selected else OBSTACLE_COLOR if known[i] else UNKNOWN_COLOR
@@ -333,10 +337,11 @@ class SceneView:
             geom = (o.x, o.y, o.radius)
             have = self._obstacles.get(oid)
             if have is not None and have[1][2] == o.radius:
-                handle, base = have[0], self._bases[oid]
+                handle, (base, edge) = have[0], self._bases[oid]
                 if have[1] != geom:
                     handle.position = (o.x, o.y, OBSTACLE_HEIGHT / 2)
                     base.position = (o.x, o.y, 0.15)
+                    edge.position = (o.x, o.y, 0.32)
                 if have[2] != (color, opacity):
                     handle.color = color
                     handle.opacity = opacity
@@ -344,7 +349,8 @@ class SceneView:
             else:
                 if have is not None:
                     have[0].remove()
-                    self._bases.pop(oid).remove()
+                    for part in self._bases.pop(oid):
+                        part.remove()
                 handle = self.scene.add_cylinder(
                     f"/obstacles/{oid}", radius=max(o.radius, 0.05), height=OBSTACLE_HEIGHT, color=color,
                     position=(o.x, o.y, OBSTACLE_HEIGHT / 2), opacity=opacity,
@@ -354,9 +360,13 @@ class SceneView:
                     color=color, opacity=BASE_OPACITY, position=(o.x, o.y, 0.15), cast_shadow=False,
                     receive_shadow=False,
                 )  # fmt: skip
+                edge = self.scene.add_line_segments(
+                    f"/obstacle_edges/{oid}", _circle(max(o.radius + BASE_MARGIN, BASE_MIN_RADIUS), 48),
+                    colors=BASE_EDGE_COLOR, thickness=2.5, thickness_units="screen", position=(o.x, o.y, 0.32),
+                )  # fmt: skip
                 self._bind_obstacle(handle, oid)
                 self._bind_obstacle(base, oid, anchor=handle)
-                self._bases[oid] = base
+                self._bases[oid] = (base, edge)
             self._obstacles[oid] = (handle, geom, (color, opacity))
         self._start.position = (*scene.start, 0.6)
         self._goal.position = (*scene.goal, 0.6)
