@@ -952,7 +952,7 @@ def test_a_flight_edited_mid_flight_replays_headless_with_the_same_events_and_tr
     _, data = app.exporter.trajectory("json")
     _, _, (run,) = export.read_json(data.decode())
     edits = [(e["t"], e["kind"]) for e in run["events"] if e["kind"] not in ("local_minimum", "saddle_escape")]
-    assert edits == [(6.0, "obstacle_added"), (pytest.approx(9.0), "obstacle_moved"),
+    assert edits == [(0.0, "scene_loaded"), (6.0, "obstacle_added"), (pytest.approx(9.0), "obstacle_moved"),
                      (pytest.approx(9.0), "gain_changed"), (stuck_at, "obstacle_deleted")]  # fmt: skip
     added = next(e for e in run["events"] if e["kind"] == "obstacle_added")
     assert added["position"] == [30.0, 60.0] and added["radius"] == 1.0 and added["obstacle"] == 2
@@ -974,7 +974,9 @@ def test_a_flight_edited_mid_flight_replays_headless_with_the_same_events_and_tr
     assert code == 0, stderr
     assert "obstacle 2 added at (30.00, 60.00), radius 1.00 m" in stdout and "k_r set to 950.0" in stdout
     _, _, (replayed,) = export.read_json(out.read_text())
-    assert replayed["events"] == run["events"]
+    opened, *events = run["events"]
+    assert opened["kind"] == "scene_loaded" and opened["t"] == 0.0 and opened["value"] == "paper_fig7"
+    assert replayed["events"] == events, "the same events (the app's record opens with the load)"
     assert replayed["summary"] == run["summary"]
     np.testing.assert_array_equal(np.array(replayed["trajectory"]), np.array(run["trajectory"]))
 

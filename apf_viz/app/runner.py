@@ -278,7 +278,7 @@ class Runner:
         raise and leave the world and the flight as they were."""
         world = World.open(scene, scene.planner or self.world.planner, compare=self.world.compare, source=source,
                            after=self.world)  # fmt: skip
-        flight = Flight(world)  # raises if the scene cannot be flown: nothing has changed yet
+        flight = Flight(world, loaded=source or scene.name)  # raises if it cannot be flown: nothing has changed yet
         self.world, self.flight = world, flight
         self._undo.clear()
         self._redo.clear()
@@ -291,8 +291,8 @@ class Runner:
         if world is self.world:
             return
         flight = self.flight
-        if restart:
-            flight = Flight(world)
+        if restart:  # a flight not yet begun keeps its opening (the scene just loaded)
+            flight = Flight(world, loaded=flight.loaded if flight.t == 0 else None)
         else:
             flight.rebuild(world)
         self.world, self.flight = world, flight
