@@ -9,6 +9,7 @@ flags accumulate: ``--set k_r=950 --set sim.t_max=60`` applies both, in order.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -21,10 +22,11 @@ from typing import Annotated
 
 import tyro
 
-from apf_viz import export, params
+from apf_viz import export, outcomes, params
 from apf_viz import scene as scenes
 from apf_viz.checks import ParamError, brief, printable
 from apf_viz.families import load_scene
+from apf_viz.flightlog import event_words
 from apf_viz.params import SimParams
 from apf_viz.planners import PLANNERS, UnknownPlanner, choose_planner, get_planner
 from apf_viz.simulation import Outcome, RunResult, Simulation, Vehicle, make_vehicle, sim_params
@@ -52,6 +54,12 @@ class Run:
     controller, sim (sim.dt=0.0005)."""
     out: Annotated[Path | None, tyro.conf.arg(metavar="FILE")] = None
     """Write the trajectory here: .csv (header row with units) or .json (with scene and parameters)."""
+    video: Annotated[Path | None, tyro.conf.arg(metavar="FILE")] = None
+    """Write the flight seen from above as a video: .mp4 or .gif (a progress bar on stderr)."""
+    video_rate: Annotated[float | None, tyro.conf.arg(metavar="N")] = None
+    """Frames per simulated second of the video (default 20 for MP4, 5 for GIF; at least 5 and 2)."""
+    video_speed: Annotated[float, tyro.conf.arg(metavar="X")] = 1.0
+    """Simulated seconds per second of video (1: real time)."""
     json: bool = False
     """Print the summary as one JSON object."""
 
@@ -70,6 +78,12 @@ class Compare:
     """Write every planner's trajectory here (.csv or .json)."""
     figure: Annotated[Path | None, tyro.conf.arg(metavar="FILE.png")] = None
     """Draw a top-down figure of the paths (PNG), as in the paper's Figs. 7-9."""
+    video: Annotated[Path | None, tyro.conf.arg(metavar="FILE")] = None
+    """Write the flights seen from above as a video: .mp4 or .gif (a progress bar on stderr)."""
+    video_rate: Annotated[float | None, tyro.conf.arg(metavar="N")] = None
+    """Frames per simulated second of the video (default 20 for MP4, 5 for GIF; at least 5 and 2)."""
+    video_speed: Annotated[float, tyro.conf.arg(metavar="X")] = 1.0
+    """Simulated seconds per second of video (1: real time)."""
     json: bool = False
     """Print a JSON list of summaries."""
 
@@ -277,16 +291,71 @@ def _sim(scene: scenes.Scene, sets: dict[str, dict]) -> SimParams:
         raise UsageError(f"--set sim: {e}") from None
 
 
-def _fly(scene_ref: str, vehicles: list[Vehicle], sim: SimParams, *, refuse: bool) -> list[RunResult]:
-    """Fly ``vehicles`` to their ends. A planner that cannot be built for the scene (more
-    discs than :data:`apf_viz.planners.MAX_DISCS`, a grid beyond its limit) is a run with
-    the outcome ``refused``; with ``refuse`` (``run``: the one planner asked for) it is an
-    error naming the scene, the parameter and the planner."""
-    results = Simulation(vehicles, sim).run()
+def _replay(scene_ref: str, scene: scenes.Scene, planners: list[str], sets: dict[str, dict],
+            compare: bool) -> tuple[list[RunResult], scenes.Scene]:  # fmt: skip
+    """Fly ``scene``'s ``[[edits]]`` at their times, as the app made them
+    (:func:`apf_viz.flightlog.replay_flight`), with the ``--set`` overrides over the
+    scene's: the results (their scene ``scene``) and the scene with each edit at the
+    time it was made (an edit listed after the flight ended is made when it ended)."""
+    from apf_viz.flightlog import replay_flight
+
+    tables = {t: {**dict(scene.overrides.get(t, {})), **sets.get(t, {})} for t in {*scene.overrides, *sets}}
+    flown = dataclasses.replace(scene, overrides={t: v for t, v in tables.items() if v})
+    try:
+        flight = replay_flight(flown, planners, compare=compare)
+    except ParamError as e:
+        raise UsageError(f"{brief(scene_ref)}: planner.{e.key}: {e.problem}") from None
+    except ValueError as e:  # an edit the world refuses once the --set overrides apply
+        raise UsageError(f"{brief(scene_ref)}: edits: {e}") from None
+    results = [dataclasses.replace(r, vehicle=dataclasses.replace(r.vehicle, scene=scene)) for r in flight.results()]
+    return results, dataclasses.replace(scene, edits=tuple(flight.edits))
+
+
+def _flown(scene_ref: str, scene: scenes.Scene, vehicles: list[Vehicle], sim: SimParams, sets: dict[str, dict],
+           compare: bool, *, refuse: bool) -> tuple[list[RunResult], scenes.Scene]:  # fmt: skip
+    """The flight of ``vehicles``: replayed edit for edit if ``scene`` has ``[[edits]]``.
+    A planner that cannot be built for the scene (more discs than
+    :data:`apf_viz.planners.MAX_DISCS`, a grid beyond its limit) is a run with the outcome
+    ``refused``; with ``refuse`` (``run``: the one planner asked for) it is an error
+    naming the scene, the parameter and the planner."""
+    if scene.edits:
+        results, flown = _replay(scene_ref, scene, [v.planner for v in vehicles], sets, compare)
+    else:
+        results, flown = Simulation(vehicles, sim).run(), scene
     for r in results if refuse else ():
         if r.outcome is Outcome.REFUSED:
             raise UsageError(f"{brief(scene_ref)}: {r.reason} (planner {r.vehicle.planner})")
-    return results
+    return results, flown
+
+
+def _check_video(path: Path | None, rate: float | None, speed: float) -> None:
+    """Refuse a video path or rate before anything is simulated."""
+    if path is None:
+        return
+    from apf_viz import video
+
+    _check_output("--video", path, video.FORMATS)
+    suffix = path.suffix.lower()
+    low = video.MIN_RATE[suffix]
+    if rate is not None and not (math.isfinite(rate) and low <= rate <= 120):
+        raise UsageError(f"--video-rate: a {suffix} video takes {low:g} to 120 frames a simulated second, got {rate:g}")
+    if not (math.isfinite(speed) and 0.01 <= speed <= 100):
+        raise UsageError(f"--video-speed: must be in 0.01..100 simulated seconds per second of video, got {speed:g}")
+
+
+def _write_video(path: Path, scene: scenes.Scene, results: list[RunResult], rate: float | None, speed: float,
+                 map_planner: str) -> None:  # fmt: skip
+    """Write the video (a progress bar, then one line saying what was written, on stderr)."""
+    from apf_viz import video
+
+    try:
+        info = video.write_video(path, scene, results, map_planner=map_planner, rate=rate, speed=speed)
+    except OSError as e:
+        raise UsageError(f"--video {brief(str(path))}: cannot write: {e.strerror or e}") from None
+    w, h = info.size
+    print(f"apf-viz: wrote {brief(str(path))}: {info.frames} frames, {info.rate:g} per simulated second over"
+          f" {info.duration_s:.2f} s, played at {info.fps:g} frames/s, {w} x {h} px, in {info.wall_s:.1f} s",
+          file=sys.stderr)  # fmt: skip
 
 
 def _planner(name: str | None, scene: scenes.Scene) -> str:
@@ -298,10 +367,11 @@ def _planner(name: str | None, scene: scenes.Scene) -> str:
 
 def _describe(r: RunResult) -> str:
     where = f"({r.final_position[0]:.2f}, {r.final_position[1]:.2f})"
+    speed = float(math.hypot(r["vx"][-1], r["vy"][-1])) if len(r.trajectory) else 0.0
     return {
         "goal": f"goal: reached in {r.time_s:.2f} s",
-        "local_minimum": f"local_minimum: stuck at {where} after {r.time_s:.2f} s"
-        + (" (a limit cycle)" if r.events and r.events[-1].kind == "limit_cycle" else ""),
+        "local_minimum": f"local_minimum: {outcomes.trapped(r.final_position[:2], speed, r.events, 2)},"
+        f" after {r.time_s:.2f} s",
         "collision": f"collision at {where} after {r.time_s:.2f} s",
         "out_of_bounds": f"out_of_bounds: left the world at {where} after {r.time_s:.2f} s",
         "diverged": f"diverged at {where} after {r.time_s:.2f} s",
@@ -330,7 +400,7 @@ def print_summary(r: RunResult) -> None:
         f"  physics steps   {r.steps}",
     ]
     for e in r.events:
-        lines.append(f"  {e.t:8.2f} s      {e.kind.replace('_', ' ')} at ({e.position[0]:.2f}, {e.position[1]:.2f})")
+        lines.append(f"  {e.t:8.2f} s      {event_words(e)}")
     print("\n".join(lines))
 
 
@@ -398,9 +468,12 @@ def run(cmd: Run) -> None:
     vehicle = _vehicle(scene, planner, sets, strict=True)
     sim = _sim(scene, sets)
     _check_output("--out", cmd.out, export.TRAJECTORY_FORMATS)
-    (result,) = _fly(cmd.scene, [vehicle], sim, refuse=True)
+    _check_video(cmd.video, cmd.video_rate, cmd.video_speed)
+    (result,), flown = _flown(cmd.scene, scene, [vehicle], sim, sets, False, refuse=True)
     if cmd.out is not None:
         _write(cmd.out, [result], sim)
+    if cmd.video is not None:
+        _write_video(cmd.video, flown, [result], cmd.video_rate, cmd.video_speed, planner)
     if cmd.json:
         print(json.dumps(result.summary(), allow_nan=False))
     else:
@@ -418,9 +491,13 @@ def compare(cmd: Compare) -> None:
     sim = _sim(scene, sets)
     _check_output("--out", cmd.out, export.TRAJECTORY_FORMATS)
     _check_output("--figure", cmd.figure, (".png",))
-    results = _fly(cmd.scene, vehicles, sim, refuse=False)
+    _check_video(cmd.video, cmd.video_rate, cmd.video_speed)
+    results, flown = _flown(cmd.scene, scene, vehicles, sim, sets, True, refuse=False)
     if cmd.out is not None:
         _write(cmd.out, results, sim)
+    if cmd.video is not None:
+        chosen = scene.planner if scene.planner in names else names[0]
+        _write_video(cmd.video, flown, results, cmd.video_rate, cmd.video_speed, chosen)
     if cmd.figure is not None:
         try:
             export.figure(results, cmd.figure)

@@ -24,16 +24,16 @@ from apf_viz import export
 from apf_viz import scene as sc
 from apf_viz.app import commands as cmd
 from apf_viz.app import surface as surfaces
-from apf_viz.app.flightlog import Flight
 from apf_viz.app.runner import Runner
 from apf_viz.app.viewstate import ViewState
-from apf_viz.app.world import World
 from apf_viz.controller import MAX_TILT_DEG
+from apf_viz.flightlog import Flight
 from apf_viz.params import SimParams
 from apf_viz.planners import PLANNERS, evaluate
 from apf_viz.quadrotor import S
 from apf_viz.simulation import Outcome, make_vehicle, simulate
 from apf_viz.trajectory import Col
+from apf_viz.world import World
 
 ROOT = Path(__file__).resolve().parent.parent
 FIG7 = ROOT / "scenes" / "paper_fig7.toml"
@@ -148,7 +148,7 @@ def test_dragging_an_obstacle_destroys_a_local_minimum_and_the_vehicle_flies_on(
         runner.advance(5.0)
     stuck = runner.snapshot
     assert stuck.primary.outcome is Outcome.LOCAL_MINIMUM
-    assert stuck.primary.message.startswith("Stuck in a local minimum at (50.0,")
+    assert stuck.primary.message.startswith("Stalled at (50.0,")
     runner.submit(cmd.MoveObstacle(0, 25.0, 50.0))
     runner.advance(0.0)
     assert runner.snapshot.primary.outcome is Outcome.RUNNING
@@ -160,7 +160,10 @@ def test_dragging_an_obstacle_destroys_a_local_minimum_and_the_vehicle_flies_on(
     assert result.outcome is Outcome.GOAL
     t = result["t"]
     assert np.all(np.diff(t) >= 0) and t[-1] == pytest.approx(result.time_s)
-    assert [e.kind for e in result.events][-1] == "local_minimum"
+    kinds = [e.kind for e in result.events]
+    assert kinds[-2:] == ["local_minimum", "obstacle_moved"], "stuck, then freed by the edit, which the record holds"
+    moved = result.events[-1]
+    assert moved.t == pytest.approx(stuck.t) and moved.position == (25.0, 50.0) and moved.obstacle == 0
 
 
 def test_an_ended_vehicle_keeps_the_forces_and_discs_of_its_final_state(fig7):
@@ -185,19 +188,47 @@ def test_an_ended_vehicle_keeps_the_forces_and_discs_of_its_final_state(fig7):
     assert done.outcome is Outcome.GOAL and done.discs.tolist() == [[50.0, 50.0, 7.0]]
 
 
-def test_the_stuck_message_says_where_the_vehicle_is_as_apf_viz_run_does(fig7):
-    """The app named the point the stall test's descent reached, (50.0, 39.3), while
-    `apf-viz run` prints the vehicle's final position, (50.00, 38.87)."""
+def test_the_stuck_message_says_where_the_vehicle_is_and_where_the_minimum_is_as_apf_viz_run_does(fig7):
+    """The vehicle stalls 0.42 m short of Fig. 7's minimum, still moving at 0.27 m/s:
+    the app and `apf-viz run` name both places, join them, and do not call it stuck
+    (the app named the descent's point alone, `run` the final position alone)."""
+    from apf_viz import outcomes
     from apf_viz.cli import _describe
 
     runner = Runner(fig7, planner="modified")
     while runner.snapshot.primary.outcome is Outcome.RUNNING:
         runner.advance(10.0)
     (result,) = simulate([make_vehicle(fig7, "modified")], SimParams())
-    run_x, run_y = map(float, re.search(r"stuck at \(([-\d.]+), ([-\d.]+)\)", _describe(result)).groups())
-    app_x, app_y = map(float, re.search(r"at \(([-\d.]+), ([-\d.]+)\) m", runner.snapshot.primary.message).groups())
-    assert (app_x, app_y) == (round(run_x, 1), round(run_y, 1))
+    number = r"\(([-\d.]+), ([-\d.]+)\)"
+    pattern = rf"stalled at {number}, ([\d.]+) m from the minimum at {number} it is settling into"
+    run = re.search(pattern, _describe(result), re.I)
+    app = re.search(pattern, runner.snapshot.primary.message, re.I)
+    assert run and app, (_describe(result), runner.snapshot.primary.message)
+    assert [float(v) for v in app.groups()] == [round(float(v), 1) for v in run.groups()], "the same words"
+    (minimum,) = [e for e in result.events if e.kind == "local_minimum"]
+    assert (float(run.group(4)), float(run.group(5))) == pytest.approx(minimum.position, abs=0.005)
+    assert (float(run.group(1)), float(run.group(2))) == pytest.approx(result.final_position[:2], abs=0.005)
     assert runner.snapshot.primary.xy == pytest.approx(result.final_position[:2])
+    speed = runner.snapshot.primary.speed
+    assert speed > outcomes.STALL_SPEED and "stuck" not in runner.snapshot.primary.message.lower()
+    assert f"still moving at {speed:.2f} m/s" in runner.snapshot.primary.message
+    assert runner.snapshot.primary.label == "settling into a local minimum"
+
+
+def test_a_vehicle_in_its_minimum_and_slower_than_the_stall_speed_is_stuck():
+    from apf_viz import outcomes
+    from apf_viz.simulation import Event
+
+    events = (Event(3.0, "saddle_escape", (1.0, 1.0), (0.0, 1.0)), Event(20.0, "local_minimum", (48.01, 39.07)))
+    assert outcomes.trapped((48.2, 39.1), 0.05, events) == "stuck in a local minimum at (48.0, 39.1)"
+    assert outcomes.trapped((51.49, 39.2), 0.05, events) == (
+        "stalled at (51.5, 39.2), 3.5 m from the minimum at (48.0, 39.1) it is settling into"
+    )
+    assert outcomes.trapped((48.2, 39.1), 0.5, events, 2).endswith("it is settling into, still moving at 0.50 m/s")
+    assert outcomes.label((48.2, 39.1), 0.05, events) == "stuck in a local minimum"
+    assert outcomes.label((48.2, 39.1), 0.5, events) == "settling into a local minimum"
+    cycle = (Event(40.0, "limit_cycle", (50.0, 17.7)),)
+    assert outcomes.trapped((52.0, 18.0), 1.0, cycle) == "trapped in a limit cycle round (50.0, 17.7)"
 
 
 def test_edits_are_undone_and_redone_in_order_and_a_drag_is_one_step(fig7):
@@ -736,7 +767,7 @@ def test_exports_are_written_under_the_exports_folder_with_generated_names(app):
     app.runner.advance(2.0)
     path, data = app.exporter.trajectory("csv")
     assert path.parent == app.exporter.folder and re.fullmatch(r"near_modified_\d{8}-\d{6}\.csv", path.name)
-    assert data.decode().splitlines()[0] == ",".join(export.HEADER)
+    assert data.decode().splitlines()[0] == ",".join(export.CSV_HEADER)
     traj = export.read_csv(data.decode())["modified"]
     assert 2.0 - SimParams().record_dt <= traj[-1, Col.t] < 2.0  # samples every record_dt, up to now
     path2, data2 = app.exporter.trajectory("json")
@@ -891,3 +922,142 @@ def test_a_screenshot_the_browser_does_not_render_says_so_and_writes_nothing(app
     assert app.exporter.send_screenshot(client) is None
     assert client.notes and client.notes[0][0] == "Screenshot failed" and "did not render" in client.notes[0][1]
     assert client.downloads == [] and not app.exporter.folder.exists()
+
+
+def test_a_flight_edited_mid_flight_replays_headless_with_the_same_events_and_trajectory(app, tmp_path, capsys):
+    """Fig. 7 flown by the modified APF in the app: an obstacle added at 6 s, another
+    moved and K_r changed at 9 s, one deleted once the vehicle is stuck (which frees
+    it). The app's exports hold every edit with its time; the scene it exports replays
+    with `apf-viz run` to the same events and the same trajectory, bit for bit."""
+    from helpers import apf_here
+
+    app.runner.load(sc.load(FIG7), "paper_fig7")
+    app.runner.submit(cmd.SetPlanner("modified"))
+    app.runner.advance(6.0)
+    app.runner.submit(cmd.AddObstacle(30.0, 60.0, 1.0))
+    app.runner.advance(3.0)
+    app.runner.submit(cmd.MoveObstacle(app.runner.snapshot.obstacle_ids[0], 41.0, 50.0))
+    app.runner.submit(cmd.SetParam("k_r", 950.0))
+    while app.runner.snapshot.primary.outcome is Outcome.RUNNING:
+        app.runner.advance(5.0)
+    assert app.runner.snapshot.primary.outcome is Outcome.LOCAL_MINIMUM
+    stuck_at = app.runner.snapshot.t
+    app.runner.submit(cmd.DeleteObstacle(app.runner.snapshot.obstacle_ids[1]))
+    app.runner.advance(0.0)
+    while app.runner.snapshot.primary.outcome is Outcome.RUNNING:
+        app.runner.advance(5.0)
+    assert app.runner.snapshot.primary.outcome is Outcome.GOAL
+
+    # The record: each edit an event at its time, in the JSON and the CSV.
+    _, data = app.exporter.trajectory("json")
+    _, _, (run,) = export.read_json(data.decode())
+    edits = [(e["t"], e["kind"]) for e in run["events"] if e["kind"] not in ("local_minimum", "saddle_escape")]
+    assert edits == [(0.0, "scene_loaded"), (6.0, "obstacle_added"), (pytest.approx(9.0), "obstacle_moved"),
+                     (pytest.approx(9.0), "gain_changed"), (stuck_at, "obstacle_deleted")]  # fmt: skip
+    added = next(e for e in run["events"] if e["kind"] == "obstacle_added")
+    assert added["position"] == [30.0, 60.0] and added["radius"] == 1.0 and added["obstacle"] == 2
+    gain = next(e for e in run["events"] if e["kind"] == "gain_changed")
+    assert gain["key"] == "k_r" and gain["value"] == 950.0
+    _, csv_data = app.exporter.trajectory("csv")
+    noted = export.read_csv_events(csv_data.decode())["modified"]
+    assert [n.split()[0] for n in noted if n.split()[0] in ("obstacle_added", "obstacle_deleted")] == [
+        "obstacle_added", "obstacle_deleted"]  # fmt: skip
+    assert any(n.startswith("obstacle_added t=6.0 x=30.0 y=60.0") for n in noted)
+
+    # The scene exported: the flight's start and its edits, replayed by apf-viz run.
+    path, toml = app.exporter.replay_scene()
+    scene = sc.loads(toml.decode(), path.name)
+    assert [e.what for e in scene.edits] == ["add", "move", "set", "delete"]
+    assert scene.obstacles == sc.load(FIG7).obstacles, "the obstacles the flight began with"
+    out = tmp_path / "replayed.json"
+    code, stdout, stderr = apf_here(capsys, "run", str(path), "--planner", "modified", "--out", str(out))
+    assert code == 0, stderr
+    assert "obstacle 2 added at (30.00, 60.00), radius 1.00 m" in stdout and "k_r set to 950.0" in stdout
+    _, _, (replayed,) = export.read_json(out.read_text())
+    opened, *events = run["events"]
+    assert opened["kind"] == "scene_loaded" and opened["t"] == 0.0 and opened["value"] == "paper_fig7"
+    assert replayed["events"] == events, "the same events (the app's record opens with the load)"
+    assert replayed["summary"] == run["summary"]
+    np.testing.assert_array_equal(np.array(replayed["trajectory"]), np.array(run["trajectory"]))
+
+
+def test_colours_in_cie_lab_and_every_planner_far_from_every_arrow():
+    from apf_viz import colours
+
+    assert colours.lab((255, 0, 0)) == pytest.approx((53.2408, 80.0925, 67.2032), abs=1e-3)  # sRGB red, D65
+    assert colours.lab((255, 255, 255)) == pytest.approx((100.0, 0.0, 0.0), abs=1e-3)
+    assert colours.lab((0, 0, 0)) == pytest.approx((0.0, 0.0, 0.0), abs=1e-9)
+    assert colours.delta_e((255, 0, 0), (0, 0, 255)) == pytest.approx(176.3, abs=0.1)
+    for name, planner in PLANNERS.items():
+        arrow, distance = colours.nearest_arrow(planner.color)
+        assert distance >= colours.MIN_DELTA_E, f"{name} is {distance:.1f} from the {arrow} arrow"
+
+
+def test_the_scene_panel_says_what_was_edited_and_that_its_description_is_the_loaded_scenes(fig7):
+    from apf_viz.app.panels import key_html, scene_info
+
+    runner = Runner(fig7, planner="modified")
+    assert "Edited" not in scene_info(runner.snapshot.scene, "paper_fig7", runner.snapshot.changes)
+    runner.submit(cmd.AddObstacle(20.0, 70.0, 1.0))
+    runner.submit(cmd.MoveObstacle(runner.snapshot.obstacle_ids[0], 40.0, 50.0))
+    runner.submit(cmd.MoveObstacle(runner.snapshot.obstacle_ids[1], 60.0, 50.0))
+    runner.submit(cmd.SetParam("k_r", 700.0))
+    runner.advance(0.0)
+    snap = runner.snapshot
+    assert snap.changes == "1 obstacle added, 2 moved, k_r changed"
+    text = scene_info(snap.scene, "paper_fig7", snap.changes, snap.loaded)
+    assert "**Edited**: 1 obstacle added, 2 moved, k\\_r changed. As loaded" in text
+    assert "Stated outcomes (as loaded): khatib local minimum" in text
+    key = key_html(snap, None, ViewState().options)
+    for words in ("start", "goal", "obstacle, not yet sensed", "Zhu's agents", "sensing ring", "navigation force",
+                  "basin", "route", "before the last edit", "modified</b>: flying"):  # fmt: skip
+        assert words in key, words
+
+
+def test_an_edit_splits_the_trail_into_the_part_flown_before_it_and_after(app):
+    app.runner.advance(3.0)
+    app.runner.submit(cmd.AddObstacle(30.0, 30.0, 1.0))
+    app.runner.advance(2.0)
+    snap = app.runner.snapshot
+    v = snap.primary
+    assert v.trail_split == 31 and len(v.trail) == 51  # 0 to 3 s, then to 5 s, a point every 0.1 s
+    app.draw(snap)
+    nodes = app.view._vehicles["modified"]
+    assert nodes.before is not None and len(nodes.before.points) == 30, "the paler part: the first 31 points"
+    drawn = np.concatenate([h.points for h in nodes.trails])
+    assert drawn[0, 0] == pytest.approx(v.trail[30]) and drawn[-1, 1] == pytest.approx(v.trail[-1])
+
+
+def test_rings_nest_where_vehicles_share_a_place_and_the_png_legend_names_each_planner(fig7):
+    from apf_viz.app.exports import legend_lines, with_legend
+    from apf_viz.app.view import RING_RADIUS, RING_STEP, ring_radii
+
+    runner = Runner(fig7, compare=True)
+    radii = ring_radii(runner.snapshot)  # every vehicle at the start
+    assert sorted(radii.values()) == pytest.approx([RING_RADIUS + k * RING_STEP for k in range(len(PLANNERS))])
+    while runner.snapshot.flying:
+        runner.advance(10.0)
+    snap = runner.snapshot
+    lines = dict((text.split(":")[0], (colour, text)) for colour, text in legend_lines(snap))
+    assert set(lines) == set(PLANNERS)
+    assert lines["khatib"][1].startswith("khatib: settling into a local minimum at 19.9 s")
+    assert lines["zhu"][1].startswith("zhu: goal reached at ")
+    image = np.full((400, 600, 3), 200, dtype=np.uint8)
+    out = with_legend(image, snap)
+    for name, planner in PLANNERS.items():
+        assert (np.abs(out.astype(int) - planner.color).max(axis=2) == 0).sum() > 20, f"{name}'s swatch"
+
+
+def test_the_app_exports_its_flight_as_video(app):
+    import imageio.v2 as imageio
+
+    app.runner.advance(1.0)
+    app.runner.submit(cmd.MoveObstacle(0, 45.0, 30.0))
+    app.runner.advance(1.0)
+    path, data = app.exporter.video()
+    assert path.suffix == ".mp4" and path.parent == app.exporter.folder and path.read_bytes() == data
+    reader = imageio.get_reader(path, format="FFMPEG")
+    try:
+        assert reader.count_frames() == 41 and reader.get_meta_data()["fps"] == 20.0  # 0 to 2 s at 20 per second
+    finally:
+        reader.close()

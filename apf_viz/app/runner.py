@@ -1,10 +1,10 @@
 """The runner: the one writer of the world and the flight; the queue, the loop, the pacing.
 
 GUI callbacks only :meth:`Runner.submit` commands (:mod:`apf_viz.app.commands`). The
-runner thread applies them in order, steps the flight (:mod:`apf_viz.app.flightlog`)
+runner thread applies them in order, steps the flight (:mod:`apf_viz.flightlog`)
 at its fixed step, paced to real time times the speed factor, and publishes an
 immutable snapshot (:mod:`apf_viz.app.snapshot`) that the view and the status panel
-read. An edit gives a new :class:`~apf_viz.app.world.World` and rebuilds the flight from
+read. An edit gives a new :class:`~apf_viz.world.World` and rebuilds the flight from
 where every vehicle is. Nothing here imports viser: the same runner is driven headless
 in the tests, without its thread (:meth:`Runner.advance`), and then flies exactly what
 ``apf-viz run`` flies.
@@ -41,11 +41,11 @@ from apf_viz.app.commands import (
     Step,
     Undo,
 )
-from apf_viz.app.flightlog import Flight
 from apf_viz.app.snapshot import Snapshot
-from apf_viz.app.world import World
+from apf_viz.flightlog import Flight
 from apf_viz.scene import Scene
 from apf_viz.simulation import Outcome, RunResult
+from apf_viz.world import World
 
 log = logging.getLogger(__name__)
 
@@ -278,7 +278,7 @@ class Runner:
         raise and leave the world and the flight as they were."""
         world = World.open(scene, scene.planner or self.world.planner, compare=self.world.compare, source=source,
                            after=self.world)  # fmt: skip
-        flight = Flight(world)  # raises if the scene cannot be flown: nothing has changed yet
+        flight = Flight(world, loaded=source or scene.name)  # raises if it cannot be flown: nothing has changed yet
         self.world, self.flight = world, flight
         self._undo.clear()
         self._redo.clear()
@@ -291,8 +291,8 @@ class Runner:
         if world is self.world:
             return
         flight = self.flight
-        if restart:
-            flight = Flight(world)
+        if restart:  # a flight not yet begun keeps its opening (the scene just loaded)
+            flight = Flight(world, loaded=flight.loaded if flight.t == 0 else None)
         else:
             flight.rebuild(world)
         self.world, self.flight = world, flight
@@ -353,9 +353,9 @@ class Runner:
                 if world.compare:  # the sliders and the surface follow the chosen planner
                     self.world = new
                     self._dirty = True
-                elif self._flying_alone():  # the vehicle flies on under the new planner
+                elif self._flying_alone() and self.flight.t > 0:  # the vehicle flies on under the new planner
                     self._edit(new)
-                else:  # the flight has ended: the new planner flies from the start
+                else:  # not begun, or ended: the new planner flies from the start
                     self._edit(new, restart=True)
             case SetCompare(on=on):
                 self._edit(world.with_compare(on), restart=True)
@@ -365,8 +365,8 @@ class Runner:
                 self.load(scene, source)
             case AddObstacle(x=x, y=y, radius=r):
                 self._edited(world.with_obstacle(x, y, r))
-            case MoveObstacle(id=oid, x=x, y=y, gesture=g):
-                self._edited(world.with_obstacle_moved(oid, x, y), gesture=None if g is None else ("drag", g))
+            case MoveObstacle(id=oid, x=x, y=y, gesture=g, radius=r):
+                self._edited(world.with_obstacle_moved(oid, x, y, r), gesture=None if g is None else ("drag", g))
             case DeleteObstacle(id=oid):
                 self._edited(world.without_obstacle(oid))
             case MoveGoal(x=x, y=y, gesture=g):

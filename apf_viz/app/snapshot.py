@@ -12,14 +12,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from apf_viz.app.flightlog import FieldAt, Flight, HistorySample, Track
-from apf_viz.app.world import World
+from apf_viz import outcomes
 from apf_viz.controller import ControllerParams
+from apf_viz.flightlog import FieldAt, Flight, HistorySample, Track
 from apf_viz.guides import Guidance
 from apf_viz.planners import PLANNERS, PlannerParams
 from apf_viz.quadrotor import S
 from apf_viz.scene import Scene
 from apf_viz.simulation import Event, Outcome
+from apf_viz.world import World
 
 
 def _frozen(a: np.ndarray | list | tuple, dtype: type = float) -> np.ndarray:
@@ -58,8 +59,14 @@ class VehicleView:
     message: str
     """The outcome in words: "Goal reached in 31.2 s", "Stuck in a local minimum at (50.0, 34.1)"."""
     trail: np.ndarray
-    """Past positions, m, ``(T, 3)``, one every :data:`~apf_viz.app.flightlog.TRAIL_DT`
+    """Past positions, m, ``(T, 3)``, one every :data:`~apf_viz.flightlog.TRAIL_DT`
     of simulated time."""
+    label: str = ""
+    """Its outcome in a few words for its label on the canvas ("" while it flies)."""
+    ended_at: float | None = None
+    """When it ended, s since the start (None while it flies)."""
+    trail_split: int = 0
+    """The first points of :attr:`trail`, this many, were flown before the last edit."""
     guidance: Guidance | None = None
     """What its navigation field is doing (``harmonic``, ``escape``; None for the others,
     and for a guided vehicle that ended before the last edit):
@@ -146,6 +153,10 @@ class Snapshot:
     """Edits that can be undone."""
     redo: int = 0
     """Edits undone that can be made again."""
+    changes: str = ""
+    """What was edited since the scene was loaded, in words ("1 obstacle added, 2 moved"; "" if nothing)."""
+    loaded: Scene | None = None
+    """The scene as it was loaded (its description is of that scene)."""
 
     @property
     def primary(self) -> VehicleView:
@@ -153,23 +164,21 @@ class Snapshot:
         return next((v for v in self.vehicles if v.planner == self.planner), self.vehicles[0])
 
 
-def message(outcome: Outcome, t: float, xy: np.ndarray, events: tuple[Event, ...], reason: str = "") -> str:
-    """The outcome of a vehicle at ``xy``, m, at ``t``, s, in words for the status. A
-    position is where the vehicle is, the final position ``apf-viz run`` prints
-    (``stuck at (50.00, 38.87)``, here to a decimetre: ``(50.0, 38.9)``), not the
-    point the stall test's descent of the field found: a vehicle stuck in a minimum can
-    swing round it within the stall radius, metres from that point. A limit cycle (the
-    last of ``events``) is named by the centre of the orbit; a refused planner by its
-    ``reason``."""
+def message(outcome: Outcome, t: float, xy: np.ndarray, events: tuple[Event, ...], speed: float = 0.0,
+            reason: str = "") -> str:  # fmt: skip
+    """The outcome of a vehicle at ``xy``, m, moving at ``speed``, m/s, at ``t``, s, in
+    words for the status, as ``apf-viz run`` prints it (to a decimetre here). A trapped
+    vehicle is named where it is and the minimum where it is, and "stuck" only when it
+    is in the minimum and slower than :data:`apf_viz.outcomes.STALL_SPEED`
+    (:func:`apf_viz.outcomes.trapped`); a limit cycle by the centre of the orbit; a
+    refused planner by its ``reason``."""
     x, y = float(xy[0]), float(xy[1])
     where = f"({x:.1f}, {y:.1f}) m"
     if outcome is Outcome.GOAL:
         return f"Goal reached in {t:.1f} s"
-    if outcome is Outcome.LOCAL_MINIMUM and events and events[-1].kind == "limit_cycle":
-        cx, cy = events[-1].position
-        return f"Trapped in a limit cycle round ({cx:.1f}, {cy:.1f}) m"
     if outcome is Outcome.LOCAL_MINIMUM:
-        return f"Stuck in a local minimum at {where}"
+        words = outcomes.trapped((x, y), speed, events)
+        return words[0].upper() + words[1:]
     if outcome is Outcome.COLLISION:
         return f"Collided with an obstacle at {where}"
     if outcome is Outcome.OUT_OF_BOUNDS:
@@ -183,6 +192,27 @@ def message(outcome: Outcome, t: float, xy: np.ndarray, events: tuple[Event, ...
     if outcome is Outcome.REFUSED:
         return f"Not flown: this world is beyond the planner ({reason})"
     return "Flying"
+
+
+LABELS = {
+    "goal": "goal reached",
+    "collision": "collided",
+    "out_of_bounds": "left the world",
+    "diverged": "diverged",
+    "timeout": "timed out",
+    "no_path": "no path",
+    "refused": "not flown",
+}
+"""An ended vehicle's outcome in a few words, for its label (a trap: :func:`apf_viz.outcomes.label`)."""
+
+
+def label(outcome: Outcome, xy: np.ndarray, events: tuple[Event, ...], speed: float) -> str:
+    """The words on an ended vehicle's label ("" while it flies)."""
+    if outcome is Outcome.RUNNING:
+        return ""
+    if outcome is Outcome.LOCAL_MINIMUM:
+        return outcomes.label((float(xy[0]), float(xy[1])), speed, events)
+    return LABELS.get(outcome.value, outcome.value.replace("_", " "))
 
 
 def _flying_views(world: World, flight: Flight) -> dict[int, VehicleView]:
@@ -199,11 +229,14 @@ def _flying_views(world: World, flight: Flight) -> dict[int, VehicleView]:
         s = state[i]
         outcome, events = outcomes[i], tuple(sim.events[i])
         t = flight.t if outcome is Outcome.RUNNING else flight.offset + sim.end_tick[i] * sim.params.control_dt
-        text = message(outcome, t, s[S.XY], events, sim.reasons[i])
+        speed = float(np.hypot(s[S.VX], s[S.VY]))
+        text = message(outcome, t, s[S.XY], events, speed, sim.reasons[i])
+        words = label(outcome, s[S.XY], events, speed)
         guidance = sim.guidance(i)
         f = fields[i].guided(guidance, tr.vehicle.params.damping, s[S.VXY])  # its map's pull, if it flies by it
         views[id(tr)] = _view(tr, s, f.attraction, f.repulsion, f.virtual, f.total, f.potential, known[i, :m],
-                              f.discs, outcome, text, m, guidance)  # fmt: skip
+                              f.discs, outcome, text, m, guidance, words,
+                              None if outcome is Outcome.RUNNING else t)  # fmt: skip
     return views
 
 
@@ -214,12 +247,16 @@ def _ended_view(world: World, flight: Flight, tr: Track) -> VehicleView:
     r = tr.segments[-1] if tr.segments else flight.result(tr)
     s = tr.final_state if tr.final_state is not None else np.zeros(S.SIZE)
     known = np.array([oid in tr.known_ids for oid in world.obstacle_ids], dtype=bool)
-    text = message(r.outcome, r.time_s, s[S.XY], r.events, r.reason)
+    speed = float(np.hypot(s[S.VX], s[S.VY]))
+    text = message(r.outcome, r.time_s, s[S.XY], r.events, speed, r.reason)
+    words = label(r.outcome, s[S.XY], r.events, speed)
     f = tr.at_end
     if f is None:  # never flown (no segment yet): nothing acts on it
         zero = np.zeros(2)
-        return _view(tr, s, zero, np.zeros((m, 2)), zero, zero, 0.0, known, np.zeros((0, 3)), r.outcome, text, m)
-    return _view(tr, s, f.attraction, f.repulsion, f.virtual, f.total, f.potential, known, f.discs, r.outcome, text, m)
+        return _view(tr, s, zero, np.zeros((m, 2)), zero, zero, 0.0, known, np.zeros((0, 3)), r.outcome, text, m,
+                     words=words, ended_at=r.time_s)  # fmt: skip
+    return _view(tr, s, f.attraction, f.repulsion, f.virtual, f.total, f.potential, known, f.discs, r.outcome, text, m,
+                 words=words, ended_at=r.time_s)  # fmt: skip
 
 
 def _view(
@@ -236,6 +273,8 @@ def _view(
     text: str,
     m: int,
     guidance: Guidance | None = None,
+    words: str = "",
+    ended_at: float | None = None,
 ) -> VehicleView:
     return VehicleView(
         planner=tr.planner,
@@ -253,6 +292,9 @@ def _view(
         message=text,
         trail=tr.trail.points,
         guidance=guidance,
+        label=words,
+        ended_at=ended_at,
+        trail_split=tr.trail_split,
     )
 
 
@@ -284,4 +326,6 @@ def build(seq: int, world: World, flight: Flight, *, playing: bool, speed: float
         flying=flight.flying,
         undo=undo,
         redo=redo,
+        changes=world.changes,
+        loaded=world.loaded,
     )
