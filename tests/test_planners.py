@@ -94,7 +94,8 @@ def test_obstacles_count_only_once_sensed():
     assert math.dist(first, (43.0, 50.0)) - 0.5 > 15.0 - 0.1  # and within d_o of it: active at once
 
 
-GUIDE_FIELDS = ("nav_cell", "nav_margin", "nav_keep_off", "leave_margin", "brake", "edge_guard", "patience")
+GUIDE_FIELDS = ("nav_cell", "nav_margin", "nav_keep_off", "leave_margin", "brake", "edge_guard", "patience",
+                "stop_margin")
 
 
 def test_planners_read_only_the_parameters_they_list():
@@ -109,7 +110,7 @@ def test_planners_read_only_the_parameters_they_list():
             changed = dataclasses.replace(p.defaults, **{f.name: value + 1 if f.type == "int" else value * 0.5 + 0.7})
             ev = evaluate(build_model(p, changed, obstacles, (50, 95)), points)
             differs = not np.array_equal(ev.potential, base.potential) or not np.array_equal(ev.field, base.field)
-            # damping, sensing and the navigation fields' parameters act in the
-            # simulation (apf_viz.guides), not on the map of the field
+            # damping, sensing, the navigation fields' and the governor's parameters act
+            # in the simulation (apf_viz.guides, apf_viz.governor), not on the field's map
             if f.name not in ("damping", "sensing_range", *GUIDE_FIELDS):
                 assert differs == (f.name in p.uses), (p.name, f.name)
