@@ -1,8 +1,8 @@
 """The checks every parameter table runs on its own fields, and the error they raise.
 
-Each parameter table (:class:`~apf_viz.planners.PlannerParams`,
-:class:`~apf_viz.quadrotor.QuadrotorParams`, :class:`~apf_viz.controller.ControllerParams`,
-:class:`~apf_viz.params.SimParams`) is a frozen dataclass whose ``__post_init__`` calls
+Each parameter table (:class:`~apf_viz.planning.PlannerParams`,
+:class:`~apf_viz.vehicle.quadrotor.QuadrotorParams`, :class:`~apf_viz.vehicle.controller.ControllerParams`,
+:class:`~apf_viz.worlds.params.SimParams`) is a frozen dataclass whose ``__post_init__`` calls
 :func:`check_numbers` and then checks what ties its fields together. A failure is a
 :class:`ParamError` that carries the offending key as data, so that the scene loader,
 ``--set`` and the GUI each name it their own way without parsing a message.

@@ -22,14 +22,16 @@ from typing import Annotated
 
 import tyro
 
-from apf_viz import export, outcomes, params
-from apf_viz import scene as scenes
 from apf_viz.checks import ParamError, brief, printable
-from apf_viz.families import load_scene
-from apf_viz.flightlog import event_words
-from apf_viz.params import SimParams
-from apf_viz.planners import PLANNERS, UnknownPlanner, choose_planner, get_planner
-from apf_viz.simulation import Outcome, RunResult, Simulation, Vehicle, make_vehicle, sim_params
+from apf_viz.flight import outcomes
+from apf_viz.flight.flightlog import event_words
+from apf_viz.flight.simulation import Outcome, RunResult, Simulation, Vehicle, make_vehicle, sim_params
+from apf_viz.output import export
+from apf_viz.planning import PLANNERS, UnknownPlanner, choose_planner, get_planner
+from apf_viz.studies.families import load_scene
+from apf_viz.worlds import params
+from apf_viz.worlds import scene as scenes
+from apf_viz.worlds.params import SimParams
 
 SceneArg = Annotated[str, tyro.conf.Positional, tyro.conf.arg(metavar="SCENE")]
 """A scene file, or a shipped scene's name (``paper_fig7``)."""
@@ -226,7 +228,7 @@ Command = (
 
 def parse_sets(items: Iterable[str]) -> dict[str, dict[str, float | int]]:
     """``KEY=VALUE`` overrides by table, in order (a key given twice keeps the last);
-    bare keys are planner parameters. Each value is read by :func:`apf_viz.params.parse`
+    bare keys are planner parameters. Each value is read by :func:`apf_viz.worlds.params.parse`
     and each table checked as a whole, so a bad key, value or combination is refused
     here, before anything flies."""
     out: dict[str, dict[str, float | int]] = {}
@@ -294,10 +296,10 @@ def _sim(scene: scenes.Scene, sets: dict[str, dict]) -> SimParams:
 def _replay(scene_ref: str, scene: scenes.Scene, planners: list[str], sets: dict[str, dict],
             compare: bool) -> tuple[list[RunResult], scenes.Scene]:  # fmt: skip
     """Fly ``scene``'s ``[[edits]]`` at their times, as the app made them
-    (:func:`apf_viz.flightlog.replay_flight`), with the ``--set`` overrides over the
+    (:func:`apf_viz.flight.flightlog.replay_flight`), with the ``--set`` overrides over the
     scene's: the results (their scene ``scene``) and the scene with each edit at the
     time it was made (an edit listed after the flight ended is made when it ended)."""
-    from apf_viz.flightlog import replay_flight
+    from apf_viz.flight.flightlog import replay_flight
 
     tables = {t: {**dict(scene.overrides.get(t, {})), **sets.get(t, {})} for t in {*scene.overrides, *sets}}
     flown = dataclasses.replace(scene, overrides={t: v for t, v in tables.items() if v})
@@ -315,7 +317,7 @@ def _flown(scene_ref: str, scene: scenes.Scene, vehicles: list[Vehicle], sim: Si
            compare: bool, *, refuse: bool) -> tuple[list[RunResult], scenes.Scene]:  # fmt: skip
     """The flight of ``vehicles``: replayed edit for edit if ``scene`` has ``[[edits]]``.
     A planner that cannot be built for the scene (more discs than
-    :data:`apf_viz.planners.MAX_DISCS`, a grid beyond its limit) is a run with the outcome
+    :data:`apf_viz.planning.MAX_DISCS`, a grid beyond its limit) is a run with the outcome
     ``refused``; with ``refuse`` (``run``: the one planner asked for) it is an error
     naming the scene, the parameter and the planner."""
     if scene.edits:
@@ -332,7 +334,7 @@ def _check_video(path: Path | None, rate: float | None, speed: float) -> None:
     """Refuse a video path or rate before anything is simulated."""
     if path is None:
         return
-    from apf_viz import video
+    from apf_viz.output import video
 
     _check_output("--video", path, video.FORMATS)
     suffix = path.suffix.lower()
@@ -346,7 +348,7 @@ def _check_video(path: Path | None, rate: float | None, speed: float) -> None:
 def _write_video(path: Path, scene: scenes.Scene, results: list[RunResult], rate: float | None, speed: float,
                  map_planner: str) -> None:  # fmt: skip
     """Write the video (a progress bar, then one line saying what was written, on stderr)."""
-    from apf_viz import video
+    from apf_viz.output import video
 
     try:
         info = video.write_video(path, scene, results, map_planner=map_planner, rate=rate, speed=speed)
@@ -525,8 +527,8 @@ def list_scenes(cmd: Scenes) -> None:
 
 
 def run_sweep(cmd: Sweep) -> None:
-    from apf_viz import families as fams
-    from apf_viz import sweep as sweeps
+    from apf_viz.studies import families as fams
+    from apf_viz.studies import sweep as sweeps
 
     if cmd.families:
         print(fams.describe())
@@ -575,7 +577,7 @@ _NO_SCENE = scenes.Scene(name="-", bounds=(0.0, 1.0, 0.0, 1.0), start=(0.0, 0.0)
 
 
 def bench(cmd: Bench) -> None:
-    from apf_viz import bench as benchmarks
+    from apf_viz.studies import bench as benchmarks
 
     if cmd.repeat < 1:
         raise UsageError(f"--repeat: must be >= 1, got {cmd.repeat}")
@@ -614,7 +616,7 @@ def clutter(cmd: Clutter) -> None:
 
 
 def import_source(cmd: Import) -> None:
-    from apf_viz import importer
+    from apf_viz.worlds import importer
 
     kind = importer.kind_of(cmd.source)  # an unknown format: one line, before anything else
     if not (math.isfinite(cmd.scale) and cmd.scale > 0):

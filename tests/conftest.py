@@ -10,7 +10,7 @@ import os
 
 import pytest
 
-from apf_viz.app.bench import CHROMIUM_ARGS, chromium_path
+from apf_viz.app.browser import CHROMIUM_ARGS, chromium_path
 
 
 @pytest.fixture(scope="session")

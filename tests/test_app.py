@@ -20,20 +20,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from apf_viz import export
-from apf_viz import scene as sc
 from apf_viz.app import commands as cmd
-from apf_viz.app import surface as surfaces
 from apf_viz.app.runner import Runner
 from apf_viz.app.viewstate import ViewState
-from apf_viz.controller import MAX_TILT_DEG
-from apf_viz.flightlog import Flight
-from apf_viz.params import SimParams
-from apf_viz.planners import PLANNERS, evaluate
-from apf_viz.quadrotor import S
-from apf_viz.simulation import Outcome, make_vehicle, simulate
-from apf_viz.trajectory import Col
-from apf_viz.world import World
+from apf_viz.flight.flightlog import Flight
+from apf_viz.flight.simulation import Outcome, make_vehicle, simulate
+from apf_viz.flight.trajectory import Col
+from apf_viz.flight.world import World
+from apf_viz.output import export
+from apf_viz.output import maps as surfaces
+from apf_viz.planning import PLANNERS, evaluate
+from apf_viz.vehicle.controller import MAX_TILT_DEG
+from apf_viz.vehicle.quadrotor import S
+from apf_viz.worlds import scene as sc
+from apf_viz.worlds.params import SimParams
 
 ROOT = Path(__file__).resolve().parent.parent
 FIG7 = ROOT / "scenes" / "paper_fig7.toml"
@@ -192,8 +192,8 @@ def test_the_stuck_message_says_where_the_vehicle_is_and_where_the_minimum_is_as
     """The vehicle stalls 0.42 m short of Fig. 7's minimum, still moving at 0.27 m/s:
     the app and `apf-viz run` name both places, join them, and do not call it stuck
     (the app named the descent's point alone, `run` the final position alone)."""
-    from apf_viz import outcomes
     from apf_viz.cli import _describe
+    from apf_viz.flight import outcomes
 
     runner = Runner(fig7, planner="modified")
     while runner.snapshot.primary.outcome is Outcome.RUNNING:
@@ -216,8 +216,8 @@ def test_the_stuck_message_says_where_the_vehicle_is_and_where_the_minimum_is_as
 
 
 def test_a_vehicle_in_its_minimum_and_slower_than_the_stall_speed_is_stuck():
-    from apf_viz import outcomes
-    from apf_viz.simulation import Event
+    from apf_viz.flight import outcomes
+    from apf_viz.flight.simulation import Event
 
     events = (Event(3.0, "saddle_escape", (1.0, 1.0), (0.0, 1.0)), Event(20.0, "local_minimum", (48.01, 39.07)))
     assert outcomes.trapped((48.2, 39.1), 0.05, events) == "stuck in a local minimum at (48.0, 39.1)"
@@ -885,7 +885,7 @@ def test_a_script_without_a_main_guard_can_open_the_app(tmp_path):
     script = tmp_path / "lab.py"
     script.write_text(
         "import time\n"
-        "from apf_viz import scene\n"
+        "from apf_viz.worlds import scene\n"
         "from apf_viz.app.server import App\n"
         f"app = App(scene.load({str(FIG7)!r}), port=0, exports={str(tmp_path)!r}).start()\n"
         "deadline = time.monotonic() + 30\n"
@@ -982,7 +982,7 @@ def test_a_flight_edited_mid_flight_replays_headless_with_the_same_events_and_tr
 
 
 def test_colours_in_cie_lab_and_every_planner_far_from_every_arrow():
-    from apf_viz import colours
+    from apf_viz.output import colours
 
     assert colours.lab((255, 0, 0)) == pytest.approx((53.2408, 80.0925, 67.2032), abs=1e-3)  # sRGB red, D65
     assert colours.lab((255, 255, 255)) == pytest.approx((100.0, 0.0, 0.0), abs=1e-3)

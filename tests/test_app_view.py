@@ -15,12 +15,12 @@ import numpy as np
 import pytest
 from helpers import wait_for
 
-from apf_viz import scene as sc
 from apf_viz.app import commands as cmd
-from apf_viz.app import surface as surfaces
-from apf_viz.params import SimParams
-from apf_viz.planners import potential_grid
-from apf_viz.simulation import Outcome, Simulation, make_vehicle
+from apf_viz.flight.simulation import Outcome, Simulation, make_vehicle
+from apf_viz.output import maps as surfaces
+from apf_viz.planning import potential_grid
+from apf_viz.worlds import scene as sc
+from apf_viz.worlds.params import SimParams
 
 ROOT = Path(__file__).resolve().parent.parent
 FIG7, FIG9 = ROOT / "scenes" / "paper_fig7.toml", ROOT / "scenes" / "paper_fig9.toml"

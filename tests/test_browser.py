@@ -14,11 +14,11 @@ import pytest
 from helpers import wait_for
 from matplotlib.image import imread
 
-from apf_viz import export
-from apf_viz import scene as sc
 from apf_viz.app import commands as cmd
 from apf_viz.app.server import App
-from apf_viz.planners import PLANNERS
+from apf_viz.output import export
+from apf_viz.planning import PLANNERS
+from apf_viz.worlds import scene as sc
 
 pytestmark = pytest.mark.browser
 

@@ -17,13 +17,13 @@ import pytest
 from matplotlib.image import imread
 from test_browser import choose, drag, framed, number_box, project, wait_for
 
-from apf_viz import scene as sc
 from apf_viz.app import commands as cmd
-from apf_viz.app import surface as surfaces
 from apf_viz.app.server import App
-from apf_viz.colours import ARROW_COLORS
-from apf_viz.planners import PLANNERS, potential_grid
-from apf_viz.simulation import Outcome
+from apf_viz.flight.simulation import Outcome
+from apf_viz.output import maps as surfaces
+from apf_viz.output.colours import ARROW_COLORS
+from apf_viz.planning import PLANNERS, potential_grid
+from apf_viz.worlds import scene as sc
 
 pytestmark = pytest.mark.browser
 
@@ -371,7 +371,7 @@ def test_compare_mode_tints_differ_from_every_arrow_colour_by_a_measured_distanc
     colours as the browser renders them (what differs when they are hidden) are each at
     least 40 from every arrow colour (CIE76), and the PNG export has a legend."""
     from apf_viz.app.view import RING_RADIUS, RING_STEP
-    from apf_viz.colours import MIN_DELTA_E, delta_e
+    from apf_viz.output.colours import MIN_DELTA_E, delta_e
 
     app, page = lab
     open_scene(app, FIG7, "virtual", compare=True)
@@ -461,7 +461,7 @@ def test_a_selected_obstacles_fields_move_it_and_the_scene_panel_and_the_json_sa
     with page.expect_download(timeout=30_000) as info:
         page.get_by_role("button", name="Trajectory JSON").click()
     doc = Path(info.value.path()).read_text()
-    _, _, (run,) = __import__("apf_viz.export", fromlist=["read_json"]).read_json(doc)
+    _, _, (run,) = __import__("apf_viz.output.export", fromlist=["read_json"]).read_json(doc)
     (moved,) = [e for e in run["events"] if e["kind"] == "obstacle_moved"]
     assert moved["t"] == pytest.approx(2.0) and moved["position"] == [40.5, 50.0] and moved["obstacle"] == 0
     app.panels.select(None)

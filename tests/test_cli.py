@@ -12,11 +12,13 @@ import numpy as np
 import pytest
 from helpers import apf_here
 
-from apf_viz import bench, export, trajectory
-from apf_viz import scene as sc
-from apf_viz.params import SimParams
-from apf_viz.simulation import make_vehicle, simulate
-from apf_viz.trajectory import COLUMNS
+from apf_viz.flight import trajectory
+from apf_viz.flight.simulation import make_vehicle, simulate
+from apf_viz.flight.trajectory import COLUMNS
+from apf_viz.output import export
+from apf_viz.studies import bench
+from apf_viz.worlds import scene as sc
+from apf_viz.worlds.params import SimParams
 
 ROOT = Path(__file__).resolve().parent.parent
 FIG = {i: str(ROOT / "scenes" / f"paper_fig{i}.toml") for i in (7, 8, 9)}
@@ -190,14 +192,7 @@ def test_bench_prints_its_figures():
     assert (bench.FULL.batch, bench.FULL.grid, bench.FULL.small_grid) == (1024, 256, 128)  # the figures' sizes
     assert doc["details"]["harmonic_period_ratio"]["conditions"]["modified_us_per_period"] > 0
     assert doc["details"]["harmonic_solve_ms"]["conditions"]["cell_m"] == 4.0
-    flips = doc["details"]["flip_study"]["conditions"]
-    assert flips["flights"] == bench.TINY.flip_flights and doc["flip_study"] == 0 and flips["non_finite"] == 0
-    soak = doc["details"]["soak"]["conditions"]
-    assert soak["viewers"] == 4 and soak["server_answers_at_end"] is True and soak["reconnects"] >= 1
-    assert {"rss_mb", "threads", "open_files"} <= soak["start"].keys() and soak["end"]["threads"] > 0
-    memory = doc["details"]["big_upload_memory"]["conditions"]
-    assert 0 < memory["baseline_mb"] and 0 < memory["replaced_mb"] and memory["big_obstacles"] == 200
-    assert (bench.FULL.flip_flights, bench.FULL.soak_minutes) == (3000, 10.0)
+    assert not {"flip_study", "soak", "big_upload_memory"} & doc.keys()  # the test harness's studies, not the product's
 
 
 def test_bench_prints_each_figure_with_its_unit_and_conditions(capsys):

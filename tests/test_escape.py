@@ -10,13 +10,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from apf_viz import navigation as nav
-from apf_viz.families import generate, parse_spec
-from apf_viz.planners import PAPER_PLANNERS, PLANNERS, get_planner
-from apf_viz.quadrotor import QuadrotorParams, S
-from apf_viz.scene import Obstacle, Scene, load
-from apf_viz.simulation import Outcome, Simulation, make_vehicle, sim_params
-from apf_viz.solvability import check
+from apf_viz.flight.simulation import Outcome, Simulation, make_vehicle, sim_params
+from apf_viz.planning import PAPER_PLANNERS, PLANNERS, get_planner
+from apf_viz.planning import navigation as nav
+from apf_viz.studies.families import generate, parse_spec
+from apf_viz.studies.solvability import check
+from apf_viz.vehicle.quadrotor import QuadrotorParams, S
+from apf_viz.worlds.scene import Obstacle, Scene, load
 
 SCENES = Path(__file__).parent / "scenes" / "escape"
 """One scene of each family, each a trap for the paper's planners, for ``escape``."""
@@ -125,8 +125,9 @@ def test_an_unreachable_goal_ends_in_no_path_not_a_timeout():
 def test_six_planners_the_paper_s_four_first():
     assert tuple(PLANNERS)[:4] == PAPER_PLANNERS
     assert set(PLANNERS) == {*PAPER_PLANNERS, "harmonic", "escape"}
-    for name in ("harmonic", "escape"):
-        assert get_planner(name).guide == name
+    for name in ("harmonic", "escape"):  # each in a module of its own, governed
+        planner = get_planner(name)
+        assert type(planner).__module__ == f"apf_viz.planning.{name}" and planner.governed
 
 
 # In the app ----------------------------------------------------------------------------
@@ -157,7 +158,7 @@ def test_the_app_shows_escape_s_mode_route_trap_and_pull():
 
 
 def test_harmonic_s_surface_is_its_field_with_no_minimum_but_the_goal():
-    from apf_viz.app import surface as surfaces
+    from apf_viz.output import maps as surfaces
 
     scene = generate(parse_spec("wall"), 5)
     surf = surfaces.compute(scene, "harmonic", resolution=61)
@@ -189,14 +190,14 @@ def test_after_an_edit_harmonic_flies_its_old_map_while_the_new_one_is_solved_of
     fig7 = load(Path(__file__).parent.parent / "scenes" / "paper_fig7.toml")
     runner = Runner(fig7, planner="harmonic")
     runner.advance(2.0)
-    guide = runner.flight.sim.guides[0]
+    guide = runner.flight.sim.crew(0).guides[0]
     before = guide.map.field.copy()
     assert not off_thread  # the flight's first map is solved where it is needed, as headless
 
     oid = runner.snapshot.obstacle_ids[0]
     runner.submit(cmd.MoveObstacle(oid, 40.0, 45.0))
     runner.advance(0.5)  # returns with the solve held at the gate: the runner did not wait for it
-    guide = runner.flight.sim.guides[0]
+    guide = runner.flight.sim.crew(0).guides[0]
     assert off_thread and not gate.is_set()
     np.testing.assert_array_equal(guide.map.field, before)  # meanwhile it flies the old map
     assert runner.snapshot.primary.outcome is Outcome.RUNNING and runner.snapshot.primary.guidance is not None

@@ -10,9 +10,9 @@ import re
 import numpy as np
 import pytest
 
-from apf_viz import families as fams
-from apf_viz import scene as sc
-from apf_viz import solvability as sv
+from apf_viz.studies import families as fams
+from apf_viz.studies import solvability as sv
+from apf_viz.worlds import scene as sc
 
 DENSE = ("enclosure", "maze", "forest")
 SEEDS = range(20)

@@ -10,8 +10,7 @@ import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from apf_viz import fields
-from apf_viz.planners import PLANNERS, build_model, evaluate, get_planner, potential_grid, stack_models
+from apf_viz.planning import PLANNERS, build_model, evaluate, fields, get_planner, potential_grid, stack_models
 
 OBSTACLES = np.array([[43.0, 50.0, 0.5], [57.0, 50.0, 0.5], [30.0, 70.0, 2.0]])
 GOAL = (50.0, 95.0)
@@ -221,7 +220,7 @@ def test_the_windowed_grid_touches_only_cells_in_range():
 def test_the_compiled_repulsion_of_one_point_is_the_fields_law_to_the_bit():
     """``potential_grid`` runs the law point by point in a compiled loop; it must be
     :func:`fields.repulsion_potential`'s, across its range ``d_o`` and its core ``RHO_MIN``."""
-    from apf_viz.planners import _repulsion_at
+    from apf_viz.planning.model import _repulsion_at
 
     radius, d_o = 0.5, 15.0
     edges = radius + np.array([0.0, fields.RHO_MIN, d_o])

@@ -10,10 +10,9 @@ import math
 import numpy as np
 import pytest
 
-from apf_viz import families as fams
-from apf_viz import governor
-from apf_viz.planners import PLANNERS
-from apf_viz.simulation import Outcome, compare
+from apf_viz.flight.simulation import Outcome, compare
+from apf_viz.planning import PLANNERS, governor
+from apf_viz.studies import families as fams
 
 MASS, BODY, MARGIN, BRAKE, CAP = 4.0, 0.48, 0.2, 1.0, 5.5
 

@@ -19,8 +19,8 @@ from PIL import Image
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from apf_viz import cover, importer
-from apf_viz import scene as sc
+from apf_viz.worlds import cover, importer
+from apf_viz.worlds import scene as sc
 
 # --- Sources, written here ------------------------------------------------------------
 

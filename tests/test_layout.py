@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from apf_viz.planners import PLANNERS
+from apf_viz.planning import PLANNERS
 
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGE = ROOT / "apf_viz"
@@ -67,7 +67,7 @@ def test_no_module_imports_itself_through_others():
 
 
 def test_the_rooms_that_were_tangled_are_apart():
-    assert "apf_viz.simulation" not in _imports("apf_viz.scene")
+    assert "apf_viz.flight.simulation" not in _imports("apf_viz.worlds.scene")
     assert "apf_viz.app.server" not in _imports("apf_viz.app.panels")
     assert _imports("apf_viz.app.runner").isdisjoint({"apf_viz.app.view", "apf_viz.app.panels"})
 
@@ -82,7 +82,7 @@ def test_only_the_app_imports_viser():
         assert "viser" not in imported, name
 
 
-LAYOUTS = {"apf_viz.quadrotor", "apf_viz.trajectory"}
+LAYOUTS = {"apf_viz.vehicle.quadrotor", "apf_viz.flight.trajectory"}
 """The modules that define the state's and the trajectory's columns."""
 ARRAYS = {"state", "states", "s", "row", "rows", "trajectory", "traj", "final_state"}
 """Names the code gives state and trajectory arrays."""
@@ -114,7 +114,7 @@ def test_state_and_trajectory_columns_are_read_by_name_outside_their_layout():
 
 def test_a_result_hands_out_its_columns_by_name():
     from apf_viz import fly
-    from apf_viz.trajectory import COLUMNS, Col
+    from apf_viz.flight.trajectory import COLUMNS, Col
 
     r = fly("paper_fig9", "modified", overrides={"sim": {"t_max": 2.0}})
     columns = r.columns()

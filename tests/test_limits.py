@@ -24,10 +24,10 @@ from types import SimpleNamespace
 import pytest
 from helpers import apf_here
 
-from apf_viz import scene as sc
 from apf_viz.app.runner import Runner
-from apf_viz.planners import MAX_DISCS, get_planner, virtual_discs
-from apf_viz.simulation import Outcome
+from apf_viz.flight.simulation import Outcome
+from apf_viz.planning import MAX_DISCS, get_planner, virtual_discs
+from apf_viz.worlds import scene as sc
 
 ROOT = Path(__file__).resolve().parent.parent
 FIG7 = (ROOT / "scenes" / "paper_fig7.toml").read_text()
@@ -534,8 +534,8 @@ def test_the_surface_worker_exits_when_the_server_is_killed(tmp_path):
 
 def test_random_valid_flights_stay_within_their_tilt_limit_plus_the_margin():
     # Before: of 8,000 random flights 486 flipped past 80 deg, 109 of them with a limit of
-    # 60 deg or less. `apf-viz bench` flies 3,000 (flip_study); here 50, seeded.
-    from apf_viz import flipstudy
+    # 60 deg or less. The flip study (tests/studies/run.py flip_study) flies 3,000; here 50, seeded.
+    from studies import flipstudy
 
     flights = flipstudy.fly(50, seed=3, t_max=8.0)
     found = flipstudy.figures(flights)

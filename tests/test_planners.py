@@ -9,9 +9,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from apf_viz import scene as sc
-from apf_viz.planners import PLANNERS, build_model, close_pairs, evaluate, get_planner, virtual_discs, zhu_agents
-from apf_viz.simulation import Outcome, make_vehicle, simulate
+from apf_viz.flight.simulation import Outcome, make_vehicle, simulate
+from apf_viz.planning import (
+    PLANNERS,
+    build_model,
+    close_pairs,
+    evaluate,
+    get_planner,
+    virtual_discs,
+    zhu_agents,
+)
+from apf_viz.worlds import scene as sc
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -111,6 +119,6 @@ def test_planners_read_only_the_parameters_they_list():
             ev = evaluate(build_model(p, changed, obstacles, (50, 95)), points)
             differs = not np.array_equal(ev.potential, base.potential) or not np.array_equal(ev.field, base.field)
             # damping, sensing, the navigation fields' and the governor's parameters act
-            # in the simulation (apf_viz.guides, apf_viz.governor), not on the field's map
+            # in the simulation (apf_viz.planning.guides, apf_viz.planning.governor), not on the field's map
             if f.name not in ("damping", "sensing_range", *GUIDE_FIELDS):
                 assert differs == (f.name in p.uses), (p.name, f.name)

@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from apf_viz import quadrotor
-from apf_viz.controller import ControllerParams, Gains, control
-from apf_viz.quadrotor import Fleet, QuadrotorParams, S
+from apf_viz.vehicle import quadrotor
+from apf_viz.vehicle.controller import ControllerParams, Gains, control
+from apf_viz.vehicle.quadrotor import Fleet, QuadrotorParams, S
 
 
 def fleet(n=1, **kw):

@@ -15,9 +15,9 @@ import pytest
 from helpers import apf_here
 
 import apf_viz
-from apf_viz import scene as sc
-from apf_viz import sweep as sw
-from apf_viz.simulation import Outcome, compare
+from apf_viz.flight.simulation import Outcome, compare
+from apf_viz.studies import sweep as sw
+from apf_viz.worlds import scene as sc
 
 TOO_FINE = {"planner": {"nav_cell": 0.05}}
 """A navigation grid of 2,001 x 2,001 nodes over the paper's 100 m world: more than the

@@ -10,12 +10,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from apf_viz import scene as sc
-from apf_viz.params import SimParams
-from apf_viz.planners import PAPER_PLANNERS, PLANNERS
-from apf_viz.quadrotor import QuadrotorParams, S
-from apf_viz.simulation import Outcome, Simulation, make_vehicle, simulate
-from apf_viz.trajectory import COLUMNS
+from apf_viz.flight.simulation import Outcome, Simulation, make_vehicle, simulate
+from apf_viz.flight.trajectory import COLUMNS
+from apf_viz.planning import PAPER_PLANNERS, PLANNERS
+from apf_viz.vehicle.quadrotor import QuadrotorParams, S
+from apf_viz.worlds import scene as sc
+from apf_viz.worlds.params import SimParams
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENES = sorted((ROOT / "scenes").glob("*.toml"))

@@ -15,13 +15,13 @@ import numpy as np
 import pytest
 
 from apf_viz import cli
-from apf_viz import families as fams
-from apf_viz import scene as sc
-from apf_viz import solvability as sv
-from apf_viz import sweep as sw
-from apf_viz.planners import build_model, evaluate, get_planner
-from apf_viz.simulation import Outcome, fly
-from apf_viz.trajectory import Col
+from apf_viz.flight.simulation import Outcome, fly
+from apf_viz.flight.trajectory import Col
+from apf_viz.planning import build_model, evaluate, get_planner
+from apf_viz.studies import families as fams
+from apf_viz.studies import solvability as sv
+from apf_viz.studies import sweep as sw
+from apf_viz.worlds import scene as sc
 
 # --- Families ----------------------------------------------------------------------------
 

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 from helpers import apf_here
 
-from apf_viz import colours, video
-from apf_viz import scene as sc
-from apf_viz.flightlog import replay_flight
-from apf_viz.planners import PLANNERS
+from apf_viz.flight.flightlog import replay_flight
+from apf_viz.output import colours, video
+from apf_viz.planning import PLANNERS
+from apf_viz.worlds import scene as sc
 
 
 def _frames(path) -> tuple[int, dict]:

@@ -10,8 +10,7 @@ Chromium through Playwright, as the browser tests do; both must be installed
   ``view_map_ms_median``: the whole map, the potential grid and its critical points
   too (the 3D mesh, built only when shown, left out).
 - ``view_fps``: frames the app drew and sent per second, compare mode (a vehicle per planner), 50
-  obstacles, while flying; ``view_updates_per_s``: websocket messages sent to the browser
-  per second over the same window (viser batches updates in 1/60 s windows).
+  obstacles, while flying.
 - ``view_surface_ms_median`` / ``view_surface_ms_p95``: from an obstacle move (a command
   submitted, as a drag does) to the rebuilt map (potential, heat map, contours, basins)
   being handed to the websocket, at the default grid; moves 250 ms apart.
@@ -25,7 +24,8 @@ Chromium through Playwright, as the browser tests do; both must be installed
   browser; their medians are in the conditions.
 - ``view_snapshots_per_s``: snapshots the runner published per second (a frame is
   drawn for each new one).
-- ``view_bytes_per_s``: websocket bytes sent to the one browser per second while flying.
+- ``view_bytes_per_s``: bytes the app's process wrote per second while flying with one
+  browser connected: its websocket traffic to that browser.
 
 Headless Chromium renders WebGL in software on the same cores as the server, which a
 browser with a GPU does not; by default its session is lowered to nice 10 once the page
@@ -36,42 +36,16 @@ from __future__ import annotations
 
 import math
 import os
-import shutil
 import statistics
 import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
-from apf_viz import scene as scenes
 from apf_viz.app import commands as cmd
-from apf_viz.planners import choose_planner
-
-CHROMIUM_ARGS = [
-    "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader", "--disable-background-networking",
-    "--disable-component-update", "--disable-sync", "--no-first-run", "--disable-quic",
-]  # fmt: skip
-"""Headless Chromium's flags here: no sandbox (containers), WebGL in software, and no
-calls home on a closed network. The browser tests use the same."""
-
-
-def chromium_path() -> str | None:
-    """The system Chromium (``APF_VIZ_CHROMIUM`` names another binary), or None."""
-    explicit = os.environ.get("APF_VIZ_CHROMIUM")
-    if explicit:
-        return explicit if Path(explicit).exists() else None
-    for name in ("chromium", "chromium-browser", "google-chrome"):
-        found = shutil.which(name)
-        if found:
-            return found
-    return None
-
-
-def _chromium() -> str:
-    path = chromium_path()
-    if path is None:
-        raise RuntimeError("no Chromium found: the view benchmark needs a browser (apt install chromium)")
-    return path
+from apf_viz.app.browser import CHROMIUM_ARGS, require_chromium
+from apf_viz.planning import choose_planner
+from apf_viz.worlds import scene as scenes
 
 
 def _percentile(values: list[float], q: float) -> float:
@@ -127,7 +101,7 @@ def _map_times(scene: Any, planner: str, count: int, resolution: int = 101) -> t
     whole map (with the potential grid and its critical points), for ``scene`` on a
     ``resolution`` square grid, drawn ``count`` times in this process (after one
     drawing that compiles and caches)."""
-    from apf_viz.app import surface as surfaces
+    from apf_viz.output import maps as surfaces
 
     options = surfaces.MapOptions(resolution=resolution, glb=False)
     surfaces.draw(scene, planner, None, options)
@@ -139,27 +113,16 @@ def _map_times(scene: Any, planner: str, count: int, resolution: int = 101) -> t
     return layers, whole
 
 
-def _count_sent() -> dict[str, int]:
-    """Count what the server's websockets send (viser's browser client reads them in a
-    web worker, out of reach of the page's network events): bytes and messages."""
-    from websockets.asyncio.server import ServerConnection
-
-    _TALLY.update(bytes=0, messages=0)
-    if not getattr(ServerConnection.send, "_apf_viz_counting", False):
-        original = ServerConnection.send
-
-        async def send(self, message, *args, **kwargs):
-            _TALLY["bytes"] += len(message)
-            _TALLY["messages"] += 1
-            return await original(self, message, *args, **kwargs)
-
-        setattr(send, "_apf_viz_counting", True)  # noqa: B010  # a function's attribute, set once
-        ServerConnection.send = send
-    return _TALLY
-
-
-_TALLY: dict[str, int] = {"bytes": 0, "messages": 0}
-"""What the server's websockets have sent since :func:`_count_sent` last started counting."""
+def _bytes_written() -> int:
+    """Bytes this process has written so far, to files and sockets (``wchar`` of
+    ``/proc/self/io``): while the app flies here with one browser connected, its
+    websocket traffic to that browser, read without reaching into viser's websocket
+    library (viser's client reads the messages in a web worker, out of reach of the
+    page's network events)."""
+    for line in Path("/proc/self/io").read_text().splitlines():
+        if line.startswith("wchar:"):
+            return int(line.split()[1])
+    raise RuntimeError("/proc/self/io has no wchar")
 
 
 def _descendants(root: int) -> list[int]:
@@ -225,7 +188,6 @@ def view_figures(
     scene = scenes.random_clutter(seed=10, count=obstacles)
     map_planner = choose_planner(None, scene.planner).name  # the app's, whose map the latencies time
     layers, whole = _map_times(scene, map_planner, 20)
-    received = _count_sent()
     with tempfile.TemporaryDirectory() as tmp:
         app = App(scene, port=0, exports=Path(tmp), compare=True, fps=fps).start()
         app.runner.submit(cmd.Play())  # flying from the start, before any browser connects
@@ -233,7 +195,7 @@ def view_figures(
             time.sleep(3.0)  # the surface worker starts
             alone = _moves(app, moves, 0.25)  # no client yet: the server's pipeline alone
             with sync_playwright() as p:
-                browser = p.chromium.launch(executable_path=_chromium(), args=CHROMIUM_ARGS)
+                browser = p.chromium.launch(executable_path=require_chromium(), args=CHROMIUM_ARGS)
                 page = browser.new_page(viewport={"width": viewport[0], "height": viewport[1]})
                 page.goto(app.url)
                 page.wait_for_function("!document.body.innerText.includes('Connecting')", timeout=60_000)
@@ -248,11 +210,11 @@ def view_figures(
                 app.runner.submit(cmd.Play())
                 page.wait_for_timeout(3000)  # past the first frames of software rendering
 
-                b0, m0, t0 = received["bytes"], received["messages"], time.perf_counter()
+                b0, t0 = _bytes_written(), time.perf_counter()
                 s0, f0 = app.runner.snapshot.seq, app.frames_drawn
                 page.wait_for_timeout(seconds * 1000)  # Playwright delivers the CDP events while it waits
                 t1 = time.perf_counter()
-                b1, m1 = received["bytes"], received["messages"]
+                b1 = _bytes_written()
                 snapshots, frames = app.runner.snapshot.seq - s0, app.frames_drawn - f0
                 fps_value = frames / (t1 - t0)
                 rate = app.runner.snapshot.rate
@@ -298,8 +260,8 @@ def view_figures(
                      "conditions": {**common, "target_fps": fps, "window_s": seconds, "sim_rate": round(rate, 2),
                                     "flying_at_end": flying}},
         "view_snapshots_per_s": {"value": snapshots / (t1 - t0), "unit": "snapshots/s", "conditions": common},
-        "view_updates_per_s": {"value": (m1 - m0) / (t1 - t0), "unit": "websocket messages/s", "conditions": common},
-        "view_bytes_per_s": {"value": (b1 - b0) / (t1 - t0), "unit": "B/s", "conditions": common},
+        "view_bytes_per_s": {"value": (b1 - b0) / (t1 - t0), "unit": "B/s",
+                             "conditions": {**common, "counted": "bytes the app's process wrote (/proc/self/io)"}},
         "view_surface_ms_median": {"value": statistics.median(isolated), "unit": "ms",
                               "conditions": {**surf, "moves": moves, "spacing_ms": 250}},
         "view_surface_ms_p95": {"value": _percentile(isolated, 0.95), "unit": "ms",
@@ -325,7 +287,7 @@ def view_figures(
 
 def main(json_output: bool = False, repeat: int = 3, browser_nice: int = 10) -> None:
     """``apf-viz bench --view``: the core's figures, then the view's."""
-    from apf_viz import bench
+    from apf_viz.studies import bench
 
     view: dict[str, Any] = {}
 
@@ -339,7 +301,7 @@ def main(json_output: bool = False, repeat: int = 3, browser_nice: int = 10) -> 
 
     names = (
         "view_map_layers_ms_median", "view_map_ms_median",
-        "view_fps", "view_snapshots_per_s", "view_updates_per_s", "view_bytes_per_s", "view_surface_ms_median",
+        "view_fps", "view_snapshots_per_s", "view_bytes_per_s", "view_surface_ms_median",
         "view_surface_ms_p95", "view_surface_ms_median_no_client", "view_surface_ms_p95_no_client",
         "view_drag_surface_ms_median", "view_drag_surface_ms_p95",
         "view_surface_ms_p95_single", "view_drag_surface_ms_p95_single",

@@ -13,7 +13,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from apf_viz.scene import Scene
+from apf_viz.worlds.scene import Scene
 
 Reply = Callable[[str, str], None]
 """Where a rejected command is reported: ``reply(title, message)``."""

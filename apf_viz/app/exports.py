@@ -20,10 +20,10 @@ from typing import Any
 import numpy as np
 import viser
 
-from apf_viz import export
-from apf_viz import scene as scenes
 from apf_viz.app.snapshot import Snapshot
-from apf_viz.scene import Scene
+from apf_viz.output import export
+from apf_viz.worlds import scene as scenes
+from apf_viz.worlds.scene import Scene
 
 RENDER_TIMEOUT_S = 30.0
 """How long a screenshot waits for the browser's renderer, s (headless software
@@ -106,10 +106,10 @@ class Exporter:
         return path
 
     def video(self, progress: Any = None) -> tuple[Path, bytes]:
-        """The current flight seen from above as an MP4 (:func:`apf_viz.video.write_video`,
+        """The current flight seen from above as an MP4 (:func:`apf_viz.output.video.write_video`,
         as ``apf-viz run --video`` writes it), written under :attr:`folder`: read on the
         runner's thread, drawn on this one; its path and bytes."""
-        from apf_viz import video
+        from apf_viz.output import video
 
         def read(r: Any) -> tuple:
             world = r.world

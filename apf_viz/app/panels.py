@@ -27,13 +27,11 @@ from typing import Any
 import numpy as np
 import viser
 
-from apf_viz import scene as scenes
 from apf_viz.app import commands as cmd
 from apf_viz.app.camera import PRESETS, Cameras
 from apf_viz.app.commands import Command, Reply, reply_to
 from apf_viz.app.exports import Exporter
 from apf_viz.app.snapshot import Snapshot
-from apf_viz.app.surface import EDGE_COLOR, TRAP_COLORS, Drawn
 from apf_viz.app.toasts import Notice, UploadToasts
 from apf_viz.app.view import (
     MINIMUM_COLOR,
@@ -46,12 +44,14 @@ from apf_viz.app.view import (
 )
 from apf_viz.app.viewstate import ViewOptions, ViewState
 from apf_viz.checks import brief, printable
-from apf_viz.colours import ARROW_COLORS
-from apf_viz.controller import MAX_TILT_DEG
-from apf_viz.planners import PLANNERS
-from apf_viz.quadrotor import S
-from apf_viz.scene import Scene, SceneError
-from apf_viz.simulation import Outcome
+from apf_viz.flight.simulation import Outcome
+from apf_viz.output.colours import ARROW_COLORS
+from apf_viz.output.maps import EDGE_COLOR, TRAP_COLORS, Drawn
+from apf_viz.planning import PLANNERS
+from apf_viz.vehicle.controller import MAX_TILT_DEG
+from apf_viz.vehicle.quadrotor import S
+from apf_viz.worlds import scene as scenes
+from apf_viz.worlds.scene import Scene, SceneError
 
 
 @dataclass(frozen=True)
@@ -651,7 +651,7 @@ class Panels:
 
     def upload_scene(self, name: str, content: bytes, client: Any) -> bool:
         """Open the uploaded scene file ``name`` of ``content``: read by the scene
-        file's rules and limits (:func:`apf_viz.scene.from_bytes`), then loaded by the
+        file's rules and limits (:func:`apf_viz.worlds.scene.from_bytes`), then loaded by the
         runner, and listed in the scene dropdown. ``client`` is told what came of it,
         in the toast its browser opened for the upload."""
         notice = self._toasts.notice(client) if self._toasts is not None else Notice(client)

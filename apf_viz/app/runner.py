@@ -1,10 +1,10 @@
 """The runner: the one writer of the world and the flight; the queue, the loop, the pacing.
 
 GUI callbacks only :meth:`Runner.submit` commands (:mod:`apf_viz.app.commands`). The
-runner thread applies them in order, steps the flight (:mod:`apf_viz.flightlog`)
+runner thread applies them in order, steps the flight (:mod:`apf_viz.flight.flightlog`)
 at its fixed step, paced to real time times the speed factor, and publishes an
 immutable snapshot (:mod:`apf_viz.app.snapshot`) that the view and the status panel
-read. An edit gives a new :class:`~apf_viz.world.World` and rebuilds the flight from
+read. An edit gives a new :class:`~apf_viz.flight.world.World` and rebuilds the flight from
 where every vehicle is. Nothing here imports viser: the same runner is driven headless
 in the tests, without its thread (:meth:`Runner.advance`), and then flies exactly what
 ``apf-viz run`` flies.
@@ -42,10 +42,10 @@ from apf_viz.app.commands import (
     Undo,
 )
 from apf_viz.app.snapshot import Snapshot
-from apf_viz.flightlog import Flight
-from apf_viz.scene import Scene
-from apf_viz.simulation import Outcome, RunResult
-from apf_viz.world import World
+from apf_viz.flight.flightlog import Flight
+from apf_viz.flight.simulation import Outcome, RunResult
+from apf_viz.flight.world import World
+from apf_viz.worlds.scene import Scene
 
 log = logging.getLogger(__name__)
 

@@ -23,7 +23,6 @@ from pathlib import Path
 import numpy as np
 import viser
 
-from apf_viz import scene as scenes
 from apf_viz.app.camera import PRESETS, Cameras
 from apf_viz.app.commands import Play
 from apf_viz.app.exports import Exporter
@@ -33,8 +32,9 @@ from apf_viz.app.snapshot import Snapshot
 from apf_viz.app.toasts import UploadToasts
 from apf_viz.app.view import OBSTACLE_HEIGHT, SceneView
 from apf_viz.app.viewstate import ViewOptions, ViewState
-from apf_viz.quadrotor import S
-from apf_viz.scene import Scene
+from apf_viz.vehicle.quadrotor import S
+from apf_viz.worlds import scene as scenes
+from apf_viz.worlds.scene import Scene
 
 log = logging.getLogger(__name__)
 
@@ -245,7 +245,7 @@ def serve(
     compare: bool = False,
 ) -> None:
     """Serve the app until Ctrl-C; prints the address. ``scene_ref`` is a scene file or
-    a shipped scene's name (default: :data:`apf_viz.scene.DEFAULT_SCENE`)."""
+    a shipped scene's name (default: :data:`apf_viz.worlds.scene.DEFAULT_SCENE`)."""
     path = scenes.find(scene_ref if scene_ref is not None else scenes.DEFAULT_SCENE)
     scene = scenes.load(path)
     if not logging.getLogger("apf_viz").handlers and not logging.getLogger().handlers:

@@ -12,15 +12,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from apf_viz import outcomes
-from apf_viz.controller import ControllerParams
-from apf_viz.flightlog import FieldAt, Flight, HistorySample, Track
-from apf_viz.guides import Guidance
-from apf_viz.planners import PLANNERS, PlannerParams
-from apf_viz.quadrotor import S
-from apf_viz.scene import Scene
-from apf_viz.simulation import Event, Outcome
-from apf_viz.world import World
+from apf_viz.flight import outcomes
+from apf_viz.flight.flightlog import FieldAt, Flight, HistorySample, Track
+from apf_viz.flight.simulation import Event, Outcome
+from apf_viz.flight.world import World
+from apf_viz.planning import PLANNERS, Guidance, PlannerParams
+from apf_viz.vehicle.controller import ControllerParams
+from apf_viz.vehicle.quadrotor import S
+from apf_viz.worlds.scene import Scene
 
 
 def _frozen(a: np.ndarray | list | tuple, dtype: type = float) -> np.ndarray:
@@ -37,7 +36,7 @@ class VehicleView:
     planner: str
     color: tuple[int, int, int]
     state: np.ndarray
-    """``(12,)``, columns :class:`~apf_viz.quadrotor.S`: position m, velocity m/s,
+    """``(12,)``, columns :class:`~apf_viz.vehicle.quadrotor.S`: position m, velocity m/s,
     roll/pitch/yaw rad, body rates rad/s."""
     attraction: np.ndarray
     """Attraction, N, ``(2,)``."""
@@ -59,7 +58,7 @@ class VehicleView:
     message: str
     """The outcome in words: "Goal reached in 31.2 s", "Stuck in a local minimum at (50.0, 34.1)"."""
     trail: np.ndarray
-    """Past positions, m, ``(T, 3)``, one every :data:`~apf_viz.flightlog.TRAIL_DT`
+    """Past positions, m, ``(T, 3)``, one every :data:`~apf_viz.flight.flightlog.TRAIL_DT`
     of simulated time."""
     label: str = ""
     """Its outcome in a few words for its label on the canvas ("" while it flies)."""
@@ -169,8 +168,8 @@ def message(outcome: Outcome, t: float, xy: np.ndarray, events: tuple[Event, ...
     """The outcome of a vehicle at ``xy``, m, moving at ``speed``, m/s, at ``t``, s, in
     words for the status, as ``apf-viz run`` prints it (to a decimetre here). A trapped
     vehicle is named where it is and the minimum where it is, and "stuck" only when it
-    is in the minimum and slower than :data:`apf_viz.outcomes.STALL_SPEED`
-    (:func:`apf_viz.outcomes.trapped`); a limit cycle by the centre of the orbit; a
+    is in the minimum and slower than :data:`apf_viz.flight.outcomes.STALL_SPEED`
+    (:func:`apf_viz.flight.outcomes.trapped`); a limit cycle by the centre of the orbit; a
     refused planner by its ``reason``."""
     x, y = float(xy[0]), float(xy[1])
     where = f"({x:.1f}, {y:.1f}) m"
@@ -203,7 +202,7 @@ LABELS = {
     "no_path": "no path",
     "refused": "not flown",
 }
-"""An ended vehicle's outcome in a few words, for its label (a trap: :func:`apf_viz.outcomes.label`)."""
+"""An ended vehicle's outcome in a few words, for its label (a trap: :func:`apf_viz.flight.outcomes.label`)."""
 
 
 def label(outcome: Outcome, xy: np.ndarray, events: tuple[Event, ...], speed: float) -> str:

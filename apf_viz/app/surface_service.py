@@ -2,7 +2,7 @@
 
 :class:`SurfaceService` takes requests (:meth:`SurfaceService.request`: the newest one
 wins, one already asked for is not asked again), has each computed by
-:func:`apf_viz.app.surface.draw` in a process of its own (so its numpy work never holds
+:func:`apf_viz.output.maps.draw` in a process of its own (so its numpy work never holds
 the server's interpreter lock), at most one per ``period``, and hands the result to
 ``on_ready`` on a thread of the service's that does only that: while one map is put on
 the scene the worker already draws the next (a drag's maps come at the pace of the
@@ -33,8 +33,8 @@ from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
-from apf_viz.app import surface as surfaces
-from apf_viz.processes import main_not_reimported
+from apf_viz.output import maps as surfaces
+from apf_viz.studies.processes import main_not_reimported
 
 log = logging.getLogger(__name__)
 
@@ -77,7 +77,7 @@ class SurfaceService:
         if worker:
             self._pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"),
                                              initializer=_watch_parent, initargs=(os.getpid(),))  # fmt: skip
-            with _interrupts_ignored(), main_not_reimported():  # the worker needs only apf_viz.app.surface
+            with _interrupts_ignored(), main_not_reimported():  # the worker needs only apf_viz.output.maps
                 self._pool.submit(int)  # start it now, not at the first request
         self._ready: tuple[int, surfaces.Drawn] | None = None
         """The newest computed map not yet handed over."""

@@ -23,14 +23,14 @@ import numpy as np
 import trimesh
 import viser
 
-from apf_viz.app import surface as surfaces
 from apf_viz.app.commands import Command, MoveGoal, MoveObstacle, MoveStart, reply_to
 from apf_viz.app.snapshot import Snapshot, VehicleView
 from apf_viz.app.surface_service import SurfaceService
 from apf_viz.app.viewstate import ViewOptions, ViewState
-from apf_viz.colours import ARROW_PAINT
-from apf_viz.quadrotor import QuadrotorParams, S
-from apf_viz.scene import Scene
+from apf_viz.output import maps as surfaces
+from apf_viz.output.colours import ARROW_PAINT
+from apf_viz.vehicle.quadrotor import QuadrotorParams, S
+from apf_viz.worlds.scene import Scene
 
 ARROW_RADIUS: dict[str, float] = {"attraction": 0.35, "repulsion": 0.35, "virtual": 0.35, "navigation": 0.35,
                                   "total": 0.5}  # fmt: skip

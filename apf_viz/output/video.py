@@ -1,7 +1,7 @@
 """Flights as video: an MP4 or a GIF of a flight seen from above.
 
 Each frame shows the chosen planner's potential map (the app's heat map with its
-basins, :mod:`apf_viz.app.surface`) of the world as it was at that moment, the
+basins, :mod:`apf_viz.output.maps`) of the world as it was at that moment, the
 obstacles as they were then (the flight's ``[[edits]]`` made at their times), the
 virtual obstacles or Zhu's agents, the start and the goal, every vehicle's trail
 (the part flown before the last edit paler: it was flown in the world before it), the
@@ -31,11 +31,11 @@ from typing import Any
 
 import numpy as np
 
-from apf_viz.colours import ARROW_COLORS
-from apf_viz.planners import PLANNERS, get_planner
-from apf_viz.scene import Scene
-from apf_viz.simulation import RunResult
-from apf_viz.world import World
+from apf_viz.flight.simulation import RunResult
+from apf_viz.flight.world import World
+from apf_viz.output.colours import ARROW_COLORS
+from apf_viz.planning import PLANNERS, build_or_refuse, get_planner
+from apf_viz.worlds.scene import Scene
 
 FORMATS = (".mp4", ".gif")
 """The video formats written, by file suffix."""
@@ -148,7 +148,7 @@ class _Frames:
             self.bodies.append(body)
             self.columns.append(r.columns())
         self.focus = next((i for i, p in enumerate(self.planners) if p == map_planner), 0)
-        guided = get_planner(self.planners[self.focus]).guide == "harmonic"
+        guided = not get_planner(self.planners[self.focus]).arrows  # its map's pull, not its field's
         self.arrow_kinds = [("navigation" if guided else "attraction", "F_att"), ("repulsion", "F_rep"),
                             ("virtual", "F_virtual"), ("total", "F")]  # fmt: skip
         self.arrow_colours = [_rgb3(ARROW_COLORS[kind]) for kind, _ in self.arrow_kinds]
@@ -175,7 +175,7 @@ class _Frames:
     def _draw_world(self, index: int) -> None:
         from matplotlib.patches import Circle
 
-        from apf_viz.app import surface as surfaces
+        from apf_viz.output import maps as surfaces
 
         world = self.worlds[index][1]
         for artist in self._static:
@@ -189,11 +189,9 @@ class _Frames:
         ax = self.ax
         for name in dict.fromkeys(self.planners):
             spec = get_planner(name)
-            if spec.virtual is None:
-                continue
-            discs = spec.virtual(scene.obstacle_array(), world.vehicle(name).params)
-            colour = PLANNERS[name].color
-            for c, rad in zip(discs.centres, discs.radii, strict=True):
+            model, _ = build_or_refuse(spec, world.vehicle(name).params, scene.obstacle_array(), scene.goal)
+            colour = spec.color
+            for c, rad in zip(model.virtual_centres[0], model.virtual_radii[0], strict=True):
                 self._static.append(ax.add_patch(Circle(tuple(c), float(rad), facecolor=_rgb(colour, 0.15),
                                                         edgecolor=_rgb(colour), linestyle="--", linewidth=0.8,
                                                         zorder=2)))  # fmt: skip

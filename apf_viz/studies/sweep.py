@@ -2,12 +2,12 @@
 and where each planner is trapped.
 
 :func:`sweep` gathers the scenes (scene files, folders of them, shipped scenes by
-name, and generated families, :mod:`apf_viz.families`), checks each for a
-collision-free path (:mod:`apf_viz.solvability`), flies every planner asked for on
+name, and generated families, :mod:`apf_viz.studies.families`), checks each for a
+collision-free path (:mod:`apf_viz.studies.solvability`), flies every planner asked for on
 every scene, and tabulates the outcomes per planner and family. The work is cut into
 *batches* (one planner, one set of simulation parameters, scenes of similar obstacle
 counts, at most :data:`BATCH_VEHICLES` vehicles, flown together by one
-:class:`~apf_viz.simulation.Simulation`), formed from the sorted scene list alone, so
+:class:`~apf_viz.flight.simulation.Simulation`), formed from the sorted scene list alone, so
 the same sweep gives the same runs, to the bit, whatever the number of workers or
 wherever they run: local processes, or a Dask cluster.
 """
@@ -30,14 +30,14 @@ from typing import Any
 
 import numpy as np
 
-from apf_viz import families as fams
-from apf_viz import scene as scenes
-from apf_viz import solvability
-from apf_viz.params import SimParams
-from apf_viz.planners import PLANNERS, get_planner
-from apf_viz.processes import spawned_pool
-from apf_viz.scene import Scene
-from apf_viz.simulation import Outcome, RunResult, Simulation, make_vehicle, sim_params
+from apf_viz.flight.simulation import Outcome, RunResult, Simulation, make_vehicle, sim_params
+from apf_viz.planning import PLANNERS, get_planner
+from apf_viz.studies import families as fams
+from apf_viz.studies import solvability
+from apf_viz.studies.processes import spawned_pool
+from apf_viz.worlds import scene as scenes
+from apf_viz.worlds.params import SimParams
+from apf_viz.worlds.scene import Scene
 
 SCHEMA = 2
 """The version of :func:`SweepResult.to_json`'s document."""
@@ -127,7 +127,7 @@ def gather(
     ``refs`` are scene files, folders of ``.toml`` files, shipped scenes' names or
     generated scenes' ids; ``families`` are family specs (``clutter:count=40``), each
     giving ``seeds`` scenes from ``first_seed``. With neither, every family of
-    :data:`~apf_viz.families.DEFAULT_FAMILIES`. A ref that names nothing, an unknown
+    :data:`~apf_viz.studies.families.DEFAULT_FAMILIES`. A ref that names nothing, an unknown
     family or key, a bad value and a folder without scenes raise :class:`SweepError`."""
     if seeds < 0 or first_seed < 0:
         raise SweepError(f"--seeds and --first-seed must be >= 0, got {seeds} and {first_seed}")

@@ -79,9 +79,9 @@ from typing import cast
 
 import numpy as np
 
-from apf_viz import scene as scenes
-from apf_viz.quadrotor import QuadrotorParams
-from apf_viz.scene import Obstacle, Scene
+from apf_viz.vehicle.quadrotor import QuadrotorParams
+from apf_viz.worlds import scene as scenes
+from apf_viz.worlds.scene import Obstacle, Scene
 
 BOUNDS = (0.0, 100.0, 0.0, 100.0)
 """The families' world, m."""

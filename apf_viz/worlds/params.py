@@ -8,7 +8,7 @@ build the new table, whose own checks then run. Every failure is a
 :class:`~apf_viz.checks.ParamError` with the key as data.
 
 :class:`SimParams`, the simulation's steps and limits, lives here rather than in
-:mod:`apf_viz.simulation` so that the scene loader, which checks a scene's ``[sim]``
+:mod:`apf_viz.flight.simulation` so that the scene loader, which checks a scene's ``[sim]``
 table, does not depend on the simulation.
 """
 
@@ -21,9 +21,9 @@ from dataclasses import dataclass
 from typing import Any, TypeVar
 
 from apf_viz.checks import ParamError, brief, check_numbers, field_kinds, shown, too_large
-from apf_viz.controller import ControllerParams
-from apf_viz.planners import PlannerParams
-from apf_viz.quadrotor import QuadrotorParams
+from apf_viz.planning import PlannerParams
+from apf_viz.vehicle.controller import ControllerParams
+from apf_viz.vehicle.quadrotor import QuadrotorParams
 
 MIN_DT_S = 1e-5
 """Shortest physics step, s (100 kHz; the default is 1 kHz)."""

@@ -27,10 +27,10 @@ from typing import Any
 
 import numpy as np
 
-from apf_viz import params, tomlscan
 from apf_viz.checks import ParamError, brief, printable, shown, too_large
-from apf_viz.planners import PLANNERS
-from apf_viz.quadrotor import QuadrotorParams
+from apf_viz.planning import PLANNERS
+from apf_viz.vehicle.quadrotor import QuadrotorParams
+from apf_viz.worlds import params, tomlscan
 
 DEFAULT_SCENE = "paper_fig7"
 """The shipped scene the app opens when none is named."""
@@ -41,7 +41,7 @@ def scenes_dir() -> Path:
     (``apf_viz/scenes`` in a wheel), else ``scenes/`` of the source tree (an editable
     install, where the package is the source folder)."""
     packaged = Path(str(importlib.resources.files("apf_viz").joinpath("scenes")))
-    source = Path(__file__).resolve().parent.parent / "scenes"
+    source = Path(__file__).resolve().parents[2] / "scenes"
     for candidate in (packaged, source):
         if (candidate / f"{DEFAULT_SCENE}.toml").is_file():
             return candidate
@@ -87,7 +87,7 @@ MAX_KEY_PARTS = 8
 MAX_OBSTACLES = 10_000
 """Most obstacles in a scene. The planners' cost grows with them (every control period
 evaluates every disc, in a compiled loop) and the paper's discs with their neighbouring
-pairs (:data:`apf_viz.planners.MAX_DISCS` bounds those): an occupancy map of 380 x 380
+pairs (:data:`apf_viz.planning.MAX_DISCS` bounds those): an occupancy map of 380 x 380
 cells whose walls are covered by discs (``apf-viz import``) makes several thousand."""
 MAX_NAME_CHARS = 200
 """Longest scene name, characters (it titles tables, figures and file names)."""
@@ -203,7 +203,7 @@ class Scene:
         return np.array([[o.x, o.y, o.radius] for o in self.obstacles], dtype=float).reshape(-1, 3)
 
     def params(self, table: str) -> Any:
-        """The parameters of ``table`` (a key of :data:`apf_viz.params.TABLES`): the
+        """The parameters of ``table`` (a key of :data:`apf_viz.worlds.params.TABLES`): the
         defaults with this scene's overrides applied."""
         return params.override(params.table_of(table)(), self.overrides.get(table, {}))
 
@@ -259,7 +259,7 @@ def _table(source: str, key: str, value: Any, allowed: set[str], required: set[s
 
 
 def _overrides(source: str, table: str, values: dict) -> dict[str, float | int]:
-    """The overrides of the parameter table ``table`` as :func:`apf_viz.params.override`
+    """The overrides of the parameter table ``table`` as :func:`apf_viz.worlds.params.override`
     takes them, checked against that table."""
     cls = params.table_of(table)
     try:

@@ -2,7 +2,7 @@
 
 The force arrows are drawn in :data:`ARROW_PAINT` and show as :data:`ARROW_COLORS`
 (lit and tone-mapped by the browser); each planner's colour
-(:attr:`apf_viz.planners.Planner.color`) is at least :data:`MIN_DELTA_E` from every
+(:attr:`apf_viz.planning.Planner.color`) is at least :data:`MIN_DELTA_E` from every
 one of both, by the CIE 1976 colour difference in CIE L*a*b* (:func:`delta_e`).
 """
 

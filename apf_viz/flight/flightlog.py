@@ -1,6 +1,6 @@
 """A flight across edits: every vehicle's track across the rebuilds that edits make.
 
-The app and ``apf-viz run`` fly the same :class:`~apf_viz.simulation.Simulation`. An
+The app and ``apf-viz run`` fly the same :class:`~apf_viz.flight.simulation.Simulation`. An
 edit mid-flight ends the current *segment*; the vehicles that can fly on resume in a
 new simulation of the edited world, from their state and with what they had sensed
 (``Simulation(state=..., known=...)``), so the planner reacts at once. A vehicle
@@ -11,7 +11,7 @@ collided, diverged or ran out of time stays where it ended until a new flight.
 result per vehicle since the start, :meth:`Flight.spans` the same cut where the
 planner was switched mid-flight (each stretch labelled with the planner that flew it),
 and each track keeps its trail and the status plots' history. Every edit is kept as
-data (:class:`~apf_viz.scene.Edit`, :attr:`Flight.edits`) and as an event of every
+data (:class:`~apf_viz.worlds.scene.Edit`, :attr:`Flight.edits`) and as an event of every
 vehicle's record at its time (:class:`EditEvent`): :meth:`Flight.scene` is the scene
 the flight began in with its edits, which :func:`replay` flies again headless, edit
 for edit at the same control periods, to the same trajectory.
@@ -26,14 +26,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from apf_viz.guides import Guidance, MapSolver, Mode
-from apf_viz.params import SimParams
-from apf_viz.planners import FieldModel, build_or_refuse, evaluate, get_planner
-from apf_viz.quadrotor import S
-from apf_viz.scene import Edit, Scene
-from apf_viz.simulation import Event, Outcome, RunResult, Simulation, Vehicle
-from apf_viz.trajectory import COLUMNS, Col
-from apf_viz.world import World
+from apf_viz.flight.simulation import Event, Outcome, RunResult, Simulation, Vehicle
+from apf_viz.flight.trajectory import COLUMNS, Col
+from apf_viz.flight.world import World
+from apf_viz.planning import FieldModel, Guidance, State, build_or_refuse, evaluate, get_planner
+from apf_viz.planning.solver import MapSolver
+from apf_viz.vehicle.quadrotor import S
+from apf_viz.worlds.params import SimParams
+from apf_viz.worlds.scene import Edit, Scene
 
 TRAIL_DT = 0.1
 """Simulated time between two points of a trail, and of the status plots, s."""
@@ -49,7 +49,7 @@ EDIT_KINDS: dict[str, str] = {
     "set": "gain_changed",
     "planner": "planner_switched",
 }
-"""The event of a flight's record for each kind of :class:`~apf_viz.scene.Edit`."""
+"""The event of a flight's record for each kind of :class:`~apf_viz.worlds.scene.Edit`."""
 
 
 @dataclass(frozen=True)
@@ -219,7 +219,7 @@ class Track:
     at_end: FieldAt | None = None
     """The field at :attr:`final_state` in the world as it is now (the view shows it
     while the track is not flying)."""
-    mode: Mode | None = None
+    mode: State | None = None
     """Its guide's mode at the end of the last finished segment (escaping, where it was
     trapped), times on the flight's clock; None for an unguided planner."""
     trail: Trail = field(default_factory=Trail)
@@ -262,7 +262,7 @@ class Flight:
     ``loaded`` names the scene file of a flight begun by loading it (an event
     ``scene_loaded`` at 0 s opens every record). With ``background_maps`` (the app) the
     navigation maps of an edited world are solved on a thread of their own while the
-    vehicles fly on (:class:`~apf_viz.guides.MapSolver`); without (``apf-viz run``)
+    vehicles fly on (:class:`~apf_viz.planning.guides.MapSolver`); without (``apf-viz run``)
     each is solved at the step that needs it, so a replay is the same on every machine."""
 
     def __init__(self, world: World, *, loaded: str | None = None, background_maps: bool = True):
@@ -426,8 +426,7 @@ class Flight:
             modes = [tr.mode.shifted(-self.offset) if tr.mode is not None else None for tr in self.live]
         self.sim = Simulation([tr.vehicle for tr in self.live], sim, state=state, known=known, solver=self.maps,
                               modes=modes)  # fmt: skip
-        for guide in self.sim.guides.values():
-            guide.clock = self.offset
+        self.sim.set_clock(self.offset)
 
     def _close(self) -> None:
         """End the current segment: each live track keeps its result, final state and
@@ -440,8 +439,8 @@ class Flight:
         fields = [at[i].guided(sim.guidance(i), tr.vehicle.params.damping, state[i, S.VXY])
                   for i, tr in enumerate(self.live)]  # fmt: skip
         for i, (tr, r) in enumerate(zip(self.live, sim.results(), strict=True)):
-            guide = sim.guides.get(i)
-            tr.mode = guide.mode.shifted(self.offset) if guide is not None else None
+            mode = sim.mode(i)
+            tr.mode = mode.shifted(self.offset) if mode is not None else None
             tr.segments.append(shifted(r, self.offset))
             tr.final_state = state[i]
             tr.known_ids = frozenset(oid for j, oid in enumerate(self.sim_ids) if known[i, j])

@@ -6,11 +6,11 @@ changes in place: the app's runner keeps the world it has until an edit gives it
 one, so a load or an edit that fails leaves the old world as it was. Every edit is
 checked by the scene file's own rules (start and goal inside the bounds and clear of
 obstacles, parameters in range) and raises ``ValueError`` (a
-:class:`~apf_viz.scene.SceneError` or a :class:`~apf_viz.checks.ParamError`) if they
+:class:`~apf_viz.worlds.scene.SceneError` or a :class:`~apf_viz.checks.ParamError`) if they
 refuse it.
 
 The app edits a world by its ``with_*`` methods; a scene file's ``[[edits]]``
-(:class:`~apf_viz.scene.Edit`) are made by :meth:`World.applied`, and
+(:class:`~apf_viz.worlds.scene.Edit`) are made by :meth:`World.applied`, and
 :meth:`World.edits_to` gives the edits that turn one world into another, so that a
 flight edited in the app is written as a scene ``apf-viz run`` replays. Headless: the
 app and the command line share it.
@@ -25,12 +25,12 @@ from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any
 
-from apf_viz import params
-from apf_viz import scene as scenes
-from apf_viz.params import SimParams
-from apf_viz.planners import PLANNERS, PlannerParams, choose_planner, get_planner
-from apf_viz.scene import Edit, Obstacle, Scene
-from apf_viz.simulation import Vehicle, make_vehicle
+from apf_viz.flight.simulation import Vehicle, make_vehicle
+from apf_viz.planning import PLANNERS, PlannerParams, choose_planner, get_planner
+from apf_viz.worlds import params
+from apf_viz.worlds import scene as scenes
+from apf_viz.worlds.params import SimParams
+from apf_viz.worlds.scene import Edit, Obstacle, Scene
 
 CONTROLLER_KEYS: tuple[str, ...] = ("max_tilt_deg",)
 """The controller parameters the app lets the user change."""
@@ -83,7 +83,7 @@ class World:
         else the default planner); in compare mode by ``flown`` (default: every planner).
         ``after`` is the world it replaces: ids, versions and the load count carry on
         from it. The scene's ``[[edits]]`` are not made here (a flight makes them at
-        their times: :func:`apf_viz.flightlog.replay`)."""
+        their times: :func:`apf_viz.flight.flightlog.replay`)."""
         spec = choose_planner(planner, scene.planner)
         first = after.next_id if after is not None else 0
         scene = dataclasses.replace(scene, edits=()) if scene.edits else scene

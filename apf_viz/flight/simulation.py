@@ -27,28 +27,33 @@ from typing import Any
 import numba
 import numpy as np
 
-from apf_viz import governor, quadrotor, trajectory
-from apf_viz import scene as scenes
-from apf_viz.checks import ParamError
-from apf_viz.controller import ControllerParams, Gains, control
-from apf_viz.guides import EscapeGuide, Guidance, Guide, MapSolver, Mode, make_guide
-from apf_viz.params import SimParams, override
-from apf_viz.planners import (
+from apf_viz.flight import trajectory
+from apf_viz.flight.trajectory import COLUMNS, Col
+from apf_viz.planning import (
     PLANNERS,
+    Crew,
     FieldModel,
     FieldSums,
+    Guidance,
+    Member,
     PlannerParams,
+    Reaction,
+    State,
     build_or_refuse,
     choose_planner,
     field_sums,
     get_planner,
+    governor,
     potentials,
-    refusal,
     stack_models,
 )
-from apf_viz.quadrotor import Fleet, QuadrotorParams, S
-from apf_viz.scene import Scene
-from apf_viz.trajectory import COLUMNS, Col
+from apf_viz.planning.solver import MapSolver
+from apf_viz.vehicle import quadrotor
+from apf_viz.vehicle.controller import ControllerParams, Gains, control
+from apf_viz.vehicle.quadrotor import Fleet, QuadrotorParams, S
+from apf_viz.worlds import scene as scenes
+from apf_viz.worlds.params import SimParams, override
+from apf_viz.worlds.scene import Scene
 
 
 class Outcome(enum.Enum):
@@ -95,9 +100,9 @@ def make_vehicle(
     scene: Scene, planner: str | None = None, overrides: Mapping[str, Mapping[str, Any]] | None = None
 ) -> Vehicle:
     """The vehicle that flies ``scene`` with ``planner`` (default: the scene's, else
-    :data:`~apf_viz.planners.DEFAULT_PLANNER`): that planner's defaults, then the scene's
+    :data:`~apf_viz.planning.DEFAULT_PLANNER`): that planner's defaults, then the scene's
     overrides, then ``overrides`` (by table: ``planner``, ``quadrotor``, ``controller``),
-    each applied by :func:`apf_viz.params.override`. Planner parameters apply only where
+    each applied by :func:`apf_viz.worlds.params.override`. Planner parameters apply only where
     the planner uses them (:attr:`Planner.uses`), so one scene's ``[planner]`` table
     serves every planner in a comparison. Raises :class:`~apf_viz.checks.ParamError`."""
     overrides = overrides or {}
@@ -160,8 +165,8 @@ class RunResult:
     parameter (``"planner.robot_width: 16 m closes more than ..."``); ``""`` otherwise."""
 
     def __getitem__(self, name: str) -> np.ndarray:
-        """The trajectory's column ``name`` (a :data:`~apf_viz.trajectory.COLUMNS` name:
-        ``(T,)``) or group of columns (a :data:`~apf_viz.trajectory.GROUPS` name, such as
+        """The trajectory's column ``name`` (a :data:`~apf_viz.flight.trajectory.COLUMNS` name:
+        ``(T,)``) or group of columns (a :data:`~apf_viz.flight.trajectory.GROUPS` name, such as
         ``"xy"`` or ``"F_att"``: ``(T, k)``), as a read-only view."""
         column = self.trajectory[:, trajectory.index(name)]
         column.flags.writeable = False
@@ -231,13 +236,13 @@ class _Working:
     min_tilt_cos: np.ndarray
     """Cosine of the largest tilt so far (cheaper to track than the angle)."""
     governed: np.ndarray
-    """Which rows fly through the speed governor (:attr:`~apf_viz.planners.Planner.governed`)."""
+    """Which rows fly through the speed governor (:attr:`~apf_viz.planning.Planner.governed`)."""
     stop_margin: np.ndarray
     brake: np.ndarray
     speed_cap: np.ndarray
     a_cap: np.ndarray
     """The governor's clearance beyond the airframe, m; its deceleration, m/s^2; the top
-    speed, m/s; the largest acceleration it asks for, m/s^2 (:func:`apf_viz.governor.govern`)."""
+    speed, m/s; the largest acceleration it asks for, m/s^2 (:func:`apf_viz.planning.governor.govern`)."""
 
     def take(self, keep: np.ndarray) -> _Working:
         """The rows where ``keep`` is true."""
@@ -260,17 +265,17 @@ class Simulation:
         state: np.ndarray | None = None,
         known: np.ndarray | None = None,
         solver: MapSolver | None = None,
-        modes: Sequence[Mode | None] | None = None,
+        modes: Sequence[State | None] | None = None,
     ):
-        """``state`` ``(N, 12)`` (columns :class:`~apf_viz.quadrotor.S`) starts the
+        """``state`` ``(N, 12)`` (columns :class:`~apf_viz.vehicle.quadrotor.S`) starts the
         vehicles elsewhere than hovering at their scenes' starts, and ``known``
         ``(N, M)`` marks obstacles as already sensed
         (column ``j`` is obstacle ``j`` of the vehicle's scene): together they resume a
         flight in a world that was edited mid-flight. Time restarts at 0 s. A
         ``solver`` shared by the simulations of one flight solves the navigation maps
-        of a world edited mid-flight off this thread (:class:`~apf_viz.guides.MapSolver`);
+        of a world edited mid-flight off this thread (:class:`~apf_viz.planning.guides.MapSolver`);
         without one, every map is solved at the step that needs it. ``modes`` resume
-        the guided vehicles' :class:`~apf_viz.guides.Mode` (escaping or not, where they
+        the guided vehicles' :class:`~apf_viz.planning.planner.State` (escaping or not, where they
         were trapped), by vehicle, its times on this simulation's clock."""
         if not vehicles:
             raise ValueError("a simulation needs at least one vehicle")
@@ -304,20 +309,26 @@ class Simulation:
             sensed &= model.obstacle_valid
         self._tick = 0
         self._flip_cos = math.cos(math.radians(params.flip_tilt_deg))
-        self.guides: dict[int, Guide] = {}
-        """The navigation guides of the vehicles that fly by one (``harmonic``, ``escape``), by vehicle."""
+        self.crews: list[tuple[Crew, np.ndarray]] = []
+        """Each planner's :class:`~apf_viz.planning.planner.Crew` (the per-vehicle state of
+        the planners that keep one: ``harmonic``'s and ``escape``'s maps) with the
+        vehicles it holds."""
+        self._crew_of: dict[int, Crew] = {}
+        by_planner: dict[str, list[Member]] = {}
         for i, v in enumerate(self.vehicles):
-            kind = get_planner(v.planner).guide
-            if kind is not None and not self.reasons[i]:
-                try:
-                    self.guides[i] = make_guide(kind, v.scene.bounds, v.scene.obstacle_array(), v.scene.goal,
-                                                v.params, v.quadrotor.body_radius, solver)  # fmt: skip
-                except ParamError as e:  # its grid beyond the limit: refused, as a field beyond its discs is
-                    self.reasons[i] = refusal(e)
-                    continue
+            if not self.reasons[i]:
                 mode = modes[i] if modes is not None else None
-                if mode is not None:
-                    self.guides[i].mode = dataclasses.replace(mode)
+                member = Member(i, v.scene.bounds, v.scene.obstacle_array(), v.scene.goal, v.params,
+                                v.quadrotor.body_radius, mode)  # fmt: skip
+                by_planner.setdefault(v.planner, []).append(member)
+        for name, members in by_planner.items():
+            crew, refused = get_planner(name).crew(members, solver)
+            for vid, why in refused.items():  # its grid beyond the limit: refused, as a field beyond its discs is
+                self.reasons[vid] = why
+            if crew is not None:
+                vids = np.array([m.vid for m in members if m.vid not in refused], dtype=np.intp)
+                self.crews.append((crew, vids))
+                self._crew_of.update({int(vid): crew for vid in vids})
         self._pending: dict[int, int] = {}
         """Outcomes decided between checks (an escape that finds no path), by vehicle."""
         self._w = _Working(
@@ -432,8 +443,8 @@ class Simulation:
             w.known |= seen
             w.active = w.model.active(w.known)
             ev = field_sums(w.model, xy, vel_xy, w.active)
-        if self.guides:
-            self._guided(w, xy, vel_xy, ev)
+        if self.crews:
+            self._steer(w, xy, vel_xy, ev)
         force = ev.total
         t = self.t
         pushing = t - w.escape_start < p.escape_timeout
@@ -463,44 +474,55 @@ class Simulation:
         w.path_length += np.hypot(moved[:, 0], moved[:, 1])
         self._tick += 1
 
-    def _guided(self, w: _Working, xy: np.ndarray, vel_xy: np.ndarray, ev: FieldSums) -> None:
-        """The rows of the vehicles flown by a navigation field now: their pull in place
-        of the attraction and the repulsion (the damping stays), and its potential."""
+    def _steer(self, w: _Working, xy: np.ndarray, vel_xy: np.ndarray, ev: FieldSums) -> None:
+        """Each crew's control period for its running vehicles: the traps its own tests
+        find, and the rows it steers (their pull in place of the attraction and the
+        repulsion, the damping kept, and its potential)."""
         t = self.t
-        for row, vid in enumerate(w.ids.tolist()):
-            guide = self.guides.get(vid)
-            if guide is None:
+        row_of = {int(vid): row for row, vid in enumerate(w.ids)}
+        for crew, vids in self.crews:
+            rows = np.array([row_of[vid] for vid in vids.tolist() if vid in row_of], dtype=np.intp)
+            if not len(rows):
                 continue
-            m = w.known.shape[1]
-            known = w.known[row, : len(self.vehicles[vid].scene.obstacles)] if m else w.known[row, :0]
-            if isinstance(guide, EscapeGuide) and not guide.mode.escaping and vid not in self._pending:
-                if guide.near_edge(xy[row], vel_xy[row]):
-                    self._escape(w, row, vid, guide, xy[row], "edge")
-                elif guide.no_progress(xy[row], t):
-                    self._escape(w, row, vid, guide, xy[row], "no_progress")
-            solves = guide.map.solves
-            pulled = guide.pull(xy[row], vel_xy[row], known, t)
-            guide.last = pulled
-            if pulled is None:
+            ids = w.ids[rows].tolist()
+            free = [k for k, vid in enumerate(ids) if vid not in self._pending]
+            for vid, why in crew.check([ids[k] for k in free], xy[rows[free]], vel_xy[rows[free]], t):
+                row = row_of[vid]
+                code = self._react(w, row, vid, crew, xy[row], why)
+                if code and vid not in self._pending:  # decided between checks: applied at this period's check
+                    self._pending[vid] = code
+            known = [w.known[row, : len(self.vehicles[vid].scene.obstacles)]
+                     for row, vid in zip(rows, ids, strict=True)]  # fmt: skip
+            steered = crew.steer(ids, xy[rows], vel_xy[rows], known, t)
+            if steered is None:
                 continue
-            if (guide.map.solves != solves and not guide.map.inherited and vid not in self._pending
-                    and not guide.connected(xy[row])):  # fmt: skip
-                self._no_path(vid, xy[row])  # a new map (not a stand-in) on which the goal cannot be reached
-            pull, potential = pulled
-            ev.attraction[row] = pull
-            ev.repulsion[row] = 0.0
-            ev.virtual[row] = 0.0
-            ev.total[row] = ev.attraction[row] + ev.repulsion[row] + ev.virtual[row] + ev.damping[row]
-            ev.potential[row] = potential
+            for vid in steered.lost:
+                if vid not in self._pending:
+                    self._no_path(vid, xy[row_of[vid]])
+            flying = rows[steered.flies]
+            ev.attraction[flying] = steered.force[steered.flies]
+            ev.repulsion[flying] = 0.0
+            ev.virtual[flying] = 0.0
+            ev.total[flying] = ev.attraction[flying] + ev.repulsion[flying] + ev.virtual[flying] + ev.damping[flying]
+            ev.potential[flying] = steered.potential[steered.flies]
 
-    def _escape(self, w: _Working, row: int, vid: int, guide: EscapeGuide, where: np.ndarray, why: str) -> int:
-        """An escape vehicle trapped at ``where`` by ``why``: it escapes by its map (the
-        code 0: it flies on), or there is no path (``no_path``)."""
-        known = w.known[row, : len(self.vehicles[vid].scene.obstacles)]
-        self.events[vid].append(Event(self.t, "escape", (float(where[0]), float(where[1]))))
+    def _react(self, w: _Working, row: int, vid: int, crew: Crew | None, where: np.ndarray, why: str) -> int:
+        """Row ``row`` (vehicle ``vid``) is trapped at ``where`` by ``why``: what its
+        planner's crew says it does (:class:`~apf_viz.planning.planner.Reaction`) is done.
+        Returns the outcome's code (0: it flies on)."""
+        reaction = crew.trapped(vid, where, w.known[row, : len(self.vehicles[vid].scene.obstacles)], self.t, why) \
+            if crew is not None else Reaction.ENDS
+        here = (float(where[0]), float(where[1]))
+        if reaction is Reaction.ENDS:
+            self.events[vid].append(Event(self.t, why, here))
+            return _CODE[Outcome.LOCAL_MINIMUM]
+        if reaction is Reaction.FLIES_ON:
+            _restart_window(w, row, w.state[row, S.XY].copy())
+            return 0
+        self.events[vid].append(Event(self.t, "escape", here))
         _restart_window(w, row, w.state[row, S.XY].copy())
         _restart_cycle(w, row, w.state[row, S.XY].copy(), float(np.hypot(*(where - w.model.goal[row]))))
-        if not guide.trap(where, known, self.t, why):
+        if reaction is Reaction.NO_PATH:
             return self._no_path(vid, where)
         return 0
 
@@ -511,18 +533,10 @@ class Simulation:
 
     def _trapped(self, w: _Working, row: int, where: np.ndarray, kind: str) -> int:
         """Row ``row`` is trapped at ``where`` (``kind``: ``local_minimum`` or
-        ``limit_cycle``): the run ends there as ``local_minimum``, or an escape vehicle
-        begins an escape (0) or finds no path (``no_path``)."""
+        ``limit_cycle``): the run ends there as ``local_minimum``, or the vehicle's
+        planner does what its crew says (:meth:`_react`)."""
         vid = int(w.ids[row])
-        guide = self.guides.get(vid)
-        if isinstance(guide, EscapeGuide):
-            if guide.mode.escaping:  # slowed on its map: no trap there, it keeps to it
-                guide.mode.keep = True
-                _restart_window(w, row, w.state[row, S.XY].copy())
-                return 0
-            return self._escape(w, row, vid, guide, where, kind)
-        self.events[vid].append(Event(self.t, kind, (float(where[0]), float(where[1]))))
-        return _CODE[Outcome.LOCAL_MINIMUM]
+        return self._react(w, row, vid, self._crew_of.get(vid), where, kind)
 
     def _check(
         self,
@@ -683,14 +697,30 @@ class Simulation:
         return out
 
     def guidance(self, i: int) -> Guidance | None:
-        """What vehicle ``i``'s navigation field is doing (``harmonic``, ``escape``), at
-        its position now or at its end; None for the other planners."""
-        guide = self.guides.get(i)
-        if guide is None:
+        """What vehicle ``i``'s navigation is doing (``harmonic``, ``escape``), at its
+        position now or at its end; None for a planner that keeps none."""
+        crew = self._crew_of.get(i)
+        if crew is None:
             return None
         rows = np.flatnonzero(self._w.ids == i)
         state = self._w.state[rows.item()] if rows.size else self.final_state[i]  # one row, not a copy of all
-        return guide.guidance(state[S.XY])
+        return crew.guidance(i, state[S.XY])
+
+    def crew(self, i: int) -> Crew | None:
+        """The :class:`~apf_viz.planning.planner.Crew` that holds vehicle ``i`` (None: its
+        planner keeps no per-vehicle state)."""
+        return self._crew_of.get(i)
+
+    def mode(self, i: int) -> State | None:
+        """Vehicle ``i``'s navigation mode, to resume it in a later simulation (``modes``)."""
+        crew = self._crew_of.get(i)
+        return crew.mode(i) if crew is not None else None
+
+    def set_clock(self, offset: float) -> None:
+        """This simulation began ``offset`` s into its flight (a segment of a flight edited
+        mid-way): the times its planners give in words are the flight's."""
+        for crew, _ in self.crews:
+            crew.set_clock(offset)
 
     def known(self) -> np.ndarray:
         """Which obstacles each vehicle has sensed ``(N, M)``: running vehicles now,
@@ -850,7 +880,7 @@ def compare(
     overrides: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> dict[str, RunResult]:
     """Fly several planners on ``scene`` at once (one batch), as ``apf-viz compare``
-    does: ``planners`` (default: every planner of :data:`~apf_viz.planners.PLANNERS`),
+    does: ``planners`` (default: every planner of :data:`~apf_viz.planning.PLANNERS`),
     with the scene's parameters, then ``overrides`` by table; a planner override applies
     to the planners that use its key. The results by planner, in the order asked for."""
     if not isinstance(scene, Scene):

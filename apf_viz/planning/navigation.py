@@ -32,7 +32,31 @@ import scipy.sparse as sparse
 import scipy.sparse.linalg as sparse_linalg
 from scipy import ndimage
 
-from apf_viz.solvability import _MOVES, _mark
+MOVES = np.array([(di, dj) for di in range(-2, 3) for dj in range(-2, 3)
+                   if (di, dj) != (0, 0) and math.gcd(abs(di), abs(dj)) == 1], dtype=np.int64)  # fmt: skip
+"""The 16 grid moves (8 neighbours and 8 knight's moves)."""
+
+
+@numba.njit(cache=True)
+def mark_blocked(xs, ys, obstacles, clearance, free):
+    """Mark the nodes of the grid ``xs`` x ``ys`` (m, evenly spaced) within ``clearance``,
+    m, of an obstacle's surface (``obstacles`` ``(M, 3)``: x, y, radius in m) as not
+    ``free`` (``(ny, nx)`` bool, changed in place): each obstacle only on the window of
+    nodes its inflated disc covers. The navigation grids and the solvability check's
+    occupancy map are both marked so."""
+    cell = xs[1] - xs[0] if len(xs) > 1 else 1.0
+    for k in range(obstacles.shape[0]):
+        cx, cy, r = obstacles[k, 0], obstacles[k, 1], obstacles[k, 2] + clearance
+        j0 = max(0, int(math.floor((cx - r - xs[0]) / cell)))
+        j1 = min(len(xs) - 1, int(math.ceil((cx + r - xs[0]) / cell)))
+        i0 = max(0, int(math.floor((cy - r - ys[0]) / cell)))
+        i1 = min(len(ys) - 1, int(math.ceil((cy + r - ys[0]) / cell)))
+        for i in range(i0, i1 + 1):
+            dy = ys[i] - cy
+            for j in range(j0, j1 + 1):
+                dx = xs[j] - cx
+                if dx * dx + dy * dy < r * r:
+                    free[i, j] = False
 
 
 @dataclass(frozen=True)
@@ -68,7 +92,7 @@ def nav_grid(bounds: tuple[float, float, float, float], obstacles: np.ndarray, i
     nx, ny = int(math.floor((xmax - xmin) / cell)) + 1, int(math.floor((ymax - ymin) / cell)) + 1
     xs, ys = xmin + cell * np.arange(nx), ymin + cell * np.arange(ny)
     free = np.ones((ny, nx), dtype=bool)
-    _mark(xs, ys, np.asarray(obstacles, dtype=float).reshape(-1, 3), inflate, free)
+    mark_blocked(xs, ys, np.asarray(obstacles, dtype=float).reshape(-1, 3), inflate, free)
     return NavGrid(float(xmin), float(ymin), float(cell), ~free)
 
 
@@ -120,7 +144,7 @@ def geodesic(grid: NavGrid, goal: tuple[float, float], cost: np.ndarray | None =
     if cost is None:
         cost = np.where(grid.blocked, BLOCKED_COST, 1.0)
     gi, gj = grid.node(*goal)
-    field = _dijkstra(np.ascontiguousarray(cost, dtype=float), gi, gj, grid.cell, _MOVES)
+    field = _dijkstra(np.ascontiguousarray(cost, dtype=float), gi, gj, grid.cell, MOVES)
     return _sloped(field, grid)
 
 

@@ -1,8 +1,8 @@
 """The app's soak: a server under viewers, reconnects, uploads and edits for minutes,
 its memory, threads and open files measured at the start and the end.
 
-``apf-viz bench --only soak`` runs :func:`soak` (10 minutes) and prints its figures;
-``apf-viz bench --tiny`` (the suite's smoke run) runs it for 9 s. The server is ``apf-viz serve`` in a process of
+``python tests/studies/run.py soak`` runs :func:`soak` (10 minutes) and prints its
+figures; ``--tiny`` (the suite's smoke run) runs it for 9 s. The server is ``apf-viz serve`` in a process of
 its own, so that what is measured is the server alone (``/proc/PID``: resident memory,
 threads, open file descriptors) and its surface worker. The viewers speak viser's
 websocket protocol as a browser does (:class:`WireViewer`): one decodes what it gets
@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from apf_viz import scene as scenes
+from apf_viz.worlds import scene as scenes
 
 Figure = dict[str, Any]
 

@@ -22,10 +22,9 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import KDTree
 
-from apf_viz.guides import harmonic_surface
-from apf_viz.planners import FieldModel, build_or_refuse, evaluate, get_planner, potential_grid
-from apf_viz.scene import Scene
-from apf_viz.simulation import make_vehicle
+from apf_viz.flight.simulation import make_vehicle
+from apf_viz.planning import FieldModel, build_or_refuse, evaluate, get_planner, potential_grid
+from apf_viz.worlds.scene import Scene
 
 _RING = ((-1, -1), (-1, 0), (-1, 1), (0, 1), (1, 1), (1, 0), (1, -1), (0, -1))
 """The 8 neighbours of a cell in cyclic order (row, column offsets)."""
@@ -120,7 +119,7 @@ class Surface:
 
 def model_of(scene: Scene, planner: str, overrides: dict | None = None) -> FieldModel:
     """The field model (N = 1) of ``planner`` over ``scene`` with the parameter
-    ``overrides`` (by table, as :func:`apf_viz.simulation.make_vehicle` takes them)."""
+    ``overrides`` (by table, as :func:`apf_viz.flight.simulation.make_vehicle` takes them)."""
     v = make_vehicle(scene, planner, overrides)
     # A planner refused for this scene: the field of its law over the real obstacles.
     model, _ = build_or_refuse(get_planner(planner), v.params, scene.obstacle_array(), scene.goal)
@@ -201,14 +200,18 @@ def _merged(points: np.ndarray, radius: float) -> np.ndarray:
     return np.column_stack([np.bincount(label, points[:, k], n) / counts for k in range(2)])
 
 
-def _harmonic_grid(scene: Scene, planner: str, overrides: dict | None, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
-    """``harmonic``'s potential ``-k_a d_l ln psi``, J, on the grid ``(len(ys), len(xs))``
-    (:func:`apf_viz.guides.harmonic_surface`, every obstacle known); where ``psi`` is 0
-    (inside the inflated obstacles, on the world's edge), above the highest value
-    elsewhere and rising inwards."""
+def _own_map(scene: Scene, planner: str, overrides: dict | None, xs: np.ndarray, ys: np.ndarray) -> np.ndarray | None:
+    """The potential, J, of a planner that shows a map of its own
+    (:meth:`~apf_viz.planning.planner.Planner.map_potential`: ``harmonic``'s ``-k_a d_l
+    ln psi``, every obstacle known) on the grid ``(len(ys), len(xs))``; where it is
+    infinite (inside the inflated obstacles, on the world's edge), above the highest
+    value elsewhere and rising inwards. None: the planner's field model is its map."""
     v = make_vehicle(scene, planner, overrides)
     gx, gy = np.meshgrid(xs, ys)
-    u = harmonic_surface(scene.bounds, scene.obstacle_array(), scene.goal, v.params, v.quadrotor.body_radius, gx, gy)
+    u = get_planner(planner).map_potential(scene.bounds, scene.obstacle_array(), scene.goal, v.params,
+                                          v.quadrotor.body_radius, gx, gy)  # fmt: skip
+    if u is None:
+        return None
     finite = np.isfinite(u)
     if not finite.any():
         return np.zeros_like(u)
@@ -229,9 +232,8 @@ def compute(
     xmin, xmax, ymin, ymax = scene.bounds
     xs = np.linspace(xmin, xmax, resolution)
     ys = np.linspace(ymin, ymax, resolution)
-    if get_planner(planner).guide == "harmonic":
-        u = _harmonic_grid(scene, planner, overrides, xs, ys)
-    else:
+    u = _own_map(scene, planner, overrides, xs, ys)
+    if u is None:
         model = model_of(scene, planner, overrides)
         u = potential_grid(model, xs, ys)  # every obstacle known; each disc only within its range
     minima, saddles = critical_points(u, xs, ys)
@@ -599,7 +601,7 @@ def draw(scene: Scene, planner: str, overrides: dict | None, options: MapOptions
     contours = contour_lines(surf, depth=depth) if options.contours else np.zeros((0, 2, 3), np.float32)
     lap("contours")
     arrows = np.zeros((0, 2, 3))
-    if options.arrows and get_planner(planner).guide != "harmonic":  # its field has no model: no arrows
+    if options.arrows and get_planner(planner).arrows:  # a planner steered by a map of its own: no field arrows
         arrows = field_arrows(surf, model_of(scene, planner, overrides), scene)
     lap("arrows")
     glb = None

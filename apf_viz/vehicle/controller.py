@@ -4,11 +4,11 @@ The planner's force becomes the desired horizontal acceleration, ``a = F_art / m
 (eqs (38)-(41)). An altitude hold adds the vertical acceleration, a tilt limit bounds
 the horizontal part, and the desired thrust vector gives the thrust and the roll and
 pitch to fly. A PD attitude law gives the torques, and the inverse of the mixer
-(:meth:`apf_viz.quadrotor.QuadrotorParams.mixer`) the rotor speeds. Where that asks a
+(:meth:`apf_viz.vehicle.quadrotor.QuadrotorParams.mixer`) the rotor speeds. Where that asks a
 rotor for more than it can give, the demands are met in order of priority (roll and
 pitch, then the collective thrust, then yaw: see :func:`prioritised`), so that the
 planner's demand can never cost the vehicle its attitude. Frames and state layout are
-those of :mod:`apf_viz.quadrotor`.
+those of :mod:`apf_viz.vehicle.quadrotor`.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from apf_viz.checks import ParamError, check_numbers
-from apf_viz.quadrotor import Fleet, S
+from apf_viz.vehicle.quadrotor import Fleet, S
 
 MAX_TILT_DEG = 60.0
 """Largest tilt limit a controller may have, deg.

@@ -1,9 +1,9 @@
 """``apf-viz import``: a Gazebo/SDF world or a ROS map_server map as a scene file.
 
 :func:`import_source` reads the source, turns its obstacles into discs, builds the
-document a scene file holds and passes it through :func:`apf_viz.scene.parse`, so an
+document a scene file holds and passes it through :func:`apf_viz.worlds.scene.parse`, so an
 imported scene is held to every limit a scene file is (obstacle count, coordinates,
-start and goal clearance); its own refusals are :class:`~apf_viz.scene.SceneError`
+start and goal clearance); its own refusals are :class:`~apf_viz.worlds.scene.SceneError`
 too, one line naming the file, the key and the problem. Nothing here prints: what was
 skipped comes back as :attr:`Imported.warning` for the command line to print.
 
@@ -16,12 +16,12 @@ compose as 3D rigid transforms, world <- model(s) <- link <- collision (SDF's ``
 taken; a pose ``relative_to`` a frame other than its parent's is skipped and counted).
 A vertical cylinder, capsule or a sphere is one disc; a box, or a tilted cylinder or
 capsule, becomes discs covering its projected footprint
-(:func:`apf_viz.cover.cover_rectangle`). Meshes, heightmaps, planes, polylines, images
+(:func:`apf_viz.worlds.cover.cover_rectangle`). Meshes, heightmaps, planes, polylines, images
 and ``<include>`` elements are skipped and counted.
 
 **ROS map_server** (``.yaml``): the keys of map_server's YAML, the image read as its
 image loader reads it (mean of the colour channels, ``negate``, thresholds, ``mode``),
-occupied and unknown cells covered by discs (:func:`apf_viz.cover.cover_grid`).
+occupied and unknown cells covered by discs (:func:`apf_viz.worlds.cover.cover_grid`).
 Unknown cells are obstacles: a cell not known to be free (the grey outside of a
 scanned building) must not be flown through.
 """
@@ -43,10 +43,10 @@ from typing import Any, cast
 import numpy as np
 from scipy import ndimage
 
-from apf_viz import cover
-from apf_viz import scene as scenes
 from apf_viz.checks import brief, shown
-from apf_viz.quadrotor import QuadrotorParams
+from apf_viz.vehicle.quadrotor import QuadrotorParams
+from apf_viz.worlds import cover
+from apf_viz.worlds import scene as scenes
 
 SDF_SUFFIXES = (".world", ".sdf")
 MAP_SUFFIXES = (".yaml", ".yml")
@@ -73,7 +73,7 @@ VERTICAL_TOLERANCE_DEG = 1.0
 deg: one disc, its radius grown by what the tilt moves its ends (``L/2 sin(tilt)``)."""
 BOX_CELL_M = 0.5
 """Largest cell of a box's cover, m before scaling: the discs reach at most 0.24 of it
-(0.12 m) beyond the box (:func:`apf_viz.cover.rectangle_cells`)."""
+(0.12 m) beyond the box (:func:`apf_viz.worlds.cover.rectangle_cells`)."""
 BOX_MIN_CELL_M = 0.1
 """Smallest cell of a box's cover along its long side, m before scaling: a box thinner
 than this takes cells this long (a 1 cm board of 10 m takes 100 discs, not 1,000)."""

@@ -1,7 +1,7 @@
 """How a vehicle ended, in words: the same words in the app's status and on ``apf-viz run``.
 
 A trapped vehicle is reported where it is, and the minimum where it is. The stall test
-(README, "Outcomes, stalls and saddles"; :meth:`apf_viz.simulation.Simulation._classify_stall`)
+(README, "Outcomes, stalls and saddles"; :meth:`apf_viz.flight.simulation.Simulation._classify_stall`)
 ends a run once the vehicle has stayed within ``stall_radius`` (3 m) of a point for
 ``stall_time`` (5 s) with a small mean force, so it ends while the vehicle still swings
 through its minimum at up to about 1 m/s, tens of centimetres or metres from it; the
@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-from apf_viz.simulation import Event
+from apf_viz.flight.simulation import Event
 
 STALL_SPEED = 0.1
 """m/s: a trapped vehicle is called stuck only below this horizontal speed (the

@@ -1,7 +1,7 @@
 """Trajectories to CSV and JSON (and back), and top-down figures of runs.
 
 CSV: one header row, ``planner`` then every column of
-:data:`apf_viz.trajectory.COLUMNS` as ``name [unit]``, then ``events``; one row per
+:data:`apf_viz.flight.trajectory.COLUMNS` as ``name [unit]``, then ``events``; one row per
 recorded sample, floats written with the shortest text that reads back to the same
 number; ``events`` holds what happened since the row before (an edit, a saddle
 escape, the trap), each as ``kind t=... x=... y=...`` and its details, ``; `` apart.
@@ -25,14 +25,14 @@ from typing import Any
 
 import numpy as np
 
-from apf_viz import params
-from apf_viz import scene as scenes
 from apf_viz._version import __version__
-from apf_viz.flightlog import event_text
-from apf_viz.params import SimParams
-from apf_viz.planners import PLANNERS, get_planner
-from apf_viz.simulation import RunResult
-from apf_viz.trajectory import COLUMNS, Col
+from apf_viz.flight.flightlog import event_text
+from apf_viz.flight.simulation import RunResult
+from apf_viz.flight.trajectory import COLUMNS, Col
+from apf_viz.planning import PLANNERS, build_or_refuse, get_planner
+from apf_viz.worlds import params
+from apf_viz.worlds import scene as scenes
+from apf_viz.worlds.params import SimParams
 
 HEADER: tuple[str, ...] = ("planner", *(f"{name} [{unit}]" for name, unit in COLUMNS))
 """The planner and the trajectory's columns as the CSV's header names them (the JSON's ``columns``)."""
@@ -178,11 +178,11 @@ def figure(results: Sequence[RunResult], path: str | Path | None = None, *, dpi:
     drawn: set[str] = set()
     for r in results:
         spec = get_planner(r.vehicle.planner)
-        if spec.virtual is None or spec.name in drawn:
+        if spec.name in drawn:
             continue
         drawn.add(spec.name)
-        discs = spec.virtual(obstacles, r.vehicle.params)
-        for c, rad in zip(discs.centres, discs.radii, strict=True):
+        model, _ = build_or_refuse(spec, r.vehicle.params, obstacles, scene.goal)  # its discs beside the obstacles
+        for c, rad in zip(model.virtual_centres[0], model.virtual_radii[0], strict=True):
             ax.add_patch(
                 Circle(
                     c,

@@ -25,10 +25,9 @@ from typing import Any
 
 import numpy as np
 
-from apf_viz import scene as scenes
-from apf_viz.controller import MAX_TILT_DEG
-from apf_viz.planners import PAPER_PLANNERS, build_model, get_planner, potential_grid
-from apf_viz.simulation import SimParams, Simulation, make_vehicle, simulate
+from apf_viz.flight.simulation import SimParams, Simulation, make_vehicle, simulate
+from apf_viz.planning import PAPER_PLANNERS, build_model, get_planner, potential_grid
+from apf_viz.worlds import scene as scenes
 
 Figure = dict[str, Any]
 """``{"value": float, "unit": str, "conditions": dict}``."""
@@ -52,18 +51,10 @@ class Sizes:
     """Points along each side of the small surface figure."""
     surface_calls: int
     """Least number of timed calls of a surface figure."""
-    flip_flights: int
-    """Random flights of the flip study."""
-    flip_t_max: float
-    """Simulated time of each of them, s."""
-    soak_minutes: float
-    """Duration of the soak, min (after a warm-up)."""
 
 
-FULL = Sizes(t_max=None, batch=1024, batch_periods=100, grid=256, small_grid=128, surface_calls=20, flip_flights=3000,
-             flip_t_max=12.0, soak_minutes=10.0)  # fmt: skip
-TINY = Sizes(t_max=2.0, batch=16, batch_periods=5, grid=32, small_grid=16, surface_calls=3, flip_flights=16,
-             flip_t_max=2.0, soak_minutes=0.15)  # fmt: skip
+FULL = Sizes(t_max=None, batch=1024, batch_periods=100, grid=256, small_grid=128, surface_calls=20)
+TINY = Sizes(t_max=2.0, batch=16, batch_periods=5, grid=32, small_grid=16, surface_calls=3)
 
 
 def _sim(size: Sizes) -> SimParams:
@@ -289,7 +280,7 @@ def sweep_flights_per_s(repeat: int = 1, size: Sizes = FULL) -> Figure:
     360 scenes) with every paper planner, on as many local worker processes as there are
     cores, the solvability check included; and the vehicle-steps per second it flew.
     Timed once (a sweep takes minutes); the batches are the sweep's own."""
-    from apf_viz import sweep
+    from apf_viz.studies import sweep
 
     seeds = 40 if size == FULL else 1
     overrides = {} if size.t_max is None else {"sim": {"t_max": size.t_max}}
@@ -315,44 +306,6 @@ def sweep_flights_per_s(repeat: int = 1, size: Sizes = FULL) -> Figure:
             "batch_vehicles": sweep.BATCH_VEHICLES,
         },
     }
-
-
-def flip_study(repeat: int = 1, size: Sizes = FULL) -> Figure:
-    """Of 3,000 random valid flights (seed 12: random scenes, planners, gains, altitude
-    holds and tilt limits from 1 to 60 deg; :mod:`apf_viz.flipstudy`), how many tilted
-    past their limit plus :data:`apf_viz.flipstudy.MARGIN_DEG`; how many diverged; the
-    largest tilt past a limit. Flown once (the flights are seeded)."""
-    from apf_viz import flipstudy
-
-    t0 = time.perf_counter()
-    found = flipstudy.study(size.flip_flights, seed=12, t_max=size.flip_t_max)
-    return {
-        "value": found["flips_past_limit_plus_margin"],
-        "unit": f"flights tilted past limit + {flipstudy.MARGIN_DEG:g} deg",
-        "conditions": {**found, "seed": 12, "t_max_s": size.flip_t_max, "tilt_limits_deg": [1.0, MAX_TILT_DEG],
-                       "wall_s": round(time.perf_counter() - t0, 1)},
-    }  # fmt: skip
-
-
-def soak(repeat: int = 1, size: Sizes = FULL) -> Figure:
-    """The app's soak (:func:`apf_viz.app.soak.soak`): ``apf-viz serve`` in a process of
-    its own for 10 minutes under 4 websocket viewers, one of them reconnecting every
-    5 s, GUI edits about every second and uploads every 10 s (big, shipped and hostile
-    scenes); its resident memory, threads and open files at the start and the end."""
-    from apf_viz.app import soak as soaks
-
-    return soaks.soak(minutes=size.soak_minutes, viewers=4, settle_s=5.0 if size == FULL else 2.0)
-
-
-def big_upload_memory(repeat: int = 1, size: Sizes = FULL) -> Figure:
-    """The server's resident memory after a scene of 2,000 obstacles (the most a scene
-    may hold) over 450 m x 450 m is uploaded, flown in compare mode and replaced by
-    ``paper_fig7`` (:func:`apf_viz.app.soak.big_upload_memory`)."""
-    from apf_viz.app import soak as soaks
-
-    if size == FULL:
-        return soaks.big_upload_memory(big_count=2000, side=450.0, settle_s=10.0)
-    return soaks.big_upload_memory(big_count=200, side=150.0, settle_s=3.0)
 
 
 def _period_us(planner: str, sim: SimParams, repeat: int) -> tuple[float, float, str]:
@@ -402,12 +355,12 @@ def escape_period_ratio(repeat: int = 3, size: Sizes = FULL) -> Figure:
 
 
 def harmonic_solve_ms(repeat: int = 3, size: Sizes = FULL) -> Figure:
-    """Wall time of one harmonic solve (:func:`apf_viz.navigation.harmonic`, a sparse LU
+    """Wall time of one harmonic solve (:func:`apf_viz.planning.navigation.harmonic`, a sparse LU
     factorisation and solve) at the default resolution (``nav_cell``) over a 100 x 100 m
     world of 40 random obstacles (clutter:count=40, seed 0); TINY: a 4 m grid."""
-    from apf_viz import navigation as nav
-    from apf_viz.families import generate, parse_spec
-    from apf_viz.quadrotor import QuadrotorParams
+    from apf_viz.planning import navigation as nav
+    from apf_viz.studies.families import generate, parse_spec
+    from apf_viz.vehicle.quadrotor import QuadrotorParams
 
     params = get_planner("harmonic").defaults
     cell = params.nav_cell if size == FULL else 4.0
@@ -444,9 +397,6 @@ FIGURES: dict[str, Measure] = {
     "surface_ms_small": surface_ms_small,
     "surface_ms_virtual": surface_ms_virtual,
     "sweep_flights_per_s": sweep_flights_per_s,
-    "flip_study": flip_study,
-    "big_upload_memory": big_upload_memory,
-    "soak": soak,
     "harmonic_period_ratio": harmonic_period_ratio,
     "escape_period_ratio": escape_period_ratio,
     "harmonic_solve_ms": harmonic_solve_ms,

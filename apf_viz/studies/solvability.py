@@ -1,7 +1,7 @@
 """Is a scene solvable? The shortest collision-free path for the airframe, measured.
 
 A scene is *solvable* when a path exists from the start to the goal for a disc of the
-airframe's half-size (:attr:`~apf_viz.quadrotor.QuadrotorParams.body_radius`) plus a
+airframe's half-size (:attr:`~apf_viz.vehicle.quadrotor.QuadrotorParams.body_radius`) plus a
 margin (default 0.5 m), inside the world's bounds: every point of the path at least
 ``clearance = body_radius + margin`` from every obstacle's surface, and inside the
 closed box of the bounds (where a vehicle's centre may fly; see ``out_of_bounds``).
@@ -44,8 +44,9 @@ import numba
 import numpy as np
 from scipy import ndimage
 
-from apf_viz.quadrotor import QuadrotorParams
-from apf_viz.scene import Scene
+from apf_viz.planning.navigation import MOVES, mark_blocked
+from apf_viz.vehicle.quadrotor import QuadrotorParams
+from apf_viz.worlds.scene import Scene
 
 MARGIN_M = 0.5
 """Room kept round the airframe, m (beyond its half-size, 0.48 m)."""
@@ -105,7 +106,7 @@ def check(
     nx, ny = int(math.floor((xmax - xmin) / cell)) + 1, int(math.floor((ymax - ymin) / cell)) + 1
     xs, ys = xmin + cell * np.arange(nx), ymin + cell * np.arange(ny)
     free = np.ones((ny, nx), dtype=bool)
-    _mark(xs, ys, obstacles, clearance, free)
+    mark_blocked(xs, ys, obstacles, clearance, free)
 
     si, sj = _nearest_free(free, xs, ys, start, 2 * cell)
     goal_nodes = _goal_nodes(free, xs, ys, goal, scene.goal_tolerance)
@@ -143,25 +144,6 @@ def _with(s: Solvability, reason: str) -> Solvability:
     return Solvability(s.solvable, s.shortest_m, s.path, s.margin_m, s.clearance_m, s.cell_m, reason)
 
 
-@numba.njit(cache=True)
-def _mark(xs, ys, obstacles, clearance, free):
-    """Mark the grid nodes within ``clearance`` of an obstacle's surface as not free:
-    each obstacle only on the window of nodes its inflated disc covers."""
-    cell = xs[1] - xs[0] if len(xs) > 1 else 1.0
-    for k in range(obstacles.shape[0]):
-        cx, cy, r = obstacles[k, 0], obstacles[k, 1], obstacles[k, 2] + clearance
-        j0 = max(0, int(math.floor((cx - r - xs[0]) / cell)))
-        j1 = min(len(xs) - 1, int(math.ceil((cx + r - xs[0]) / cell)))
-        i0 = max(0, int(math.floor((cy - r - ys[0]) / cell)))
-        i1 = min(len(ys) - 1, int(math.ceil((cy + r - ys[0]) / cell)))
-        for i in range(i0, i1 + 1):
-            dy = ys[i] - cy
-            for j in range(j0, j1 + 1):
-                dx = xs[j] - cx
-                if dx * dx + dy * dy < r * r:
-                    free[i, j] = False
-
-
 def free_point(p: np.ndarray, obstacles: np.ndarray, clearance: float) -> bool:
     """Is the point ``p`` at least ``clearance`` from every obstacle's surface?"""
     return bool(_surface_distance(np.asarray(p, dtype=float).reshape(1, 2), obstacles)[0] >= clearance - 1e-9)
@@ -196,18 +178,13 @@ def _goal_nodes(free, xs, ys, goal, tolerance):
     return out
 
 
-_MOVES = np.array([(di, dj) for di in range(-2, 3) for dj in range(-2, 3)
-                   if (di, dj) != (0, 0) and math.gcd(abs(di), abs(dj)) == 1], dtype=np.int64)  # fmt: skip
-"""The 16 grid moves (8 neighbours and 8 knight's moves)."""
-
-
 def _astar(free, target, si, sj, goal, xs, ys):
     """The shortest grid path from node ``(si, sj)`` to any ``target`` node over free
     nodes and the 16 moves (a knight's move needs its two cells on the way free too),
     as ``(K, 2)`` node indices, or None."""
     cell = xs[1] - xs[0]
     gi, gj = (goal[1] - ys[0]) / cell, (goal[0] - xs[0]) / cell
-    out = _astar_loop(free, target, si, sj, gi, gj, _MOVES)
+    out = _astar_loop(free, target, si, sj, gi, gj, MOVES)
     return None if out.shape[0] == 0 else out
 
 

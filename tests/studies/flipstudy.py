@@ -4,11 +4,11 @@ Random valid flights, seeded: a random scene (clutter of 0 to 40 obstacles, the 
 and goal anywhere clear of them), a random planner of the paper's four, its gains drawn log-uniformly over
 wide but valid ranges (an attraction from 0.01 to 100 N/m, a repulsion from 1 to
 100,000 N m^2...), an altitude hold from soft to stiff, and a tilt limit from 1 to
-:data:`~apf_viz.controller.MAX_TILT_DEG` degrees. Each flight's largest tilt is set
+:data:`~apf_viz.vehicle.controller.MAX_TILT_DEG` degrees. Each flight's largest tilt is set
 against its limit: a flight that tilts past ``limit + margin`` is a flip past the limit.
 
-``apf-viz bench`` runs :func:`study` on a few thousand flights (``flip_study``); the
-test suite on 50. The margin (:data:`MARGIN_DEG`) is the overshoot the attitude loop
+``python tests/studies/run.py flip_study`` runs :func:`study` on a few thousand flights;
+the test suite on 50. The margin (:data:`MARGIN_DEG`) is the overshoot the attitude loop
 may have while it settles on the commanded tilt.
 """
 
@@ -20,18 +20,18 @@ from typing import Any
 
 import numpy as np
 
-from apf_viz import scene as scenes
-from apf_viz.controller import MAX_TILT_DEG
-from apf_viz.params import SimParams
-from apf_viz.planners import PAPER_PLANNERS
-from apf_viz.simulation import Outcome, RunResult, Vehicle, make_vehicle, simulate
+from apf_viz.flight.simulation import Outcome, RunResult, Vehicle, make_vehicle, simulate
+from apf_viz.planning import PAPER_PLANNERS
+from apf_viz.vehicle.controller import MAX_TILT_DEG
+from apf_viz.worlds import scene as scenes
+from apf_viz.worlds.params import SimParams
 
 MARGIN_DEG = 5.0
 """The overshoot allowed past the tilt limit, deg: a flight whose largest tilt exceeds
 its limit by more has flipped past it."""
 
 BATCH = 256
-"""Flights flown together (one :class:`~apf_viz.simulation.Simulation`)."""
+"""Flights flown together (one :class:`~apf_viz.flight.simulation.Simulation`)."""
 
 
 def _log_uniform(rng: np.random.Generator, lo: float, hi: float) -> float:

@@ -1,0 +1,306 @@
+"""What the planners that fly by a map of their own share: their navigation maps, solved
+again as the vehicle senses more (off the simulation's thread after an edit,
+:class:`MapSolver`), the mode of a guide, what it says of itself (:class:`Guidance`),
+how it flies a pull (:func:`track`), and the :class:`Guide` and :class:`GuidedCrew` that
+hand a batch of guided vehicles to the simulation.
+
+A guide flies by a navigation field (:mod:`apf_viz.planning.navigation`) computed on a
+grid of the obstacles the vehicle has sensed, the unknown taken as free, and computed
+again when it senses a new one. Its pull has the modified attraction's magnitude (eqs
+(10)-(12), (44)-(47): ``k_a d`` within ``d_l`` of the goal, ``k_a d_l`` beyond) along
+the field's direction: a harmonic potential is nearly flat far from the goal (it falls
+like a power of the distance in the open and exponentially along a corridor), but its
+direction is as good there as anywhere, so the force stays usable everywhere. The
+force flown is :func:`track`'s: the speed that pull would reach against the damping,
+along its direction; the simulation's speed governor (:mod:`apf_viz.planning.governor`)
+then holds it to what lets the vehicle stop before every obstacle it knows.
+
+The guides themselves are the planners': :mod:`apf_viz.planning.harmonic` and
+:mod:`apf_viz.planning.escape`.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Callable, Hashable, Sequence
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+from scipy import ndimage
+
+from apf_viz.checks import ParamError
+from apf_viz.planning import navigation as nav
+from apf_viz.planning.planner import Crew, Guidance, Member, PlannerParams, Reaction, State, Steered, refusal
+from apf_viz.planning.solver import MapSolver, Solved
+
+MAX_NODES = 4_000_000
+"""Most nodes in a navigation grid (a 1,000 m world at 0.5 m): a larger one is refused."""
+
+
+@dataclass
+class Mode(State):
+    """What a guide is doing, for the status and the drawing."""
+
+    escaping: bool = False
+    """Flying by its map (``escape``; ``harmonic`` always does)."""
+    since: float = 0.0
+    """When the current escape began, s."""
+    trapped_at: tuple[float, float] | None = None
+    """Where it was trapped last, m."""
+    trap_distance: float = math.inf
+    """Its distance to the goal there, m."""
+    best_trap: float = math.inf
+    """The nearest to the goal it has been trapped, m."""
+    keep: bool = False
+    """Trapped again no nearer the goal: it keeps to its map until the goal."""
+    why: str = ""
+    """What trapped it: ``local_minimum``, ``limit_cycle``, ``edge`` or ``no_progress``."""
+    escapes: int = 0
+    """Escapes begun."""
+    best_distance: float = math.inf
+    """On the modified field: the nearest to the goal it has been since :attr:`best_time`, m."""
+    best_time: float = 0.0
+    """When it last came 1 m nearer the goal (or the field last took over), s."""
+
+    def shifted(self, dt: float) -> Mode:
+        """This mode with its times ``dt`` s later: on another clock (a flight's, or the
+        next segment's after an edit, whose simulation starts at 0 s)."""
+        return replace(self, since=self.since + dt, best_time=self.best_time + dt)
+
+
+def cached_route(holder: Any, field: np.ndarray, grid: nav.NavGrid, xy: np.ndarray, solves: int,
+                  ascending: bool) -> np.ndarray:  # fmt: skip
+    """:func:`apf_viz.planning.navigation.route` from ``xy``, computed again only when the vehicle
+    reaches another node or the field is solved again (the app asks at every publication)."""
+    key = (solves, grid.node(float(xy[0]), float(xy[1])))
+    cached = getattr(holder, "_route", None)
+    if cached is None or cached[0] != key:
+        cached = (key, nav.route(field, grid, (float(xy[0]), float(xy[1])), ascending=ascending))
+        holder._route = cached
+    return cached[1]
+
+
+class NavMap:
+    """A navigation field on the grid of the known obstacles, computed again when the
+    set of known obstacles changes (with a :class:`MapSolver`, off the caller's thread
+    the first time after an edit)."""
+
+    def __init__(self, bounds: tuple[float, float, float, float], obstacles: np.ndarray, goal: tuple[float, float],
+                 inflate: float, cell: float,
+                 solve: Callable[[nav.NavGrid, tuple[float, float], np.ndarray], np.ndarray],
+                 room: Callable[[nav.NavGrid], np.ndarray], lineage: Hashable = None,
+                 solver: MapSolver | None = None):  # fmt: skip
+        xmin, xmax, ymin, ymax = bounds
+        nodes = (math.floor((xmax - xmin) / cell) + 1) * (math.floor((ymax - ymin) / cell) + 1)
+        if nodes > MAX_NODES:
+            raise ParamError("nav_cell", f"{cell:g} m over a {xmax - xmin:g} x {ymax - ymin:g} m world makes {nodes:,}"
+                                         f" grid nodes (at most {MAX_NODES:,}): raise nav_cell")  # fmt: skip
+        self.bounds, self.obstacles, self.goal = bounds, obstacles, goal
+        self.inflate, self.cell, self._solve, self._room = inflate, cell, solve, room
+        self.lineage = (lineage, tuple(bounds), float(inflate), float(cell))
+        self._goal_key = tuple(map(float, goal))
+        self._mask: bytes | None = None
+        """The known obstacles (as bytes) the installed or awaited map was asked for."""
+        self._solver = solver
+        self._key: Hashable | None = None
+        """The key of the map installed (the goal and the known obstacles)."""
+        self._inherited = False
+        """Is the map installed its lineage's from before an edit (the new one being solved)?"""
+        self.known_count = 0
+        """How many obstacles the installed map knows."""
+        self.grid: nav.NavGrid | None = None
+        self.field: np.ndarray | None = None
+        self.room: np.ndarray | None = None
+        """Each node's distance to the nearest blocked node of the installed map, m
+        (computed with the field, off the caller's thread when the field is)."""
+        self.solves = 0
+        """How many times a field was installed."""
+
+    @property
+    def inherited(self) -> bool:
+        """Is the installed map a stand-in, its lineage's from before an edit, flown only
+        while the edited world's is solved (what it says of the way to the goal is not
+        yet true)?"""
+        return self._inherited
+
+    def _solved(self, known: np.ndarray) -> tuple[nav.NavGrid, np.ndarray, np.ndarray, int]:
+        grid = nav.nav_grid(self.bounds, self.obstacles[known], self.inflate, self.cell)
+        room = self._room(grid)
+        return grid, self._solve(grid, self.goal, room), room, int(known.sum())
+
+    def _install(self, solved: Solved, inherited: bool) -> None:
+        self._key, self.grid, self.field, self.room, self.known_count = solved
+        self._inherited = inherited
+        self.solves += 1
+
+    def update(self, known: np.ndarray) -> bool:
+        """Compute the field again if ``known`` changed; was a field installed?"""
+        mask = known.tobytes()
+        if mask == self._mask and not self._inherited:  # every period: the cheap test first
+            return False
+        self._mask = mask
+        key = (self._goal_key, self.obstacles[known].tobytes())
+        if key == self._key:
+            return False
+        solver = self._solver
+        if solver is not None and (self.field is None or self._inherited):
+            last = solver.last(self.lineage)
+            if last is not None and last[0] == key:
+                self._install(last, inherited=False)
+                return True
+            if last is not None:  # after an edit: fly the lineage's map while this one is solved
+                mask = known.copy()
+                solver.request(self.lineage, key, lambda: self._solved(mask))
+                if self.field is None:
+                    self._install(last, inherited=True)
+                    return True
+                return False
+        grid, field, room, count = self._solved(known)
+        self._install((key, grid, field, room, count), inherited=False)
+        if solver is not None:
+            solver.keep(self.lineage, (key, grid, field, room, count))
+        return True
+
+
+def no_room(grid: nav.NavGrid) -> np.ndarray:
+    """No room computed (``harmonic``'s map has no use for one)."""
+    return np.zeros((0, 0))
+
+
+def room(grid: nav.NavGrid) -> np.ndarray:
+    """Distance from each node of ``grid`` to the nearest blocked node, m."""
+    return np.asarray(ndimage.distance_transform_edt(~grid.blocked), dtype=float) * grid.cell
+
+
+def pull_along(params: PlannerParams, goal: np.ndarray, xy: np.ndarray, gx: float, gy: float) -> np.ndarray:
+    """The modified attraction's magnitude (eqs (10)-(12), (44)-(47)) along ``(gx, gy)``
+    (straight to the goal where the field gives no direction), N."""
+    to_goal = goal - xy
+    d = math.hypot(float(to_goal[0]), float(to_goal[1]))
+    norm = math.hypot(gx, gy)
+    if norm > 0 and math.isfinite(norm):
+        ux, uy = gx / norm, gy / norm
+    else:
+        ux, uy = float(to_goal[0]) / max(d, 1e-12), float(to_goal[1]) / max(d, 1e-12)
+    magnitude = params.k_a * min(d, params.d_l)
+    return np.array([magnitude * ux, magnitude * uy])
+
+
+def track(params: PlannerParams, pull: np.ndarray, velocity: np.ndarray) -> np.ndarray:
+    """The force, N, that flies along ``pull``'s direction at the speed the pull would
+    reach against the damping (``|pull| / xi``): ``2 xi (v_des - v) + xi v``, the last
+    term cancelling the damping the simulation adds, the whole capped at ``1.5 k_a d_l``.
+    How fast it may go where obstacles are near is the governor's to say
+    (:mod:`apf_viz.planning.governor`): it brakes for each obstacle by its distance and the
+    speed towards it, where a limit by the distance to the nearest one in any direction
+    slowed the vehicle to 1 m/s along every corridor."""
+    xi = params.damping
+    magnitude = float(np.hypot(*pull))
+    if magnitude == 0 or xi <= 0:
+        return pull
+    wanted = pull / xi  # the terminal speed |pull| / xi along it
+    force = 2 * xi * (wanted - velocity) + xi * velocity
+    limit = 1.5 * params.k_a * params.d_l if math.isfinite(params.d_l) else 1.5 * magnitude  # room to brake
+    norm = float(np.hypot(*force))
+    return force if norm <= limit else force * (limit / norm)
+
+
+class Guide:
+    """One vehicle's navigation: the per-vehicle state a :class:`GuidedCrew` keeps. A
+    planner's guide defines :meth:`pull` and :meth:`guidance`, and its own
+    :meth:`check` and :meth:`trapped` where it reacts to traps."""
+
+    map: NavMap
+    mode: Mode
+    clock: float = 0.0
+    """When its simulation began on the flight's clock, s (the app flies a flight in
+    segments, one per edit; a guide's text that gives a time gives the flight's)."""
+    last: tuple[np.ndarray, float] | None = None
+    """The last pull, N, and potential, J, it gave (None: its field flies)."""
+
+    def check(self, xy: np.ndarray, velocity: np.ndarray, t: float) -> str | None:
+        """A trap of its own found now (the reason), or None."""
+        return None
+
+    def pull(self, xy: np.ndarray, velocity: np.ndarray, known: np.ndarray, t: float
+             ) -> tuple[np.ndarray, float] | None:  # fmt: skip
+        """The force, N, it flies at ``xy`` and its potential, J; None: the field flies."""
+        raise NotImplementedError
+
+    def connected(self, xy: np.ndarray) -> bool:
+        """Is there a free path on its map from ``xy`` to the goal?"""
+        raise NotImplementedError
+
+    def trapped(self, xy: np.ndarray, known: np.ndarray, t: float, why: str) -> Reaction:
+        """Trapped at ``xy`` by ``why``: what it does (by default the run ends)."""
+        return Reaction.ENDS
+
+    def guidance(self, xy: np.ndarray) -> Guidance:
+        raise NotImplementedError
+
+
+class GuidedCrew(Crew):
+    """The guides of one planner's vehicles in one simulation, handed the batch's arrays
+    each control period (a :class:`~apf_viz.planning.planner.Crew`)."""
+
+    def __init__(self, guides: dict[int, Guide]):
+        self.guides = guides
+        """Each vehicle's guide, by vehicle."""
+
+    def check(self, vids, xy, velocity, t):
+        found = []
+        for k, vid in enumerate(vids):
+            why = self.guides[vid].check(xy[k], velocity[k], t)
+            if why is not None:
+                found.append((vid, why))
+        return found
+
+    def steer(self, vids, xy, velocity, known, t):
+        n = len(vids)
+        flies, force, potential, lost = np.zeros(n, dtype=bool), np.zeros((n, 2)), np.zeros(n), []
+        for k, vid in enumerate(vids):
+            guide = self.guides[vid]
+            solves = guide.map.solves
+            pulled = guide.pull(xy[k], velocity[k], known[k], t)
+            guide.last = pulled
+            if pulled is None:
+                continue
+            if guide.map.solves != solves and not guide.map.inherited and not guide.connected(xy[k]):
+                lost.append(vid)  # a new map (not a stand-in) on which the goal cannot be reached
+            flies[k] = True
+            force[k], potential[k] = pulled
+        return Steered(flies, force, potential, lost)
+
+    def trapped(self, vid, where, known, t, why):
+        return self.guides[vid].trapped(where, known, t, why)
+
+    def guidance(self, vid, xy):
+        return self.guides[vid].guidance(xy)
+
+    def mode(self, vid):
+        return self.guides[vid].mode
+
+    def set_clock(self, offset):
+        for guide in self.guides.values():
+            guide.clock = offset
+
+
+def guided_crew(members: Sequence[Member], make: Callable[[Member], Guide]) -> tuple[GuidedCrew | None, dict[int, str]]:
+    """The :class:`GuidedCrew` of a guide ``make(member)`` for each of ``members`` (each
+    resumes its member's mode), and the reason, by vehicle, of each member it cannot fly
+    (:class:`~apf_viz.checks.ParamError`: a navigation grid beyond its limit)."""
+    guides: dict[int, Guide] = {}
+    refused: dict[int, str] = {}
+    for m in members:
+        try:
+            guide = make(m)
+        except ParamError as e:
+            refused[m.vid] = refusal(e)
+            continue
+        if m.mode is not None:
+            guide.mode = copy.copy(m.mode)  # type: ignore[assignment]  # a guide's own Mode, resumed
+        guides[m.vid] = guide
+    return (GuidedCrew(guides) if guides else None), refused
+

@@ -1,0 +1,135 @@
+"""``harmonic``: a complete global reference, the direction of a harmonic potential of
+the map (Connolly, Burns and Weiss 1990; Kim and Khosla 1992).
+
+Laplace's equation on a grid of the obstacles the vehicle knows (the 5-point
+Laplacian, :func:`apf_viz.planning.navigation.harmonic`), the inflated obstacles and
+the world's edge held at 0, the goal at 1: the discrete field has no maximum but the
+goal, so climbing it reaches the goal from every node joined to it. Only its gradient's
+direction is flown (:func:`~apf_viz.planning.guides.track`, with the modified
+attraction's magnitude); the obstacles do not repel, and every force goes through the
+governor. By default it senses the whole world at once (``sensing_range`` 1,000 m):
+solved once; with a shorter range it is solved again as it senses.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from apf_viz.planning import navigation as nav
+from apf_viz.planning.guides import (
+    Guidance,
+    Guide,
+    GuidedCrew,
+    MapSolver,
+    Mode,
+    NavMap,
+    cached_route,
+    guided_crew,
+    no_room,
+    pull_along,
+    track,
+)
+from apf_viz.planning.planner import FieldPlanner, Member, PlannerParams, register
+
+
+def _solve(grid: nav.NavGrid, goal: tuple[float, float], room: np.ndarray) -> np.ndarray:
+    """:func:`apf_viz.planning.navigation.harmonic` as a map's solve (it has no use for the room)."""
+    return nav.harmonic(grid, goal)
+
+
+class HarmonicGuide(Guide):
+    """``harmonic``: the harmonic potential of the sensed map, its direction always."""
+
+    def __init__(self, bounds, obstacles: np.ndarray, goal, params: PlannerParams, body_radius: float,
+                 solver: MapSolver | None = None):  # fmt: skip
+        self.params = params
+        self.goal = np.asarray(goal, dtype=float)
+        self.map = NavMap(bounds, obstacles, goal, body_radius + params.nav_margin, params.nav_cell, _solve,
+                        no_room, lineage="harmonic", solver=solver)  # fmt: skip
+        self.mode = Mode(escaping=True)
+        self.clock = 0.0
+        """When its simulation began on the flight's clock, s (the app flies a flight in
+        segments, one per edit; a guide's text that gives a time gives the flight's:
+        ``escape``'s does, ``harmonic``'s gives none)."""
+        self.last: tuple[np.ndarray, float] | None = None
+        """The last pull, N, and potential, J, it gave."""
+
+    def pull(self, xy: np.ndarray, velocity: np.ndarray, known: np.ndarray, t: float) -> tuple[np.ndarray, float]:
+        """The force, N (:func:`track` along the field's direction), and the potential at
+        ``xy``, J: ``-k_a d_l ln psi`` times 1 m, a navigation function (``psi`` taken as
+        at least 1e-300 where it is 0, cut off from the goal: about 690.8 k_a d_l)."""
+        self.map.update(known)
+        grid, psi = self.map.grid, self.map.field
+        assert grid is not None and psi is not None
+        value, gx, gy = nav.sample(psi, grid.x0, grid.y0, grid.cell, float(xy[0]), float(xy[1]))
+        potential = -self.params.k_a * self.params.d_l * math.log(max(value, 1e-300))
+        return track(self.params, pull_along(self.params, self.goal, xy, gx, gy), velocity), potential
+
+    def connected(self, xy: np.ndarray) -> bool:
+        """Is there a free path on the map from ``xy`` to the goal (``psi > 0`` there)?"""
+        assert self.map.grid is not None
+        grid = self.map.grid
+        blocked = grid.blocked.copy()
+        blocked[0, :] = blocked[-1, :] = blocked[:, 0] = blocked[:, -1] = True
+        edged = nav.NavGrid(grid.x0, grid.y0, grid.cell, blocked)
+        return nav.connected(edged, (float(xy[0]), float(xy[1])), (float(self.goal[0]), float(self.goal[1])))
+
+    def guidance(self, xy: np.ndarray) -> Guidance:
+        known = self.map.known_count
+        solves = "once" if self.map.solves == 1 else f"{self.map.solves} times"
+        text = f"climbing the harmonic field of {known} known obstacles (solved {solves})"
+        force, potential = self.last if self.last is not None else (None, math.nan)
+        return Guidance(force, potential, text, self.route(xy), None)
+
+    def route(self, xy: np.ndarray) -> np.ndarray:
+        """The route the field leads along from ``xy``, ``(K, 2)``, m (for drawing)."""
+        if self.map.grid is None or self.map.field is None:
+            return np.zeros((0, 2))
+        return cached_route(self, self.map.field, self.map.grid, xy, self.map.solves, ascending=True)
+
+
+def harmonic_surface(bounds, obstacles: np.ndarray, goal, params: PlannerParams, body_radius: float,
+                     x: np.ndarray, y: np.ndarray) -> np.ndarray:  # fmt: skip
+    """``harmonic``'s potential, J, at the points ``x``, ``y`` (m, any equal shapes):
+    ``-k_a d_l ln psi`` of the harmonic field of ``obstacles`` (``(M, 3)``, those the
+    vehicle knows), as :meth:`HarmonicGuide.pull` gives it but infinite where ``psi`` is
+    0 (inside the inflated obstacles, on the world's edge, cut off from the goal)."""
+    m = NavMap(bounds, np.asarray(obstacles, dtype=float).reshape(-1, 3), goal, body_radius + params.nav_margin,
+             params.nav_cell, _solve, no_room)  # fmt: skip
+    m.update(np.ones(len(m.obstacles), dtype=bool))
+    assert m.grid is not None and m.field is not None
+    psi = nav.sample_many(m.field, m.grid, x, y)
+    with np.errstate(divide="ignore"):
+        return -params.k_a * params.d_l * np.log(psi)
+
+
+@dataclass(frozen=True)
+class HarmonicPlanner(FieldPlanner):
+    """``harmonic`` (see the module): the attraction's field without repulsion, steered by
+    the harmonic map of each vehicle."""
+
+    repels: bool = False
+
+    def crew(self, members: Sequence[Member], solver: MapSolver | None) -> tuple[GuidedCrew | None, dict[int, str]]:
+        def make(m: Member) -> HarmonicGuide:
+            return HarmonicGuide(m.bounds, m.obstacles, m.goal, m.params, m.body_radius, solver)
+
+        return guided_crew(members, make)
+
+    @property
+    def arrows(self) -> bool:
+        return False  # its map steers it: the field model's forces are not what it flies
+
+    def map_potential(self, bounds, obstacles, goal, params, body_radius, x, y):
+        return harmonic_surface(bounds, obstacles, goal, params, body_radius, x, y)
+
+
+HARMONIC = register(HarmonicPlanner(
+    "harmonic", "Harmonic potential of the map (Connolly et al. 1990)", (60, 60, 255),
+    ("k_a", "d_l", "damping", "sensing_range", "nav_cell", "nav_margin", "brake", "stop_margin"),
+    PlannerParams(sensing_range=1000.0), governed=True,
+))  # fmt: skip
