@@ -66,10 +66,105 @@ def test_no_module_imports_itself_through_others():
     assert not cycles, "import cycles: " + "; ".join(" -> ".join(c) for c in cycles)
 
 
+LAYERS: dict[str, int] = {
+    "apf_viz.checks": 0, "apf_viz._version": 0,
+    "apf_viz.planning": 1, "apf_viz.vehicle": 1,
+    "apf_viz.worlds": 2,
+    "apf_viz.flight": 3,
+    "apf_viz.studies": 4, "apf_viz.output": 4,
+    "apf_viz.app": 5,
+    "apf_viz.cli": 6, "apf_viz": 6, "apf_viz.__main__": 7,
+}  # fmt: skip
+"""The package's rooms from the ground up: a room imports only rooms below it (or its
+own modules). Rooms on one floor are peers that do not import each other: the
+planners and the vehicle; the studies and what a flight leaves behind."""
+
+
+def _room(module: str) -> str:
+    """The room ``module`` stands in: its subpackage, or the top-level module itself."""
+    parts = module.split(".")
+    if len(parts) > 2 and ".".join(parts[:2]) in LAYERS:
+        return ".".join(parts[:2])
+    return module
+
+
+def test_every_module_stands_in_a_room_and_imports_only_rooms_below_it():
+    rooms = {name: _room(name) for name in MODULES}
+    assert set(rooms.values()) == set(LAYERS), "a module outside the rooms, or a room without a module"
+    wrong = []
+    for name, room in rooms.items():
+        for used in _imports(name):
+            there = _room(used)
+            if there != room and LAYERS[there] >= LAYERS[room]:
+                wrong.append(f"{name} -> {used}")
+    assert not wrong, "imports that do not go down the floors:\n" + "\n".join(wrong)
+
+
 def test_the_rooms_that_were_tangled_are_apart():
     assert "apf_viz.flight.simulation" not in _imports("apf_viz.worlds.scene")
     assert "apf_viz.app.server" not in _imports("apf_viz.app.panels")
     assert _imports("apf_viz.app.runner").isdisjoint({"apf_viz.app.view", "apf_viz.app.panels"})
+
+
+def _imported_where(tree: ast.AST) -> list[tuple[str, bool]]:
+    """Every top-level package a module imports, and whether the import runs when the
+    module is imported (at its top, not inside a function)."""
+    inside: set[int] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            inside |= {id(n) for n in ast.walk(node) if n is not node}
+    out = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out += [(a.name.split(".")[0], id(node) not in inside) for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and not node.level:
+            out.append(((node.module or "").split(".")[0], id(node) not in inside))
+    return out
+
+
+def test_the_package_is_the_product_not_its_test_harness():
+    # viser's own wire libraries (msgspec, websockets, zstandard) are for the test
+    # harness that speaks its protocol (tests/studies/soak.py), never the package's;
+    # Playwright (the `view` extra) only inside the functions of `apf-viz bench --view`.
+    found = []
+    for name, path in MODULES.items():
+        for package, at_top in _imported_where(ast.parse(path.read_text())):
+            if package in {"msgspec", "websockets", "zstandard"} or (package == "playwright" and at_top):
+                found.append(f"{name}: {package}{' (at the top)' if at_top else ''}")
+    assert not found, found
+
+
+PLANNING = "apf_viz.planning"
+
+
+def test_no_module_outside_the_planners_names_a_planner_or_tests_a_guides_type():
+    """A planner is chosen by the user, the scene or the default (all data), and asked
+    through its interface: outside :mod:`apf_viz.planning` no code compares a name with a
+    planner's, looks one up by a literal name, or tests what class a planner's guide is."""
+    names = set(PLANNERS)
+    guide_classes = {"HarmonicGuide", "EscapeGuide", "Guide", "GuidedCrew", "HarmonicPlanner", "EscapePlanner",
+                     "FieldPlanner"}  # fmt: skip
+    found = []
+    for name, path in MODULES.items():
+        if name == PLANNING or name.startswith(PLANNING + "."):
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            named = []
+            if isinstance(node, ast.Compare):
+                named = [c for c in [node.left, *node.comparators] if isinstance(c, ast.Constant)]
+            elif isinstance(node, ast.Subscript) and isinstance(node.value, ast.Name) and node.value.id == "PLANNERS":
+                named = [node.slice]
+            elif isinstance(node, ast.Call):
+                callee = node.func.attr if isinstance(node.func, ast.Attribute) else getattr(node.func, "id", "")
+                named = [*node.args, *(k.value for k in node.keywords)]  # a planner handed over by its name
+                if callee == "isinstance" and len(node.args) == 2:
+                    kinds = node.args[1].elts if isinstance(node.args[1], ast.Tuple) else [node.args[1]]
+                    if any(getattr(k, "id", getattr(k, "attr", "")) in guide_classes for k in kinds):
+                        found.append(f"{name}:{node.lineno}: {ast.unparse(node)}")
+            for c in named:
+                if isinstance(c, ast.Constant) and c.value in names:
+                    found.append(f"{name}:{node.lineno}: {ast.unparse(node)}")
+    assert not found, "planners named outside apf_viz.planning:\n" + "\n".join(found)
 
 
 def test_only_the_app_imports_viser():

@@ -160,7 +160,8 @@ def key_html(snap: Snapshot, drawn: Drawn | None, options: ViewOptions) -> str:
     """The Key (HTML): what each mark, colour and arrow on the canvas is, in words; in
     compare mode each planner's colour and outcome; the map's colour bar."""
     mine = snap.primary.color
-    zhu = PLANNERS["zhu"].color
+    discs = " / ".join(f"{_dot(q.color, '&#11044;', 0.45)} {q.discs} ({q.name})" for q in PLANNERS.values() if q.discs)
+    steering = ", ".join(q.name for q in PLANNERS.values() if q.steers)
     items = [
         f"{_dot((52, 152, 219))} start",
         f"{_dot((46, 204, 64))} goal",
@@ -169,11 +170,11 @@ def key_html(snap: Snapshot, drawn: Drawn | None, options: ViewOptions) -> str:
         f"{_dot(SELECTED_COLOR, '&#9646;')} obstacle, selected",
         f"{_dot((150, 150, 150), '&#9711;')} obstacle's base ring: click or drag it",
         f"{_dot(mine, '&#9711;')} sensing ring (its range)",
-        f"{_dot(mine, '&#11044;', 0.45)} virtual discs (virtual) / {_dot(zhu, '&#11044;', 0.45)} Zhu's agents",
+        discs,
         *(f"{_dot(c, '&#10230;')} {k} force" for k, c in ARROW_COLORS.items()),
         f"{_dot(TRAP_COLORS[0], '&#9632;')} basin: starts that end in a minimum",
         f"{_dot(MINIMUM_COLOR)} local minimum {_dot(SADDLE_COLOR)} saddle",
-        f"{_dot(mine, '&#9473;')} route of harmonic, escape",
+        f"{_dot(mine, '&#9473;')} route of {steering}",
         f"{_dot(mine, '&#9473;')} trail, {_dot(mine, '&#9473;', 0.4)} before the last edit",
     ]
     cells = "".join(f"<div>{item}</div>" for item in items)

@@ -29,6 +29,7 @@ from apf_viz.app.surface_service import SurfaceService
 from apf_viz.app.viewstate import ViewOptions, ViewState
 from apf_viz.output import maps as surfaces
 from apf_viz.output.colours import ARROW_PAINT
+from apf_viz.planning import get_planner
 from apf_viz.vehicle.quadrotor import QuadrotorParams, S
 from apf_viz.worlds.scene import Scene
 
@@ -305,7 +306,9 @@ class SceneView:
             contours=opt.contours, basins=opt.basins, arrows=opt.field_arrows, glb=build_glb,
         )  # fmt: skip
         key = (snap.world_version, snap.planner, dataclasses.replace(options, glb=False))
-        args = (snap.scene, snap.planner, {"planner": dataclasses.asdict(snap.params)}, options)
+        # The planner itself, not its name: it travels to the map worker (a planner a user's
+        # script registered is not registered there).
+        args = (snap.scene, get_planner(snap.planner), {"planner": dataclasses.asdict(snap.params)}, options)
         self.surfaces.request(key, snap.world_version, args)
 
     def _draw_bounds(self, scene: Scene) -> None:

@@ -30,6 +30,7 @@ import numpy as np
 from apf_viz.flight import trajectory
 from apf_viz.flight.trajectory import COLUMNS, Col
 from apf_viz.planning import (
+    ESCAPE_EVENT,
     PLANNERS,
     Crew,
     FieldModel,
@@ -519,7 +520,7 @@ class Simulation:
         if reaction is Reaction.FLIES_ON:
             _restart_window(w, row, w.state[row, S.XY].copy())
             return 0
-        self.events[vid].append(Event(self.t, "escape", here))
+        self.events[vid].append(Event(self.t, ESCAPE_EVENT, here))
         _restart_window(w, row, w.state[row, S.XY].copy())
         _restart_cycle(w, row, w.state[row, S.XY].copy(), float(np.hypot(*(where - w.model.goal[row]))))
         if reaction is Reaction.NO_PATH:

@@ -23,7 +23,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import KDTree
 
 from apf_viz.flight.simulation import make_vehicle
-from apf_viz.planning import FieldModel, build_or_refuse, evaluate, get_planner, potential_grid
+from apf_viz.planning import FieldModel, Planner, adopt, build_or_refuse, evaluate, get_planner, potential_grid
 from apf_viz.worlds.scene import Scene
 
 _RING = ((-1, -1), (-1, 0), (-1, 1), (0, 1), (1, 1), (1, 0), (1, -1), (0, -1))
@@ -578,9 +578,12 @@ def height_at(surface: Surface, depth: float, points: np.ndarray) -> np.ndarray:
     return (v - 1.0) * depth
 
 
-def draw(scene: Scene, planner: str, overrides: dict | None, options: MapOptions) -> Drawn:
+def draw(scene: Scene, planner: str | Planner, overrides: dict | None, options: MapOptions) -> Drawn:
     """Everything the view sends for a map, computed in one call (the app runs it in
-    a worker process, so the server's threads never wait on it)."""
+    a worker process, so the server's threads never wait on it). ``planner`` is a name,
+    or the planner itself, which travels to the worker with the work (a planner
+    registered in a user's script only is not registered there: :func:`~apf_viz.planning.adopt`)."""
+    planner = adopt(planner)
     timings: dict[str, float] = {}
     clock = time.perf_counter()
 

@@ -39,7 +39,9 @@ from apf_viz.planning.paper import MAX_DISCS as MAX_DISCS
 from apf_viz.planning.paper import close_pairs as close_pairs
 from apf_viz.planning.paper import virtual_discs as virtual_discs
 from apf_viz.planning.paper import zhu_agents as zhu_agents
+from apf_viz.planning.planner import BASE_PLANNER as BASE_PLANNER
 from apf_viz.planning.planner import DEFAULT_PLANNER as DEFAULT_PLANNER
+from apf_viz.planning.planner import ESCAPE_EVENT as ESCAPE_EVENT
 from apf_viz.planning.planner import PAPER_PLANNERS as PAPER_PLANNERS
 from apf_viz.planning.planner import PLANNERS as PLANNERS
 from apf_viz.planning.planner import Crew as Crew
@@ -52,6 +54,7 @@ from apf_viz.planning.planner import Reaction as Reaction
 from apf_viz.planning.planner import State as State
 from apf_viz.planning.planner import Steered as Steered
 from apf_viz.planning.planner import UnknownPlanner as UnknownPlanner
+from apf_viz.planning.planner import adopt as adopt
 from apf_viz.planning.planner import build_model as build_model
 from apf_viz.planning.planner import build_or_refuse as build_or_refuse
 from apf_viz.planning.planner import choose_planner as choose_planner

@@ -203,6 +203,10 @@ class EscapeGuide(Guide):
 class EscapePlanner(FieldPlanner):
     """``escape`` (see the module): the modified field, each vehicle with its escape."""
 
+    @property
+    def steers(self) -> bool:
+        return True
+
     def crew(self, members: Sequence[Member], solver: MapSolver | None) -> tuple[GuidedCrew | None, dict[int, str]]:
         def make(m: Member) -> EscapeGuide:
             return EscapeGuide(m.bounds, m.obstacles, m.goal, m.params, m.body_radius, solver)

@@ -114,6 +114,10 @@ class HarmonicPlanner(FieldPlanner):
 
     repels: bool = False
 
+    @property
+    def steers(self) -> bool:
+        return True
+
     def crew(self, members: Sequence[Member], solver: MapSolver | None) -> tuple[GuidedCrew | None, dict[int, str]]:
         def make(m: Member) -> HarmonicGuide:
             return HarmonicGuide(m.bounds, m.obstacles, m.goal, m.params, m.body_radius, solver)

@@ -264,6 +264,12 @@ class Planner:
         return None, {}
 
     @property
+    def steers(self) -> bool:
+        """Does it keep a per-vehicle state that steers its vehicles (:meth:`crew`), whose
+        route the app draws?"""
+        return False
+
+    @property
     def arrows(self) -> bool:
         """Does its field model give the force it flies (so the app draws its field's
         arrows)? A planner that steers by a map of its own (``harmonic``) does not."""
@@ -319,11 +325,30 @@ def register(planner: Planner) -> Any:
     return planner
 
 
+def adopt(planner: Planner | str) -> str:
+    """The name of ``planner``, registered first if it is a planner this process has not
+    registered (one that travelled to a worker process with the work it is for: a planner
+    registered in a user's script is not registered in the app's spawned map worker)."""
+    if isinstance(planner, str):
+        return planner
+    if planner.name not in PLANNERS:
+        register(planner)
+    return planner.name
+
+
 PAPER_PLANNERS: tuple[str, ...] = ("khatib", "modified", "zhu", "virtual")
 """The planners of the paper (its table holds their outcomes)."""
 
 DEFAULT_PLANNER = "virtual"
 """The planner flown where neither the user nor the scene names one: the paper's method."""
+
+BASE_PLANNER = "modified"
+"""The paper's modified field alone, which ``zhu``, ``virtual`` and ``escape`` build on:
+what the benchmarks measure the others against."""
+
+ESCAPE_EVENT = "escape"
+"""The event a vehicle's record gets when its planner begins an escape of its own
+(:attr:`Reaction.ESCAPES`)."""
 
 
 class UnknownPlanner(ValueError):

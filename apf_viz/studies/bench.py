@@ -26,7 +26,16 @@ from typing import Any
 import numpy as np
 
 from apf_viz.flight.simulation import SimParams, Simulation, make_vehicle, simulate
-from apf_viz.planning import PAPER_PLANNERS, build_model, get_planner, potential_grid
+from apf_viz.planning import (
+    BASE_PLANNER,
+    DEFAULT_PLANNER,
+    PAPER_PLANNERS,
+    PLANNERS,
+    PlannerParams,
+    build_model,
+    get_planner,
+    potential_grid,
+)
 from apf_viz.worlds import scene as scenes
 
 Figure = dict[str, Any]
@@ -79,9 +88,9 @@ def _fig7() -> scenes.Scene:
 
 def single_rtf(repeat: int = 3, size: Sizes = FULL) -> Figure:
     """Simulated seconds per wall-clock second of ``apf-viz run paper_fig7 --planner
-    virtual`` (the simulation part)."""
+    virtual`` (the default planner; the simulation part)."""
     sim = _sim(size)
-    vehicle = make_vehicle(_fig7(), "virtual")
+    vehicle = make_vehicle(_fig7(), DEFAULT_PLANNER)
     result = simulate([vehicle], sim)[0]
     walls, cpus = _timings(lambda: simulate([vehicle], sim), repeat)
     return {
@@ -89,7 +98,7 @@ def single_rtf(repeat: int = 3, size: Sizes = FULL) -> Figure:
         "unit": "simulated s / wall s",
         "conditions": {
             "scene": "paper_fig7",
-            "planner": "virtual",
+            "planner": DEFAULT_PLANNER,
             "vehicles": 1,
             "obstacles": 2,
             "physics_dt_s": sim.dt,
@@ -106,7 +115,7 @@ def single_rtf(repeat: int = 3, size: Sizes = FULL) -> Figure:
 def _run_command(size: Sizes, env: Mapping[str, str] | None = None) -> tuple[float, float]:
     """``apf-viz run paper_fig7 --planner virtual --json`` in a new process: simulated
     time, s, and wall time, s."""
-    args = [sys.executable, "-m", "apf_viz", "run", "paper_fig7", "--planner", "virtual", "--json"]
+    args = [sys.executable, "-m", "apf_viz", "run", "paper_fig7", "--planner", DEFAULT_PLANNER, "--json"]
     if size.t_max is not None:
         args += ["--set", f"sim.t_max={size.t_max}"]
     t0 = time.perf_counter()
@@ -254,18 +263,18 @@ def _surface(scene: scenes.Scene, planner: str, n: int, repeat: int, size: Sizes
 
 
 def surface_ms(repeat: int = 3, size: Sizes = FULL) -> Figure:
-    """The potential on a 256 x 256 grid, 50 obstacles (modified planner: 50 discs)."""
-    return _surface(scenes.random_clutter(7, 50), "modified", size.grid, repeat, size)
+    """The potential on a 256 x 256 grid, 50 obstacles (the modified planner: 50 discs)."""
+    return _surface(scenes.random_clutter(7, 50), BASE_PLANNER, size.grid, repeat, size)
 
 
 def surface_ms_virtual(repeat: int = 3, size: Sizes = FULL) -> Figure:
     """The same with the virtual planner: the 50 obstacles and their virtual discs."""
-    return _surface(scenes.random_clutter(7, 50), "virtual", size.grid, repeat, size)
+    return _surface(scenes.random_clutter(7, 50), DEFAULT_PLANNER, size.grid, repeat, size)
 
 
 def surface_ms_small(repeat: int = 3, size: Sizes = FULL) -> Figure:
     """The potential on a 128 x 128 grid over paper_fig7 (two obstacles, virtual planner)."""
-    return _surface(_fig7(), "virtual", size.small_grid, repeat, size)
+    return _surface(_fig7(), DEFAULT_PLANNER, size.small_grid, repeat, size)
 
 
 SWEEP_FAMILIES: tuple[str, ...] = (
@@ -320,20 +329,20 @@ def _period_us(planner: str, sim: SimParams, repeat: int) -> tuple[float, float,
 
 def _period_ratio(planner: str, repeat: int, size: Sizes) -> Figure:
     sim = _sim(size)
-    base, base_s, base_outcome = _period_us("modified", sim, repeat)
+    base, base_s, base_outcome = _period_us(BASE_PLANNER, sim, repeat)
     cost, flown_s, outcome = _period_us(planner, sim, repeat)
     return {
         "value": cost / base,
-        "unit": "x modified's cost per control period",
+        "unit": f"x {BASE_PLANNER}'s cost per control period",
         "conditions": {
             "scene": "paper_fig7",
             "vehicles": 1,
             f"{planner}_us_per_period": round(cost, 1),
-            "modified_us_per_period": round(base, 1),
+            f"{BASE_PLANNER}_us_per_period": round(base, 1),
             f"{planner}_simulated_s": flown_s,
-            "modified_simulated_s": base_s,
+            f"{BASE_PLANNER}_simulated_s": base_s,
             f"{planner}_outcome": outcome,
-            "modified_outcome": base_outcome,
+            f"{BASE_PLANNER}_outcome": base_outcome,
             "control_dt_s": sim.control_dt,
             "physics_dt_s": sim.dt,
             "timing": "whole flights (sensing, planner, control, physics), best of repeat, one run for both",
@@ -341,17 +350,13 @@ def _period_ratio(planner: str, repeat: int, size: Sizes) -> Figure:
     }
 
 
-def harmonic_period_ratio(repeat: int = 3, size: Sizes = FULL) -> Figure:
-    """Wall time per control period of ``harmonic`` over ``modified``'s, one vehicle on
-    paper_fig7, measured in one run; its harmonic solve (once: it senses the whole
-    world at the start) is included."""
-    return _period_ratio("harmonic", repeat, size)
+def _period_ratio_of(planner: str) -> Callable[[int, Sizes], Figure]:
+    def measure(repeat: int = 3, size: Sizes = FULL) -> Figure:
+        return _period_ratio(planner, repeat, size)
 
-
-def escape_period_ratio(repeat: int = 3, size: Sizes = FULL) -> Figure:
-    """The same for ``escape``: the modified field until trapped, then its sensed map's
-    geodesic field (computed again whenever it senses a new obstacle)."""
-    return _period_ratio("escape", repeat, size)
+    measure.__doc__ = (f"Wall time per control period of ``{planner}`` over the modified field's, one vehicle on "
+                       "paper_fig7, measured in one run; its navigation maps' solves included.")  # fmt: skip
+    return measure
 
 
 def harmonic_solve_ms(repeat: int = 3, size: Sizes = FULL) -> Figure:
@@ -362,7 +367,7 @@ def harmonic_solve_ms(repeat: int = 3, size: Sizes = FULL) -> Figure:
     from apf_viz.studies.families import generate, parse_spec
     from apf_viz.vehicle.quadrotor import QuadrotorParams
 
-    params = get_planner("harmonic").defaults
+    params = PlannerParams()  # the navigation grid's defaults, which every planner that keeps one reads
     cell = params.nav_cell if size == FULL else 4.0
     scene = generate(parse_spec("clutter:count=40"), 0)
     grid = nav.nav_grid(scene.bounds, scene.obstacle_array(), QuadrotorParams().body_radius + params.nav_margin, cell)
@@ -397,8 +402,7 @@ FIGURES: dict[str, Measure] = {
     "surface_ms_small": surface_ms_small,
     "surface_ms_virtual": surface_ms_virtual,
     "sweep_flights_per_s": sweep_flights_per_s,
-    "harmonic_period_ratio": harmonic_period_ratio,
-    "escape_period_ratio": escape_period_ratio,
+    **{f"{name}_period_ratio": _period_ratio_of(name) for name, p in PLANNERS.items() if p.steers},
     "harmonic_solve_ms": harmonic_solve_ms,
 }
 """Every figure of ``apf-viz bench`` by name: a :data:`Measure` giving a :data:`Figure`."""
