@@ -49,16 +49,17 @@ class Run:
 
     scene: SceneArg
     """Scene file (TOML), or a shipped scene's name (apf-viz scenes lists them)."""
-    planner: Annotated[str | None, tyro.conf.arg(metavar="NAME")] = None
-    """khatib, modified, zhu or virtual (default: the scene's [planner] name, else virtual)."""
+    planner: Annotated[str | None, tyro.conf.arg(metavar="NAME", help_behavior_hint="")] = None
+    """A planner's name (apf-viz scenes and the README list them; default: the scene's [planner] name, else
+    virtual)."""
     set: Sets = ()
     """Parameter overrides, repeatable: a planner gain (k_r=900) or TABLE.KEY with TABLE one of planner, quadrotor,
     controller, sim (sim.dt=0.0005)."""
-    out: Annotated[Path | None, tyro.conf.arg(metavar="FILE")] = None
+    out: Annotated[Path | None, tyro.conf.arg(metavar="FILE", help_behavior_hint="(optional)")] = None
     """Write the trajectory here: .csv (header row with units) or .json (with scene and parameters)."""
-    video: Annotated[Path | None, tyro.conf.arg(metavar="FILE")] = None
+    video: Annotated[Path | None, tyro.conf.arg(metavar="FILE", help_behavior_hint="(optional)")] = None
     """Write the flight seen from above as a video: .mp4 or .gif (a progress bar on stderr)."""
-    video_rate: Annotated[float | None, tyro.conf.arg(metavar="N")] = None
+    video_rate: Annotated[float | None, tyro.conf.arg(metavar="N", help_behavior_hint="")] = None
     """Frames per simulated second of the video (default 20 for MP4, 5 for GIF; at least 5 and 2)."""
     video_speed: Annotated[float, tyro.conf.arg(metavar="X")] = 1.0
     """Simulated seconds per second of video (1: real time)."""
@@ -76,13 +77,13 @@ class Compare:
     """Fly only these planners, repeatable (default: every planner)."""
     set: Sets = ()
     """Parameter overrides, repeatable, applied to every planner that uses the key."""
-    out: Annotated[Path | None, tyro.conf.arg(metavar="FILE")] = None
+    out: Annotated[Path | None, tyro.conf.arg(metavar="FILE", help_behavior_hint="(optional)")] = None
     """Write every planner's trajectory here (.csv or .json)."""
-    figure: Annotated[Path | None, tyro.conf.arg(metavar="FILE.png")] = None
+    figure: Annotated[Path | None, tyro.conf.arg(metavar="FILE.png", help_behavior_hint="(optional)")] = None
     """Draw a top-down figure of the paths (PNG), as in the paper's Figs. 7-9."""
-    video: Annotated[Path | None, tyro.conf.arg(metavar="FILE")] = None
+    video: Annotated[Path | None, tyro.conf.arg(metavar="FILE", help_behavior_hint="(optional)")] = None
     """Write the flights seen from above as a video: .mp4 or .gif (a progress bar on stderr)."""
-    video_rate: Annotated[float | None, tyro.conf.arg(metavar="N")] = None
+    video_rate: Annotated[float | None, tyro.conf.arg(metavar="N", help_behavior_hint="")] = None
     """Frames per simulated second of the video (default 20 for MP4, 5 for GIF; at least 5 and 2)."""
     video_speed: Annotated[float, tyro.conf.arg(metavar="X")] = 1.0
     """Simulated seconds per second of video (1: real time)."""
@@ -107,7 +108,7 @@ class Bench:
     repeat: int = 3
     """Timed repetitions of each figure (the best is reported)."""
     view: bool = False
-    """Also the browser app's figures: frames/s, surface latency, bytes/s (needs Chromium and playwright)."""
+    """Also the browser app's figures: frames/s, surface latency, bytes/s (needs Chromium and the view extra, Playwright)."""
     tiny: bool = False
     """Tiny cases (2 s flights, 16 vehicles, 32x32 grids): a smoke run that checks every figure runs; its
     numbers mean nothing."""
@@ -144,7 +145,7 @@ class Import:
     """Goal position, m, in the source's frame, before --scale."""
     scale: float = 1.0
     """Multiplies every length of the source: positions, radii, a map's resolution and origin."""
-    name: Annotated[str | None, tyro.conf.arg(metavar="NAME")] = None
+    name: Annotated[str | None, tyro.conf.arg(metavar="NAME", help_behavior_hint="")] = None
     """The scene's name (default: the source file's stem)."""
 
 
@@ -152,15 +153,15 @@ class Import:
 class Serve:
     """Serve the browser app (what `apf-viz` with no arguments does)."""
 
-    scene: Annotated[str | None, tyro.conf.Positional, tyro.conf.arg(metavar="SCENE")] = None
-    """Scene file (TOML) or shipped scene's name to open (default: paper_fig7)."""
+    scene: Annotated[str, tyro.conf.Positional, tyro.conf.arg(metavar="SCENE")] = scenes.DEFAULT_SCENE
+    """Scene file (TOML) or shipped scene's name to open."""
     host: str = "127.0.0.1"
     """Address to listen on: 127.0.0.1 is this machine only; 0.0.0.0 is every interface."""
     port: int = 8080
     """Port (if busy, the next free one is taken and printed)."""
     exports: Path = Path("exports")
     """Folder that trajectory and screenshot exports are written to."""
-    planner: Annotated[str | None, tyro.conf.arg(metavar="NAME")] = None
+    planner: Annotated[str | None, tyro.conf.arg(metavar="NAME", help_behavior_hint="")] = None
     """Planner to fly first (default: the scene's [planner] name, else virtual)."""
     compare: bool = False
     """Start in compare mode: every planner flies at once."""
@@ -192,19 +193,19 @@ class Sweep:
     """Parameter overrides, repeatable, applied to every planner that uses the key."""
     margin: float = 0.5
     """Room kept round the airframe when checking for a collision-free path, m."""
-    workers: int | None = None
+    workers: Annotated[int | None, tyro.conf.arg(metavar="N", help_behavior_hint="")] = None
     """Local worker processes (default: the core count; 1 flies in this process)."""
-    scheduler: Annotated[str | None, tyro.conf.arg(metavar="ADDRESS")] = None
+    scheduler: Annotated[str | None, tyro.conf.arg(metavar="ADDRESS", help_behavior_hint="(optional)")] = None
     """A Dask distributed scheduler (tcp://HOST:8786), or 'local' for a LocalCluster here (needs apf-viz[cluster])."""
-    out: Annotated[Path | None, tyro.conf.arg(metavar="FILE")] = None
+    out: Annotated[Path | None, tyro.conf.arg(metavar="FILE", help_behavior_hint="(optional)")] = None
     """Write the runs here, .csv or .json, as they finish and at the end."""
-    resume: Annotated[Path | None, tyro.conf.arg(metavar="FILE")] = None
+    resume: Annotated[Path | None, tyro.conf.arg(metavar="FILE", help_behavior_hint="(optional)")] = None
     """Keep the runs of this file (a sweep's --out) and fly only the others."""
-    figure: Annotated[Path | None, tyro.conf.arg(metavar="FILE.png")] = None
+    figure: Annotated[Path | None, tyro.conf.arg(metavar="FILE.png", help_behavior_hint="")] = None
     """Draw the success rates per family and planner, and the failed scenes of one planner (PNG)."""
-    figure_planner: Annotated[str | None, tyro.conf.arg(metavar="NAME")] = None
+    figure_planner: Annotated[str | None, tyro.conf.arg(metavar="NAME", help_behavior_hint="")] = None
     """The planner whose failed scenes the figure shows (default: the last planner flown)."""
-    scenes_dir: Annotated[Path | None, tyro.conf.arg(metavar="DIR")] = None
+    scenes_dir: Annotated[Path | None, tyro.conf.arg(metavar="DIR", help_behavior_hint="(optional)")] = None
     """Write the generated scenes here as ID.toml (a failure can then be opened in the app)."""
     strict: bool = False
     """A scene file that fails to load is an error (exit 2), not a line under the table."""
@@ -224,6 +225,10 @@ Command = (
     | Annotated[Import, tyro.conf.subcommand("import")]
     | Annotated[Serve, tyro.conf.subcommand("serve")]
 )
+
+
+SUBCOMMANDS: tuple[str, ...] = ("run", "compare", "scenes", "sweep", "bench", "clutter", "import", "serve")
+"""The commands' names; a command line that starts with none of them is ``serve``'s."""
 
 
 def parse_sets(items: Iterable[str]) -> dict[str, dict[str, float | int]]:
@@ -643,7 +648,7 @@ def serve(cmd: Serve) -> None:
         raise UsageError(f"--planner: {UnknownPlanner(cmd.planner)}")
     if not 0 <= cmd.port <= 65535:
         raise UsageError(f"--port: must be in 0..65535, got {cmd.port}")
-    scenes.load(cmd.scene or scenes.DEFAULT_SCENE)  # a bad file: one line and exit 2, before the server starts
+    scenes.load(cmd.scene)  # a bad file: one line and exit 2, before the server starts
     from apf_viz.app.server import check_exports
     from apf_viz.app.server import serve as serve_app
 
@@ -662,8 +667,8 @@ def serve(cmd: Serve) -> None:
 def main(argv: list[str] | None = None) -> None:
     """Entry point of the ``apf-viz`` console script; no arguments serves the app."""
     argv = sys.argv[1:] if argv is None else argv
-    if not argv:
-        argv = ["serve"]
+    if not argv or (argv[0] not in SUBCOMMANDS and argv[0] not in ("-h", "--help")):
+        argv = ["serve", *argv]  # the default command, its options and scene without the word
     cmd = tyro.cli(Command, args=argv, prog="apf-viz", config=(tyro.conf.FlagCreatePairsOff,))
     handlers = {Run: run, Compare: compare, Scenes: list_scenes, Sweep: run_sweep, Bench: bench, Clutter: clutter,
                 Import: import_source, Serve: serve}  # fmt: skip

@@ -819,10 +819,12 @@ def _serve(*args: str, cwd: Path) -> tuple[subprocess.Popen, str]:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("args", [(), ("serve", "paper_fig9", "--port", "0")])
+@pytest.mark.parametrize("args", [(), ("serve", "paper_fig9", "--port", "0"), ("--port", "8201"),
+                                  ("paper_fig9", "--port", "8202")])  # fmt: skip
 def test_serve_prints_its_local_address_serves_the_page_and_frees_the_port_on_ctrl_c(args, tmp_path):
-    # With no arguments: port 8080, or the next free one if it is taken. A shipped
-    # scene is named from a folder that has no scenes/.
+    # With no arguments: port 8080, or the next free one if it is taken; serve's options,
+    # and its scene, without the word serve. A shipped scene is named from a folder that
+    # has no scenes/.
     args_used: tuple[str, ...] = args
     proc, url = _serve(*args_used, cwd=tmp_path)
     try:
@@ -830,6 +832,8 @@ def test_serve_prints_its_local_address_serves_the_page_and_frees_the_port_on_ct
         assert host == "127.0.0.1"
         if not args:
             assert int(port) >= 8080
+        if args and args[0] != "serve":
+            assert int(port) >= int(args[-1])  # the port asked for, or the next free one
         with urllib.request.urlopen(url, timeout=10) as page:
             assert page.status == 200 and b"<html" in page.read().lower()
     finally:

@@ -281,3 +281,40 @@ def test_a_wheel_installed_elsewhere_finds_the_shipped_scenes_by_name(tmp_path):
     assert '"outcome": "timeout"' in flown.stdout
     missing = run("run", "paper_fig99")
     assert missing.returncode == 2 and "shipped" in missing.stderr
+
+
+@pytest.mark.slow
+def test_the_wheel_without_extras_imports_every_module_in_a_fresh_environment(tmp_path):
+    """The package is the product: installed from its wheel with its own dependencies
+    only (no test, view or cluster extra) into an environment of its own, every module
+    of the package imports."""
+    wheels = tmp_path / "wheels"
+    build = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
+                            "-w", str(wheels), str(ROOT)], capture_output=True, text=True)  # fmt: skip
+    assert build.returncode == 0, build.stderr
+    (wheel,) = wheels.glob("apf_viz-*.whl")
+    env = tmp_path / "bare"
+    venv.EnvBuilder(with_pip=True).create(env)
+    python = env / "bin" / "python"
+    install = subprocess.run([str(python), "-m", "pip", "install", "-q", str(wheel)], capture_output=True, text=True,
+                             timeout=1200)  # fmt: skip
+    assert install.returncode == 0, install.stderr[-2000:]
+    code = (
+        "import importlib, pkgutil, apf_viz\n"
+        "names = [m.name for m in pkgutil.walk_packages(apf_viz.__path__, 'apf_viz.')]\n"
+        "for name in names:\n"
+        "    importlib.import_module(name)\n"
+        "import sys\n"
+        "extras = sorted({'playwright', 'dask', 'distributed', 'pytest', 'hypothesis'} & set(sys.modules))\n"
+        "print(len(names), apf_viz.__file__, extras)\n"
+    )
+    clean = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    out = subprocess.run([str(python), "-c", code], capture_output=True, text=True, cwd=tmp_path, env=clean,
+                         timeout=300)  # fmt: skip
+    assert out.returncode == 0, out.stderr[-2000:]
+    count, where, extras = out.stdout.split(maxsplit=2)
+    assert int(count) == len(MODULES) - 1 and where.startswith(str(env)), out.stdout  # every module but the face
+    assert extras.strip() == "[]", "an extra was imported"
+    missing = subprocess.run([str(python), "-c", "import playwright"], capture_output=True, text=True)
+    assert missing.returncode != 0, "the environment has no extras: Playwright is not there"
+

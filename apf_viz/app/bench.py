@@ -181,7 +181,10 @@ def view_figures(
 ) -> dict[str, Any]:
     """The view's figures as ``name -> {value, unit, conditions}``; ``browser_nice``
     (None: leave it) is the priority the browser's processes are given."""
-    from playwright.sync_api import sync_playwright
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        raise ImportError("needs Playwright, in the view extra: pip install 'apf-viz[view]'") from None
 
     from apf_viz.app.server import App
 
