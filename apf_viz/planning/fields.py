@@ -8,7 +8,12 @@ Units: positions and distances in m, potentials in J (= N m), forces in N.
 
 The paper is "Avoiding Local Minima for Path Planning Quadrotor Based on Modified
 Potential Field" (2018); equation numbers below are the paper's. Where the text has
-typos, the reading follows ``shared/notes/paper-notes.md`` (notes, section 2).
+typos the reading here is this one (the README's "Reading the paper" gives the why):
+the activation condition of eqs. 20-31 and 50-53 (``x_t <= d_o``) is ``rho <= d_o``,
+the distance to that obstacle; eq. 17 is read like eq. 16 (without its absolute
+values); eqs. 46-47 are one equation whose sign is restored, the gradient of the
+conic-quadratic potential of eqs. 44-45 taken on the norm, not per axis; eq. 18 is
+the magnitude ``sqrt(F_x^2 + F_y^2)`` and eq. 19 its heading.
 """
 
 from __future__ import annotations
@@ -39,7 +44,7 @@ def attraction(
 
         U = k_a d_l (d - d_l / 2),   F = -k_a d_l (p - p_goal) / d         eqs (44)-(47)
 
-    read on the norm, not per axis, with the sign of eq (11) (notes, section 2). The
+    read on the norm, not per axis, with the sign of eq (11) (README, "Reading the paper"). The
     constant ``-k_a d_l^2 / 2`` makes U continuous at ``d_l``; eq (44) omits it, which
     changes no force. ``d_l = inf`` gives Khatib's unsaturated attraction, eq (5).
 
@@ -104,7 +109,7 @@ def repulsion(
 
     - Khatib, eqs (7)-(8): ``a = eta``, ``b = 0``, ``d_o = rho_0``.
     - The paper's modified repulsion, eqs (13)-(15) and (50)-(53), with the activation
-      condition read as ``rho <= d_o`` (notes, section 2): ``a = 0``, ``b = K_r``. The
+      condition read as ``rho <= d_o`` (README, "Reading the paper"): ``a = 0``, ``b = K_r``. The
       potential is ``K_r / rho`` shifted by ``-K_r / d_o`` so it is continuous at
       ``d_o``; eq (50) omits the shift, which changes no force. The force keeps the
       paper's jump from ``K_r / d_o^2`` to 0 at ``d_o``.

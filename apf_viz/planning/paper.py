@@ -139,7 +139,7 @@ def virtual_discs(obstacles: np.ndarray, params: PlannerParams) -> VirtualDiscs:
 
     The disc repels with the same law and gains as a real obstacle (eqs (22), (25),
     (28), (31)), measured from its rim: as a disc it turns the local minimum into a
-    saddle the vehicle slides off (notes, section 4), where a point repulsor at the
+    saddle the vehicle slides off (README, "Reading the paper"), where a point repulsor at the
     midpoint would only move the minimum back.
 
     Raises :class:`~apf_viz.checks.ParamError` (key ``robot_width``) if the discs would
@@ -160,7 +160,7 @@ def virtual_discs(obstacles: np.ndarray, params: PlannerParams) -> VirtualDiscs:
 def zhu_agents(obstacles: np.ndarray, params: PlannerParams) -> VirtualDiscs:
     """The Zhu et al. (2008) baseline, reconstructed: the paper cites a virtual obstacle
     "formed by several internal agents" that closes the gap of Fig. 7 but not that of
-    Fig. 8, and gives no formulas (notes, section 5).
+    Fig. 8, and gives no formulas (README, "Reading the paper").
 
     Reconstruction: a chain of ``zhu_agents`` agents, discs of at most
     ``zhu_agent_radius``, links the two obstacles of a pair when it can span the gap

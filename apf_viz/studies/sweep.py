@@ -649,8 +649,9 @@ def figure(
         ax.set_xticks([])
         ax.set_yticks([])
     solvable = sum(1 for r in result.runs if r["planner"] == planner and r["solvable"])
+    where = " (right)" if shown else ""  # the thumbnails' panel is there only when a scene failed
     fig.suptitle(f"apf-viz sweep: {len(result.items)} scenes, {len(result.runs)} flights; {planner} failed on"
-                 f" {len(failed)} of {solvable} solvable scenes (right)", fontsize=9)  # fmt: skip
+                 f" {len(failed)} of {solvable} solvable scenes{where}", fontsize=9)  # fmt: skip
     fig.tight_layout()
     if path is not None:
         fig.savefig(path, dpi=110)

@@ -1,7 +1,7 @@
 """Corke's quadrotor: parameters and rigid-body dynamics, vectorised over vehicles.
 
 Conventions (the paper's eqs (32)-(37) use Corke's z-down frame; any consistent
-rigid-body model with the four rotor speeds as inputs serves, notes section 2):
+rigid-body model with the four rotor speeds as inputs serves):
 
 - World frame: x east, y north, z up, metres. Gravity is ``-g`` along z.
 - Body frame: x forward (towards rotor 1), y left (towards rotor 2), z up along the
@@ -55,7 +55,7 @@ class S:
 
 @dataclass(frozen=True)
 class QuadrotorParams:
-    """Corke's quadrotor (Robotics, Vision and Control; notes, section 6)."""
+    """Corke's quadrotor (Robotics, Vision and Control, and robotics-toolbox-python's quad_model)."""
 
     mass: float = 4.0
     """Mass M, kg."""
