@@ -63,8 +63,8 @@ def scenes(draw):
     inside = st.tuples(st.floats(bounds[0], bounds[1]), st.floats(bounds[2], bounds[3]))
     obstacles = draw(st.lists(st.builds(sc.Obstacle, finite, finite, st.floats(0, 0.01)), max_size=5))
     return sc.Scene(
-        name=draw(st.text(min_size=1).filter(str.strip)),
-        description=draw(st.text()),
+        name=draw(st.text(min_size=1, max_size=sc.MAX_NAME_CHARS).filter(str.strip)),  # a valid scene: within the limit
+        description=draw(st.text(max_size=sc.MAX_DESCRIPTION_CHARS)),
         bounds=bounds,
         start=draw(inside),
         goal=draw(inside),
