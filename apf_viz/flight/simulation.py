@@ -48,10 +48,11 @@ from apf_viz.planning import (
     potentials,
     stack_models,
 )
+from apf_viz.planning.model import field_sums_loop
 from apf_viz.planning.solver import MapSolver
 from apf_viz.vehicle import quadrotor
-from apf_viz.vehicle.controller import ControllerParams, Gains, control
-from apf_viz.vehicle.quadrotor import Fleet, QuadrotorParams, S
+from apf_viz.vehicle.controller import ControllerParams, Gains, control, control_loop, minimum
+from apf_viz.vehicle.quadrotor import Fleet, QuadrotorParams, S, integrate
 from apf_viz.worlds import scene as scenes
 from apf_viz.worlds.params import SimParams, override
 from apf_viz.worlds.scene import Scene
@@ -420,11 +421,76 @@ class Simulation:
     def run(self) -> list[RunResult]:
         """Step until every vehicle has ended; the results in the vehicles' order."""
         while self.running:
-            self.step()
+            self.advance(1 << 30)
         return self.results()
 
     def step(self) -> None:
         """One control period for every running vehicle."""
+        self.advance(1)
+
+    def advance(self, periods: int) -> int:
+        """Up to ``periods`` control periods for every running vehicle (fewer if every
+        vehicle ends first); returns how many were flown. The vehicles that fly by their
+        fields alone (no crew, no governor, nothing pending) fly in one compiled loop
+        (:func:`_periods`) that hands the batch back to Python only for a recorded
+        sample or an event: something newly sensed, a saturated rotor, an outcome, a
+        stall or a limit cycle; the rest fly period by period. Both give the same
+        numbers to the bit."""
+        done = 0
+        while done < periods and self.running:
+            w = self._w
+            if self.crews or self._pending or w.governed.any():
+                self._step_python()
+                done += 1
+                continue
+            flown, front = self._compiled(periods - done)
+            done += flown
+            if front is _WHOLE:  # the compiled loop left this period to Python whole
+                self._step_python()
+                done += 1
+            elif front is not None:  # it flew the period to its checks: Python decides
+                self._back(*front)
+                done += 1
+        return done
+
+    def _compiled(self, periods: int) -> tuple[int, Any]:
+        """Run :func:`_periods` for at most ``periods`` periods: the periods it flew whole,
+        and None (it flew them all), :data:`_WHOLE` (the next period needs Python from its
+        start) or the next period's results up to its checks (for :meth:`_back`)."""
+        w, p, model, fleet, gains = self._w, self.params, self._w.model, self._w.fleet, self._w.gains
+        n, m = len(w.ids), model.obstacle_radii.shape[1]
+        xy, vel = np.empty((n, 2)), np.empty((n, 2))
+        potential, out, surface = np.empty(n), np.empty((5, n, 2)), np.empty((n, m))
+        force, u, w2, rotors = np.empty((n, 2)), np.empty((n, 4)), np.empty((n, 4)), np.empty((n, 4))
+        saturated, clearance, tilt_cos = np.zeros(n, dtype=np.bool_), np.empty(n), np.empty(n)
+        pushing, code = np.zeros(n, dtype=np.bool_), np.zeros(n, dtype=np.int64)
+        stalled, cycling = np.zeros(n, dtype=np.bool_), np.zeros(n, dtype=np.bool_)
+        flown, status = _periods(
+            periods, self._tick, p.record_every, p.control_dt, p.t_max, p.substeps, p.dt,
+            model.goal, model.k_a, model.d_l, model.damping, model.disc_centres, model.disc_radii, w.active,
+            model.obstacle_valid, model.rep_quadratic, model.rep_linear, model.d_o, m, model.sensing_range, w.known,
+            w.state, w.altitude, fleet.mass, fleet.gravity, fleet.inertia, fleet.mixer, fleet.mixer_inv,
+            fleet.speed_min, fleet.speed_max, fleet.body_radius, gains.tan_tilt, gains.kp_z, gains.kd_z, gains.kp_att,
+            gains.kd_att, gains.kp_yaw, gains.kd_yaw,
+            w.escape_start, w.escape_from, w.escape_dir, p.escape_timeout, p.escape_distance, p.escape_force,
+            w.tolerance, w.bounds, self._flip_cos, p.altitude_band, w.anchor, w.xy_sum, w.force_sum, w.count,
+            p.stall_radius, p.stall_samples, p.stall_force, w.cycle_anchor, w.cycle_xy_sum, w.cycle_count,
+            w.cycle_goal_distance, p.cycle_radius, p.cycle_samples, p.cycle_progress, _OUTCOME_CODES,
+            w.min_clearance, w.min_tilt_cos, w.path_length,
+            xy, vel, potential, out, surface, force, u, w2, rotors, saturated, clearance, tilt_cos, pushing, code,
+            stalled, cycling,
+        )  # fmt: skip
+        self._tick += flown
+        if status == _ALL_FLOWN:
+            return flown, None
+        if status == _NEEDS_PYTHON:
+            return flown, _WHOLE
+        ev = FieldSums(potential, out[0], out[1], out[2], out[3], out[4], surface)
+        return flown, (w, xy, ev, force, rotors, clearance, code, stalled, cycling)
+
+    def _step_python(self) -> None:
+        """One control period, in Python and numpy: the whole batch, crews and governor
+        included."""
         w, p = self._w, self.params
         state = w.state
         xy, vel_xy = state[:, S.XY].copy(), state[:, S.VXY]
@@ -459,8 +525,16 @@ class Simulation:
                                     body=w.fleet.body_radius, margin=w.stop_margin, brake=w.brake,
                                     speed_cap=w.speed_cap, a_cap=w.a_cap)  # fmt: skip
         rotors = control(state, force, w.altitude, w.fleet, w.gains)
+        code, stalled, cycling = self._check_rows(w, xy, force, clearance, tilt_cos, pushing)
+        self._back(w, xy, ev, force, rotors, clearance, code, stalled, cycling)
 
-        ended = self._check(w, xy, force, clearance, tilt_cos, pushing)
+    def _back(self, w: _Working, xy: np.ndarray, ev: FieldSums, force: np.ndarray, rotors: np.ndarray,
+              clearance: np.ndarray, code: np.ndarray, stalled: np.ndarray, cycling: np.ndarray) -> None:  # fmt: skip
+        """The rest of a control period once its checks have run: the stalls told apart
+        and the outcomes decided, the sample recorded, the vehicles that ended taken
+        out, the physics steps for the others."""
+        p = self.params
+        ended = self._decide(w, xy, code, stalled, cycling)
         any_ended = ended.any()
         if any_ended or self._tick % p.record_every == 0:
             self._record(w, ev, force, rotors, clearance, ended)
@@ -539,7 +613,7 @@ class Simulation:
         vid = int(w.ids[row])
         return self._react(w, row, vid, self._crew_of.get(vid), where, kind)
 
-    def _check(
+    def _check_rows(
         self,
         w: _Working,
         xy: np.ndarray,
@@ -547,9 +621,9 @@ class Simulation:
         clearance: np.ndarray,
         tilt_cos: np.ndarray,
         pushing: np.ndarray,
-    ) -> np.ndarray:
-        """Outcomes reached at this instant; updates the stall logic. Returns which
-        rows of the working set have ended."""
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The outcomes reached at this instant (codes, 0 for none), and which rows have
+        stalled and which are cycling; updates the stall and limit-cycle windows."""
         p = self.params
         n = len(xy)
         code, stalled, cycling = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.bool_), np.zeros(n, dtype=np.bool_)
@@ -561,6 +635,13 @@ class Simulation:
             w.cycle_anchor, w.cycle_xy_sum, w.cycle_count, w.cycle_goal_distance, p.cycle_radius, p.cycle_samples,
             p.cycle_progress, _OUTCOME_CODES, code, stalled, cycling,
         )  # fmt: skip
+        return code, stalled, cycling
+
+    def _decide(
+        self, w: _Working, xy: np.ndarray, code: np.ndarray, stalled: np.ndarray, cycling: np.ndarray
+    ) -> np.ndarray:
+        """Each stall told apart, each limit cycle made a trap, the outcomes decided
+        between checks applied. Returns which rows of the working set have ended."""
         for row in np.flatnonzero(stalled) if stalled.any() else ():
             code[row] = self._classify_stall(w, int(row), xy[row], w.xy_sum[row] / w.count[row])
         for row in np.flatnonzero(cycling & (code == 0)) if cycling.any() else ():  # a limit cycle: a trap
@@ -829,6 +910,93 @@ def _check_rows(xy, goal, tolerance, bounds, clearance, tilt_cos, flip_cos, stat
                 cycle_xy_sum[i, 0] = cycle_xy_sum[i, 1] = 0.0
                 cycle_count[i] = 0
                 cycle_goal_distance[i] = goal_distance
+
+
+_ALL_FLOWN, _FRONT, _NEEDS_PYTHON = 0, 1, 2
+"""What :func:`_periods` returns with the periods it flew: it flew them all; it flew
+the next one to its checks (Python decides the rest, :meth:`Simulation._back`); the
+next one needs Python from its start (something newly sensed, a saturated rotor)."""
+_WHOLE = object()
+
+
+@numba.njit(cache=True, nogil=True)
+def _periods(periods, tick, record_every, control_dt, t_max, substeps, dt,
+             goal, k_a, d_l, damping, centres, radii, active, valid, quadratic, linear, d_o, m, sensing_range, known,
+             state, altitude, mass, gravity, inertia, mixer, mixer_inv, speed_min, speed_max, body_radius, tan_tilt,
+             kp_z, kd_z, kp_att, kd_att, kp_yaw, kd_yaw,
+             escape_start, escape_from, escape_dir, escape_timeout, escape_distance, escape_force,
+             tolerance, bounds, flip_cos, altitude_band, anchor, xy_sum, force_sum, count, stall_radius, stall_samples,
+             stall_force, cycle_anchor, cycle_xy_sum, cycle_count, cycle_goal_distance, cycle_radius, cycle_samples,
+             cycle_progress, codes,
+             min_clearance, min_tilt_cos, path_length,
+             xy, vel, potential, out, surface, force, u, w2, rotors, saturated, clearance, tilt_cos, pushing, code,
+             stalled, cycling):  # fmt: skip
+    """Up to ``periods`` control periods of :meth:`Simulation._step_python` for vehicles
+    that fly by their fields alone, in one compiled loop and in the same operations and
+    order (the same numbers to the bit): the field (:func:`~apf_viz.planning.model.field_sums`),
+    the sensing, a saddle's push, the controller, the checks, the physics steps and the
+    path flown. Returns ``(flown, status)``: the periods flown whole, and
+    :data:`_ALL_FLOWN`, :data:`_FRONT` (the next period was flown to its checks, whose
+    results are in the output arrays: an outcome, a stall, a limit cycle or a sample to
+    record) or :data:`_NEEDS_PYTHON` (the next period senses something new or saturates a
+    rotor, and nothing of it has been done)."""
+    n = state.shape[0]
+    for flown in range(periods):
+        t = (tick + flown) * control_dt
+        for i in range(n):
+            xy[i, 0], xy[i, 1] = state[i, _X], state[i, _Y]
+            vel[i, 0], vel[i, 1] = state[i, _VX], state[i, _VY]
+        field_sums_loop(xy, vel, goal, k_a, d_l, damping, centres, radii, active, valid, quadratic, linear, d_o, m,
+                        potential, out, surface)  # fmt: skip
+        for i in range(n):
+            for j in range(m):
+                if surface[i, j] <= sensing_range[i] and not known[i, j]:
+                    return flown, _NEEDS_PYTHON
+        any_pushing = False
+        for i in range(n):
+            c = np.inf
+            for j in range(m):
+                c = minimum(c, surface[i, j])
+            clearance[i] = c - body_radius[i]
+            tilt_cos[i] = math.cos(state[i, _ROLL]) * math.cos(state[i, _PITCH])
+            force[i, 0], force[i, 1] = out[4, i, 0], out[4, i, 1]
+            pushing[i] = t - escape_start[i] < escape_timeout
+            any_pushing |= pushing[i]
+        if any_pushing:  # as numpy adds the push: to every row, nothing where none pushes
+            for i in range(n):
+                if pushing[i]:
+                    away = math.hypot(xy[i, 0] - escape_from[i, 0], xy[i, 1] - escape_from[i, 1])
+                    pushing[i] = away < escape_distance
+                push = escape_force * (1.0 if pushing[i] else 0.0)
+                force[i, 0] = force[i, 0] + push * escape_dir[i, 0]
+                force[i, 1] = force[i, 1] + push * escape_dir[i, 1]
+        control_loop(state, force, altitude, mass, gravity, inertia, mixer_inv, speed_min, speed_max, tan_tilt, kp_z,
+                     kd_z, kp_att, kd_att, kp_yaw, kd_yaw, u, w2, rotors, saturated)  # fmt: skip
+        for i in range(n):
+            if saturated[i]:
+                return flown, _NEEDS_PYTHON
+        flagged = (tick + flown) % record_every == 0
+        for i in range(n):
+            min_clearance[i] = minimum(min_clearance[i], clearance[i])
+            min_tilt_cos[i] = minimum(min_tilt_cos[i], tilt_cos[i])
+            code[i], stalled[i], cycling[i] = 0, False, False
+        _check_rows(xy, goal, tolerance, bounds, clearance, tilt_cos, flip_cos, state, state[:, _Z], altitude,
+                    altitude_band, t >= t_max, force, pushing, anchor, xy_sum, force_sum, count, stall_radius,
+                    stall_samples, stall_force, cycle_anchor, cycle_xy_sum, cycle_count, cycle_goal_distance,
+                    cycle_radius, cycle_samples, cycle_progress, codes, code, stalled, cycling)  # fmt: skip
+        for i in range(n):
+            flagged |= code[i] != 0 or stalled[i] or cycling[i]
+        if flagged:
+            return flown, _FRONT
+        integrate(state, rotors, mixer, mass, inertia, gravity, dt, substeps)
+        for i in range(n):
+            path_length[i] += math.hypot(state[i, _X] - xy[i, 0], state[i, _Y] - xy[i, 1])
+    return periods, _ALL_FLOWN
+
+
+_X, _Y, _Z, _VX, _VY, _ROLL, _PITCH = S.X, S.Y, S.Z, S.VX, S.VY, S.ROLL, S.PITCH
+"""The state's columns :func:`_periods` reads, as module constants (numba reads no
+class attributes)."""
 
 
 def _top_speed(params: PlannerParams) -> float:

@@ -509,3 +509,8 @@ def _field_sums(points, velocity, goal, k_a, d_l, damping, centres, radii, activ
         out[3, i, 0], out[3, i, 1] = xi * velocity[i, 0], xi * velocity[i, 1]
         for c in range(2):
             out[4, i, c] = out[0, i, c] + out[1, i, c] + out[2, i, c] + out[3, i, c]
+
+
+field_sums_loop = _field_sums
+"""The compiled loop of :func:`field_sums`, for other compiled loops to call (the
+simulation's control periods): its arguments are :func:`field_sums`'s arrays."""

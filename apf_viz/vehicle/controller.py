@@ -13,8 +13,10 @@ those of :mod:`apf_viz.vehicle.quadrotor`.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from apf_viz.checks import ParamError, check_numbers
@@ -109,37 +111,73 @@ def control(
     the rotors' range gets :func:`prioritised` speeds instead (the others' are exactly
     those).
     """
-    g = fleet.gravity
-    a_xy = force / fleet.mass[:, None]
-    a_v = g + gains.kp_z * (altitude - state[:, S.Z]) - gains.kd_z * state[:, S.VZ]
-    a_v = np.minimum(np.maximum(a_v, 0.3 * g), 1.8 * g)  # np.clip, without its wrapper's cost
-    ax, ay = a_xy[:, 0], a_xy[:, 1]
-    a_norm = np.sqrt(ax**2 + ay**2)
-    a_max = a_v * gains.tan_tilt
-    a_xy = a_xy * (np.minimum(1.0, a_max / np.maximum(a_norm, 1e-12)))[:, None]
-
-    roll, pitch, yaw = state[:, S.ROLL], state[:, S.PITCH], state[:, S.YAW]
-    cy, sy = np.cos(yaw), np.sin(yaw)
-    ax = cy * a_xy[:, 0] + sy * a_xy[:, 1]
-    ay = -sy * a_xy[:, 0] + cy * a_xy[:, 1]
-    pitch_d = np.arctan2(ax, a_v)
-    roll_d = np.arctan2(-ay, np.sqrt(ax * ax + a_v * a_v))
-    tilt_cos = np.maximum(np.cos(roll) * np.cos(pitch), 0.5)
-
-    yaw_err = -np.arctan2(sy, cy)  # wrapped to (-pi, pi]
-    inertia = fleet.inertia
-    u = np.empty((len(state), 4))
-    u[:, 0] = fleet.mass * a_v / tilt_cos
-    u[:, 1] = inertia[:, 0] * (gains.kp_att * (roll_d - roll) - gains.kd_att * state[:, S.P])
-    u[:, 2] = inertia[:, 1] * (gains.kp_att * (pitch_d - pitch) - gains.kd_att * state[:, S.Q])
-    u[:, 3] = inertia[:, 2] * (gains.kp_yaw * yaw_err - gains.kd_yaw * state[:, S.R])
-    w2 = np.einsum("nij,nj->ni", fleet.mixer_inv, u)
-    lo, hi = (fleet.speed_min**2)[:, None], (fleet.speed_max**2)[:, None]
-    saturated = ((w2 < lo) | (w2 > hi)).any(axis=1)
+    n = len(state)
+    w2, speeds, saturated = np.empty((n, 4)), np.empty((n, 4)), np.zeros(n, dtype=np.bool_)
+    u = np.empty((n, 4))
+    _control(state, np.ascontiguousarray(force, dtype=float), altitude, fleet.mass, fleet.gravity, fleet.inertia,
+             fleet.mixer_inv, fleet.speed_min, fleet.speed_max, gains.tan_tilt, gains.kp_z, gains.kd_z, gains.kp_att,
+             gains.kd_att, gains.kp_yaw, gains.kd_yaw, u, w2, speeds, saturated)  # fmt: skip
     if saturated.any():
-        w2[saturated] = prioritised(fleet.mixer_inv[saturated], u[saturated], lo[saturated, 0], hi[saturated, 0])
-    w2 = np.minimum(np.maximum(w2, lo), hi)
-    return np.sqrt(w2)
+        lo, hi = (fleet.speed_min**2)[saturated, None], (fleet.speed_max**2)[saturated, None]
+        fixed = prioritised(fleet.mixer_inv[saturated], u[saturated], lo[:, 0], hi[:, 0])
+        speeds[saturated] = np.sqrt(np.minimum(np.maximum(fixed, lo), hi))
+    return speeds
+
+
+@numba.njit(inline="always")
+def _maximum(a: float, b: float) -> float:  # numpy's maximum: NaN if either is NaN
+    return a if (a >= b or a != a) else b
+
+
+@numba.njit(inline="always")
+def _minimum(a: float, b: float) -> float:  # numpy's minimum: NaN if either is NaN
+    return a if (a <= b or a != a) else b
+
+
+_Z, _VZ, _ROLL, _PITCH, _YAW, _P, _Q, _R = S.Z, S.VZ, S.ROLL, S.PITCH, S.YAW, S.P, S.Q, S.R
+"""The state's columns the kernel reads, as module constants (numba reads no class
+attributes)."""
+
+
+@numba.njit(cache=True, nogil=True)
+def _control(state, force, altitude, mass, gravity, inertia, mixer_inv, speed_min, speed_max, tan_tilt, kp_z, kd_z,
+             kp_att, kd_att, kp_yaw, kd_yaw, u, w2, speeds, saturated):  # fmt: skip
+    """The loop of :func:`control`, vehicle by vehicle, in the operations and the order
+    numpy evaluates them (the tests hold the two to the bit): the demand ``u`` ``(N, 4)``
+    (thrust, N; torques, N m), the rotor speeds squared ``w2`` it asks for, and the rotor
+    speeds, rad/s, of the rows that are not ``saturated`` (those need :func:`prioritised`)."""
+    for i in range(state.shape[0]):
+        g = gravity[i]
+        ax0, ay0 = force[i, 0] / mass[i], force[i, 1] / mass[i]
+        a_v = g + kp_z[i] * (altitude[i] - state[i, _Z]) - kd_z[i] * state[i, _VZ]
+        a_v = _minimum(_maximum(a_v, 0.3 * g), 1.8 * g)
+        a_norm = math.sqrt(ax0 * ax0 + ay0 * ay0)
+        a_max = a_v * tan_tilt[i]
+        scale = _minimum(1.0, a_max / _maximum(a_norm, 1e-12))
+        ax0, ay0 = ax0 * scale, ay0 * scale
+        roll, pitch, yaw = state[i, _ROLL], state[i, _PITCH], state[i, _YAW]
+        cy, sy = math.cos(yaw), math.sin(yaw)
+        ax = cy * ax0 + sy * ay0
+        ay = -sy * ax0 + cy * ay0
+        pitch_d = math.atan2(ax, a_v)
+        roll_d = math.atan2(-ay, math.sqrt(ax * ax + a_v * a_v))
+        tilt_cos = _maximum(math.cos(roll) * math.cos(pitch), 0.5)
+        yaw_err = -math.atan2(sy, cy)  # wrapped to (-pi, pi]
+        u[i, 0] = mass[i] * a_v / tilt_cos
+        u[i, 1] = inertia[i, 0] * (kp_att[i] * (roll_d - roll) - kd_att[i] * state[i, _P])
+        u[i, 2] = inertia[i, 1] * (kp_att[i] * (pitch_d - pitch) - kd_att[i] * state[i, _Q])
+        u[i, 3] = inertia[i, 2] * (kp_yaw[i] * yaw_err - kd_yaw[i] * state[i, _R])
+        lo, hi = speed_min[i] * speed_min[i], speed_max[i] * speed_max[i]
+        out = False
+        for k in range(4):  # the sum in the order numpy's einsum takes it (pairs 0+2 and 1+3)
+            m = mixer_inv[i, k]
+            w = (m[0] * u[i, 0] + m[2] * u[i, 2]) + (m[1] * u[i, 1] + m[3] * u[i, 3])
+            w2[i, k] = w
+            out |= (w < lo) | (w > hi)
+        saturated[i] = out
+        if not out:
+            for k in range(4):
+                speeds[i, k] = math.sqrt(_minimum(_maximum(w2[i, k], lo), hi))
 
 
 def prioritised(mixer_inv: np.ndarray, u: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -183,3 +221,9 @@ def prioritised(mixer_inv: np.ndarray, u: np.ndarray, lo: np.ndarray, hi: np.nda
         down = np.where(yaw < 0, (lo[:, None] - w2) / yaw, np.inf)
     q = np.clip(np.minimum(up, down).min(axis=1), 0.0, 1.0)[:, None]
     return w2 + q * yaw
+
+
+control_loop = _control
+"""The compiled loop of :func:`control`, for other compiled loops to call."""
+minimum = _minimum
+"""numpy's ``minimum`` of two floats (NaN if either is NaN), for compiled loops."""

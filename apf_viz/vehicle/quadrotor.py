@@ -199,16 +199,24 @@ def step(state: np.ndarray, rotor_speeds: np.ndarray, fleet: Fleet, dt: float, n
     per wall-clock second of physics alone. Each vehicle's arithmetic is the same
     whether it is stepped alone or in a batch.
     """
-    u = np.einsum("nij,nj->ni", fleet.mixer, rotor_speeds * rotor_speeds)
-    _integrate(state, u, fleet.mass, fleet.inertia, fleet.gravity, float(dt), int(n))
+    _integrate(state, np.ascontiguousarray(rotor_speeds, dtype=float), fleet.mixer, fleet.mass, fleet.inertia,
+               fleet.gravity, float(dt), int(n))  # fmt: skip
 
 
 @numba.njit(cache=True, nogil=True)
-def _integrate(state, u, mass, inertia, gravity, dt, n):
-    """The loop of :func:`step`: ``u`` ``(N, 4)`` is thrust, N, and torques, N m."""
+def _integrate(state, rotor_speeds, mixer, mass, inertia, gravity, dt, n):
+    """The loop of :func:`step`. The thrust, N, and torques, N m, are ``A w^2``, summed
+    in the order numpy's ``einsum`` sums them (pairs 0 + 2 and 1 + 3), so that a
+    vehicle's arithmetic is the same to the bit as in numpy."""
     for i in range(state.shape[0]):
-        thrust_acc = u[i, 0] / mass[i]
-        tx, ty, tz = u[i, 1], u[i, 2], u[i, 3]
+        w0, w1 = rotor_speeds[i, 0] * rotor_speeds[i, 0], rotor_speeds[i, 1] * rotor_speeds[i, 1]
+        w2, w3 = rotor_speeds[i, 2] * rotor_speeds[i, 2], rotor_speeds[i, 3] * rotor_speeds[i, 3]
+        m = mixer[i]
+        thrust = (m[0, 0] * w0 + m[0, 2] * w2) + (m[0, 1] * w1 + m[0, 3] * w3)
+        tx = (m[1, 0] * w0 + m[1, 2] * w2) + (m[1, 1] * w1 + m[1, 3] * w3)
+        ty = (m[2, 0] * w0 + m[2, 2] * w2) + (m[2, 1] * w1 + m[2, 3] * w3)
+        tz = (m[3, 0] * w0 + m[3, 2] * w2) + (m[3, 1] * w1 + m[3, 3] * w3)
+        thrust_acc = thrust / mass[i]
         jx, jy, jz = inertia[i, 0], inertia[i, 1], inertia[i, 2]
         g = gravity[i]
         # The columns of S (numba compiles no class attributes): position, velocity,
@@ -245,3 +253,8 @@ def _integrate(state, u, mass, inertia, gravity, dt, n):
         state[i, 3], state[i, 4], state[i, 5] = vx, vy, vz
         state[i, 6], state[i, 7], state[i, 8] = roll, pitch, yaw
         state[i, 9], state[i, 10], state[i, 11] = p, q, r
+
+
+integrate = _integrate
+"""The compiled loop of :func:`step`, for other compiled loops to call: ``(state,
+rotor_speeds, mixer, mass, inertia, gravity, dt, n)`` as :class:`Fleet` holds them."""

@@ -1,0 +1,176 @@
+"""The compiled kernels against the numpy code they replace: the same numbers, to the bit,
+on random batches (numba's sin, cos, atan2 and sqrt give numpy's bits on the machines
+this project runs on; the sums are taken in the order numpy takes them)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from apf_viz.vehicle import controller
+from apf_viz.vehicle.controller import ControllerParams, Gains, control, prioritised
+from apf_viz.vehicle.quadrotor import Fleet, QuadrotorParams, S
+
+
+def control_numpy(state, force, altitude, fleet: Fleet, gains: Gains) -> np.ndarray:
+    """The controller as numpy evaluates it, column by column (the reference)."""
+    g = fleet.gravity
+    a_xy = force / fleet.mass[:, None]
+    a_v = g + gains.kp_z * (altitude - state[:, S.Z]) - gains.kd_z * state[:, S.VZ]
+    a_v = np.minimum(np.maximum(a_v, 0.3 * g), 1.8 * g)
+    ax, ay = a_xy[:, 0], a_xy[:, 1]
+    a_norm = np.sqrt(ax**2 + ay**2)
+    a_max = a_v * gains.tan_tilt
+    a_xy = a_xy * (np.minimum(1.0, a_max / np.maximum(a_norm, 1e-12)))[:, None]
+    roll, pitch, yaw = state[:, S.ROLL], state[:, S.PITCH], state[:, S.YAW]
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    ax = cy * a_xy[:, 0] + sy * a_xy[:, 1]
+    ay = -sy * a_xy[:, 0] + cy * a_xy[:, 1]
+    pitch_d = np.arctan2(ax, a_v)
+    roll_d = np.arctan2(-ay, np.sqrt(ax * ax + a_v * a_v))
+    tilt_cos = np.maximum(np.cos(roll) * np.cos(pitch), 0.5)
+    yaw_err = -np.arctan2(sy, cy)
+    inertia = fleet.inertia
+    u = np.empty((len(state), 4))
+    u[:, 0] = fleet.mass * a_v / tilt_cos
+    u[:, 1] = inertia[:, 0] * (gains.kp_att * (roll_d - roll) - gains.kd_att * state[:, S.P])
+    u[:, 2] = inertia[:, 1] * (gains.kp_att * (pitch_d - pitch) - gains.kd_att * state[:, S.Q])
+    u[:, 3] = inertia[:, 2] * (gains.kp_yaw * yaw_err - gains.kd_yaw * state[:, S.R])
+    w2 = np.einsum("nij,nj->ni", fleet.mixer_inv, u)
+    lo, hi = (fleet.speed_min**2)[:, None], (fleet.speed_max**2)[:, None]
+    saturated = ((w2 < lo) | (w2 > hi)).any(axis=1)
+    if saturated.any():
+        w2[saturated] = prioritised(fleet.mixer_inv[saturated], u[saturated], lo[saturated, 0], hi[saturated, 0])
+    w2 = np.minimum(np.maximum(w2, lo), hi)
+    return np.sqrt(w2)
+
+
+def _batch(rng: np.random.Generator, n: int, spread: float):
+    """``n`` random vehicles: states, forces (N) up to ``spread`` times the weight, random
+    airframes and gains within their tables' ranges."""
+    quads = [QuadrotorParams(mass=float(rng.uniform(1, 8)), jx=float(rng.uniform(0.02, 0.2)),
+                             jy=float(rng.uniform(0.02, 0.2)), jz=float(rng.uniform(0.05, 0.3)))
+             for _ in range(n)]  # fmt: skip
+    ctrl = [ControllerParams(max_tilt_deg=float(rng.uniform(1, 60)), kp_z=float(rng.uniform(0.5, 50)),
+                             kd_z=float(rng.uniform(0.5, 30)), kp_att=float(rng.uniform(10, 400)),
+                             kd_att=float(rng.uniform(2, 40))) for _ in range(n)]  # fmt: skip
+    state = np.zeros((n, S.SIZE))
+    state[:, S.POS] = rng.normal(0, 50, (n, 3))
+    state[:, S.VEL] = rng.normal(0, 3, (n, 3))
+    state[:, S.EULER] = rng.normal(0, 0.4, (n, 3))
+    state[:, S.RATES] = rng.normal(0, 2, (n, 3))
+    fleet = Fleet.of(quads)
+    force = rng.normal(0, 1, (n, 2)) * (spread * fleet.mass * 9.81)[:, None]
+    altitude = state[:, S.Z] + rng.normal(0, 3, n)
+    return state, force, altitude, fleet, Gains.of(ctrl)
+
+
+@pytest.mark.parametrize("spread", [0.05, 0.5, 5.0])  # gentle, strong, far past the tilt limit
+def test_the_compiled_controller_gives_numpys_rotor_speeds_to_the_bit(spread):
+    rng = np.random.default_rng(int(spread * 100))
+    for n in (1, 7, 256):
+        state, force, altitude, fleet, gains = _batch(rng, n, spread)
+        compiled = control(state, force, altitude, fleet, gains)
+        reference = control_numpy(state, force, altitude, fleet, gains)
+        assert compiled.shape == (n, 4)
+        assert np.array_equal(compiled, reference), np.abs(compiled - reference).max()
+
+
+def test_the_compiled_controller_meets_saturated_rotors_by_priority():
+    """Forces far past what the rotors give: rows saturate, and those take the
+    prioritised speeds (within the rotors' range) exactly as numpy's code does."""
+    rng = np.random.default_rng(5)
+    state, force, altitude, fleet, gains = _batch(rng, 64, 0.05)
+    state[:32, S.RATES] = rng.normal(0, 30, (32, 3))  # half spin hard: torques the rotors cannot give
+    n, w2, speeds = len(state), np.empty((64, 4)), np.empty((64, 4))
+    saturated, u = np.zeros(n, dtype=np.bool_), np.empty((n, 4))
+    controller._control(state, force, altitude, fleet.mass, fleet.gravity, fleet.inertia, fleet.mixer_inv,
+                        fleet.speed_min, fleet.speed_max, gains.tan_tilt, gains.kp_z, gains.kd_z, gains.kp_att,
+                        gains.kd_att, gains.kp_yaw, gains.kd_yaw, u, w2, speeds, saturated)  # fmt: skip
+    assert 0 < saturated.sum() < n
+    compiled = control(state, force, altitude, fleet, gains)
+    assert np.array_equal(compiled, control_numpy(state, force, altitude, fleet, gains))
+    assert (compiled >= fleet.speed_min[:, None]).all() and (compiled <= fleet.speed_max[:, None]).all()
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")  # numpy's cos(inf), in the reference
+def test_the_compiled_controller_passes_non_finite_demands_through_as_numpy_does():
+    rng = np.random.default_rng(9)
+    state, force, altitude, fleet, gains = _batch(rng, 8, 0.5)
+    force[2] = np.nan
+    state[5, S.ROLL] = np.inf
+    compiled = control(state, force, altitude, fleet, gains)
+    reference = control_numpy(state, force, altitude, fleet, gains)
+    assert np.array_equal(compiled, reference, equal_nan=True)
+
+
+def step_numpy(state: np.ndarray, rotor_speeds: np.ndarray, fleet: Fleet, dt: float, n: int) -> None:
+    """The rigid body's semi-implicit Euler steps as numpy evaluates them, column by
+    column (the reference of :func:`apf_viz.vehicle.quadrotor.step`)."""
+    u = np.einsum("nij,nj->ni", fleet.mixer, rotor_speeds * rotor_speeds)
+    thrust_acc = u[:, 0] / fleet.mass
+    tx, ty, tz = u[:, 1], u[:, 2], u[:, 3]
+    jx, jy, jz = fleet.inertia[:, 0], fleet.inertia[:, 1], fleet.inertia[:, 2]
+    x, y, z, vx, vy, vz, roll, pitch, yaw, p, q, r = (state[:, k].copy() for k in range(S.SIZE))
+    for _ in range(n):
+        sr, cr, sp, cp, sy, cy = np.sin(roll), np.cos(roll), np.sin(pitch), np.cos(pitch), np.sin(yaw), np.cos(yaw)
+        vx += thrust_acc * (cy * sp * cr + sy * sr) * dt
+        vy += thrust_acc * (sy * sp * cr - cy * sr) * dt
+        vz += (thrust_acc * (cp * cr) - fleet.gravity) * dt
+        x += vx * dt
+        y += vy * dt
+        z += vz * dt
+        p_dot = (tx - (jz - jy) * q * r) / jx
+        q_dot = (ty - (jx - jz) * p * r) / jy
+        r_dot = (tz - (jy - jx) * p * q) / jz
+        p += p_dot * dt
+        q += q_dot * dt
+        r += r_dot * dt
+        tp = sp / cp
+        qs_rc = q * sr + r * cr
+        roll += (p + qs_rc * tp) * dt
+        pitch += (q * cr - r * sr) * dt
+        yaw += (qs_rc / cp) * dt
+    state[:] = np.stack([x, y, z, vx, vy, vz, roll, pitch, yaw, p, q, r], axis=1)
+
+
+def test_the_compiled_physics_steps_as_numpy_does_to_the_bit():
+    from apf_viz.vehicle import quadrotor
+
+    rng = np.random.default_rng(3)
+    for n in (1, 5, 300):
+        state, _, _, fleet, _ = _batch(rng, n, 0.5)
+        rotors = rng.uniform(0, 1300, (n, 4))
+        compiled, reference = state.copy(), state.copy()
+        quadrotor.step(compiled, rotors, fleet, 0.001, 5)
+        step_numpy(reference, rotors, fleet, 0.001, 5)
+        assert np.array_equal(compiled, reference), np.abs(compiled - reference).max()
+
+
+@pytest.mark.parametrize("scene", ["paper_fig7", "paper_fig8", "corridor", "random_clutter", "pair-s0003"])
+def test_the_compiled_periods_fly_what_the_period_by_period_code_flies_to_the_bit(scene, monkeypatch):
+    """Every paper planner, the compiled loop (sensing, saddle pushes, stalls, limit cycles,
+    records and ends handed back to Python) against the same flight period by period in
+    Python and numpy."""
+    from apf_viz.flight import simulation as simmod
+    from apf_viz.flight.simulation import Simulation, make_vehicle, sim_params
+    from apf_viz.planning import PAPER_PLANNERS
+    from apf_viz.studies import families
+
+    s = families.load_scene(scene)  # a shipped scene's name or a family's id
+    vehicles = [make_vehicle(s, p) for p in PAPER_PLANNERS]
+    flown, kernel = [], simmod._periods
+
+    def counted(*args):
+        out = kernel(*args)
+        flown.append(out[0])
+        return out
+
+    monkeypatch.setattr(simmod, "_periods", counted)
+    compiled = Simulation(vehicles, sim_params(s)).run()
+    assert sum(flown) > 0.8 * max(r.steps for r in compiled) / 5  # most periods flew in the compiled loop
+    monkeypatch.setattr(simmod.Simulation, "_compiled", lambda self, periods: (0, simmod._WHOLE))
+    stepped = Simulation(vehicles, sim_params(s)).run()
+    for a, b in zip(compiled, stepped, strict=True):
+        assert a.outcome is b.outcome and [e.kind for e in a.events] == [e.kind for e in b.events]
+        assert np.array_equal(a.trajectory, b.trajectory)
