@@ -86,7 +86,7 @@ def test_the_compiled_controller_meets_saturated_rotors_by_priority():
     saturated, u = np.zeros(n, dtype=np.bool_), np.empty((n, 4))
     controller._control(state, force, altitude, fleet.mass, fleet.gravity, fleet.inertia, fleet.mixer_inv,
                         fleet.speed_min, fleet.speed_max, gains.tan_tilt, gains.kp_z, gains.kd_z, gains.kp_att,
-                        gains.kd_att, gains.kp_yaw, gains.kd_yaw, u, w2, speeds, saturated)  # fmt: skip
+                        gains.kd_att, gains.kp_yaw, gains.kd_yaw, u, w2, speeds, saturated, 0, n)  # fmt: skip
     assert 0 < saturated.sum() < n
     compiled = control(state, force, altitude, fleet, gains)
     assert np.array_equal(compiled, control_numpy(state, force, altitude, fleet, gains))
@@ -173,4 +173,26 @@ def test_the_compiled_periods_fly_what_the_period_by_period_code_flies_to_the_bi
     stepped = Simulation(vehicles, sim_params(s)).run()
     for a, b in zip(compiled, stepped, strict=True):
         assert a.outcome is b.outcome and [e.kind for e in a.events] == [e.kind for e in b.events]
+        assert np.array_equal(a.trajectory, b.trajectory)
+
+
+def test_a_big_batch_flies_compiled_what_it_flies_in_python(monkeypatch):
+    """256 vehicles (64 clutter scenes x the paper's four planners, 20 s): the compiled
+    periods and the same periods one by one in Python and numpy give the same
+    trajectories, events and outcomes to the bit."""
+    from apf_viz.flight import simulation as simmod
+    from apf_viz.flight.simulation import Simulation, make_vehicle
+    from apf_viz.planning import PAPER_PLANNERS
+    from apf_viz.worlds import scene as sc
+    from apf_viz.worlds.params import SimParams
+
+    vehicles = [make_vehicle(sc.random_clutter(seed, 15), p) for seed in range(64) for p in PAPER_PLANNERS]
+    params = SimParams(t_max=20.0)
+    compiled = Simulation(vehicles, params).run()
+    monkeypatch.setattr(simmod.Simulation, "_compiled", lambda self, periods: (0, simmod._WHOLE))
+    stepped = Simulation(vehicles, params).run()
+    assert {r.outcome for r in compiled} != {simmod.Outcome.TIMEOUT}  # some end on the way: events are handed back
+    for a, b in zip(compiled, stepped, strict=True):
+        assert a.outcome is b.outcome
+        assert [(e.t, e.kind) for e in a.events] == [(e.t, e.kind) for e in b.events]
         assert np.array_equal(a.trajectory, b.trajectory)

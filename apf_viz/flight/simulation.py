@@ -28,7 +28,7 @@ import numba
 import numpy as np
 
 from apf_viz.flight import trajectory
-from apf_viz.flight.trajectory import COLUMNS, Col
+from apf_viz.flight.trajectory import COLUMNS, Col, fill_row
 from apf_viz.planning import (
     ESCAPE_EVENT,
     PLANNERS,
@@ -465,10 +465,12 @@ class Simulation:
         saturated, clearance, tilt_cos = np.zeros(n, dtype=np.bool_), np.empty(n), np.empty(n)
         pushing, code = np.zeros(n, dtype=np.bool_), np.zeros(n, dtype=np.int64)
         stalled, cycling = np.zeros(n, dtype=np.bool_), np.zeros(n, dtype=np.bool_)
-        flown, status = _periods(
+        records = np.empty((min(_RECORDS, periods // p.record_every + 1), n, len(COLUMNS)))
+        flown, status, recorded = _periods(
             periods, self._tick, p.record_every, p.control_dt, p.t_max, p.substeps, p.dt,
             model.goal, model.k_a, model.d_l, model.damping, model.disc_centres, model.disc_radii, w.active,
             model.obstacle_valid, model.rep_quadratic, model.rep_linear, model.d_o, m, model.sensing_range, w.known,
+            model.virtual_parents, model.virtual_valid,
             w.state, w.altitude, fleet.mass, fleet.gravity, fleet.inertia, fleet.mixer, fleet.mixer_inv,
             fleet.speed_min, fleet.speed_max, fleet.body_radius, gains.tan_tilt, gains.kp_z, gains.kd_z, gains.kp_att,
             gains.kd_att, gains.kp_yaw, gains.kd_yaw,
@@ -476,11 +478,14 @@ class Simulation:
             w.tolerance, w.bounds, self._flip_cos, p.altitude_band, w.anchor, w.xy_sum, w.force_sum, w.count,
             p.stall_radius, p.stall_samples, p.stall_force, w.cycle_anchor, w.cycle_xy_sum, w.cycle_count,
             w.cycle_goal_distance, p.cycle_radius, p.cycle_samples, p.cycle_progress, _OUTCOME_CODES,
-            w.min_clearance, w.min_tilt_cos, w.path_length,
+            w.min_clearance, w.min_tilt_cos, w.path_length, records,
             xy, vel, potential, out, surface, force, u, w2, rotors, saturated, clearance, tilt_cos, pushing, code,
             stalled, cycling,
         )  # fmt: skip
         self._tick += flown
+        if recorded:
+            ids = w.ids.copy()
+            self._records.extend((ids, records[k]) for k in range(recorded))
         if status == _ALL_FLOWN:
             return flown, None
         if status == _NEEDS_PYTHON:
@@ -633,7 +638,7 @@ class Simulation:
             p.altitude_band, self.t >= p.t_max, force, pushing,
             w.anchor, w.xy_sum, w.force_sum, w.count, p.stall_radius, p.stall_samples, p.stall_force,
             w.cycle_anchor, w.cycle_xy_sum, w.cycle_count, w.cycle_goal_distance, p.cycle_radius, p.cycle_samples,
-            p.cycle_progress, _OUTCOME_CODES, code, stalled, cycling,
+            p.cycle_progress, _OUTCOME_CODES, code, stalled, cycling, 0, n,
         )  # fmt: skip
         return code, stalled, cycling
 
@@ -855,15 +860,16 @@ _OUTCOME_CODES = np.array([_CODE[o] for o in (Outcome.GOAL, Outcome.TIMEOUT, Out
 def _check_rows(xy, goal, tolerance, bounds, clearance, tilt_cos, flip_cos, state, z, altitude, band, t_over, force,
                 pushing, anchor, xy_sum, force_sum, count, stall_radius, stall_samples, stall_force, cycle_anchor,
                 cycle_xy_sum, cycle_count, cycle_goal_distance, cycle_radius, cycle_samples, cycle_progress, codes,
-                code, stalled, cycling):  # fmt: skip
+                code, stalled, cycling, lo, hi):  # fmt: skip
     """The checks of :meth:`Simulation._check` for each running vehicle, in one compiled
     loop: the outcome reached now (``code``; 0 if none, a later check overriding an
     earlier one: goal, timeout, out of bounds, collision, diverged), the stall window
     (``stalled``: still, with a small mean force, for ``stall_samples``: to be
     classified) and the limit-cycle window (``cycling``: within ``cycle_radius`` for
-    ``cycle_samples`` without coming ``cycle_progress`` nearer the goal)."""
+    ``cycle_samples`` without coming ``cycle_progress`` nearer the goal). Vehicles ``lo``
+    to ``hi - 1``."""
     goal_code, timeout_code, out_code, collision_code, diverged_code = codes[0], codes[1], codes[2], codes[3], codes[4]
-    for i in range(xy.shape[0]):
+    for i in range(lo, hi):
         x, y = xy[i, 0], xy[i, 1]
         goal_distance = math.hypot(x - goal[i, 0], y - goal[i, 1])
         c = goal_code if goal_distance <= tolerance[i] else 0
@@ -917,50 +923,69 @@ _ALL_FLOWN, _FRONT, _NEEDS_PYTHON = 0, 1, 2
 the next one to its checks (Python decides the rest, :meth:`Simulation._back`); the
 next one needs Python from its start (something newly sensed, a saturated rotor)."""
 _WHOLE = object()
+_RECORDS = 32
+"""Samples :func:`_periods` records before it hands them to Python."""
 
 
 @numba.njit(cache=True, nogil=True)
 def _periods(periods, tick, record_every, control_dt, t_max, substeps, dt,
-             goal, k_a, d_l, damping, centres, radii, active, valid, quadratic, linear, d_o, m, sensing_range, known,
-             state, altitude, mass, gravity, inertia, mixer, mixer_inv, speed_min, speed_max, body_radius, tan_tilt,
-             kp_z, kd_z, kp_att, kd_att, kp_yaw, kd_yaw,
-             escape_start, escape_from, escape_dir, escape_timeout, escape_distance, escape_force,
-             tolerance, bounds, flip_cos, altitude_band, anchor, xy_sum, force_sum, count, stall_radius, stall_samples,
-             stall_force, cycle_anchor, cycle_xy_sum, cycle_count, cycle_goal_distance, cycle_radius, cycle_samples,
-             cycle_progress, codes,
-             min_clearance, min_tilt_cos, path_length,
-             xy, vel, potential, out, surface, force, u, w2, rotors, saturated, clearance, tilt_cos, pushing, code,
-             stalled, cycling):  # fmt: skip
+                  goal, k_a, d_l, damping, centres, radii, active, valid, quadratic, linear, d_o, m, sensing_range,
+                  known, parents, virtual_valid,
+                  state, altitude, mass, gravity, inertia, mixer, mixer_inv, speed_min, speed_max, body_radius,
+                  tan_tilt, kp_z, kd_z, kp_att, kd_att, kp_yaw, kd_yaw,
+                  escape_start, escape_from, escape_dir, escape_timeout, escape_distance, escape_force,
+                  tolerance, bounds, flip_cos, altitude_band, anchor, xy_sum, force_sum, count, stall_radius,
+                  stall_samples, stall_force, cycle_anchor, cycle_xy_sum, cycle_count, cycle_goal_distance,
+                  cycle_radius, cycle_samples, cycle_progress, codes,
+                  min_clearance, min_tilt_cos, path_length, records,
+                  xy, vel, potential, out, surface, force, u, w2, rotors, saturated, clearance, tilt_cos, pushing,
+                  code, stalled, cycling):  # fmt: skip
     """Up to ``periods`` control periods of :meth:`Simulation._step_python` for vehicles
     that fly by their fields alone, in one compiled loop and in the same operations and
     order (the same numbers to the bit): the field (:func:`~apf_viz.planning.model.field_sums`),
-    the sensing, a saddle's push, the controller, the checks, the physics steps and the
-    path flown. Returns ``(flown, status)``: the periods flown whole, and
-    :data:`_ALL_FLOWN`, :data:`_FRONT` (the next period was flown to its checks, whose
-    results are in the output arrays: an outcome, a stall, a limit cycle or a sample to
-    record) or :data:`_NEEDS_PYTHON` (the next period senses something new or saturates a
-    rotor, and nothing of it has been done)."""
+    the sensing (a vehicle that senses a new obstacle counts its discs anew, as
+    :meth:`~apf_viz.planning.model.FieldModel.active` does), a saddle's push, the
+    controller, the checks, the physics steps, the path flown, and the samples recorded
+    (into ``records`` ``(K, N, columns)``, as :meth:`Simulation._record` records them).
+
+    Returns ``(flown, status, recorded)``: the periods flown whole; :data:`_ALL_FLOWN`
+    (all of them, or as many as filled ``records``), :data:`_FRONT` (the next period was
+    flown to its checks, whose results are in the output arrays: an outcome, a stall or a
+    limit cycle for Python to decide) or :data:`_NEEDS_PYTHON` (the next period saturates
+    a rotor, and nothing of it has been done but the sensing); and the samples in
+    ``records``."""
     n = state.shape[0]
+    lo, hi = 0, n  # every vehicle: the inner loops take a range
+    recorded = 0
     for flown in range(periods):
         t = (tick + flown) * control_dt
-        for i in range(n):
+        for i in range(lo, hi):
             xy[i, 0], xy[i, 1] = state[i, _X], state[i, _Y]
             vel[i, 0], vel[i, 1] = state[i, _VX], state[i, _VY]
-        field_sums_loop(xy, vel, goal, k_a, d_l, damping, centres, radii, active, valid, quadratic, linear, d_o, m,
-                        potential, out, surface)  # fmt: skip
-        for i in range(n):
+        field_sums_loop(xy, vel, goal, k_a, d_l, damping, centres, radii, active, valid, quadratic, linear, d_o,
+                        m, potential, out, surface, lo, hi)  # fmt: skip
+        for i in range(lo, hi):
+            sensed = False
             for j in range(m):
                 if surface[i, j] <= sensing_range[i] and not known[i, j]:
-                    return flown, _NEEDS_PYTHON
-        any_pushing = False
-        for i in range(n):
-            c = np.inf
+                    known[i, j] = sensed = True
+            if sensed:  # its discs count anew, and its field is evaluated again
+                for j in range(m):
+                    active[i, j] = known[i, j] and valid[i, j]
+                for v in range(parents.shape[1]):
+                    a, b = parents[i, v, 0], parents[i, v, 1]
+                    active[i, m + v] = virtual_valid[i, v] and active[i, a] and active[i, b]
+                field_sums_loop(xy, vel, goal, k_a, d_l, damping, centres, radii, active, valid, quadratic,
+                                linear, d_o, m, potential, out, surface, i, i + 1)  # fmt: skip
+            closest = np.inf
             for j in range(m):
-                c = minimum(c, surface[i, j])
-            clearance[i] = c - body_radius[i]
+                closest = minimum(closest, surface[i, j])
+            clearance[i] = closest - body_radius[i]
             tilt_cos[i] = math.cos(state[i, _ROLL]) * math.cos(state[i, _PITCH])
             force[i, 0], force[i, 1] = out[4, i, 0], out[4, i, 1]
             pushing[i] = t - escape_start[i] < escape_timeout
+        any_pushing = False
+        for i in range(n):
             any_pushing |= pushing[i]
         if any_pushing:  # as numpy adds the push: to every row, nothing where none pushes
             for i in range(n):
@@ -970,28 +995,34 @@ def _periods(periods, tick, record_every, control_dt, t_max, substeps, dt,
                 push = escape_force * (1.0 if pushing[i] else 0.0)
                 force[i, 0] = force[i, 0] + push * escape_dir[i, 0]
                 force[i, 1] = force[i, 1] + push * escape_dir[i, 1]
-        control_loop(state, force, altitude, mass, gravity, inertia, mixer_inv, speed_min, speed_max, tan_tilt, kp_z,
-                     kd_z, kp_att, kd_att, kp_yaw, kd_yaw, u, w2, rotors, saturated)  # fmt: skip
+        control_loop(state, force, altitude, mass, gravity, inertia, mixer_inv, speed_min, speed_max, tan_tilt,
+                     kp_z, kd_z, kp_att, kd_att, kp_yaw, kd_yaw, u, w2, rotors, saturated, lo, hi)  # fmt: skip
         for i in range(n):
             if saturated[i]:
-                return flown, _NEEDS_PYTHON
-        flagged = (tick + flown) % record_every == 0
-        for i in range(n):
+                return flown, _NEEDS_PYTHON, recorded
+        for i in range(lo, hi):
             min_clearance[i] = minimum(min_clearance[i], clearance[i])
             min_tilt_cos[i] = minimum(min_tilt_cos[i], tilt_cos[i])
             code[i], stalled[i], cycling[i] = 0, False, False
         _check_rows(xy, goal, tolerance, bounds, clearance, tilt_cos, flip_cos, state, state[:, _Z], altitude,
                     altitude_band, t >= t_max, force, pushing, anchor, xy_sum, force_sum, count, stall_radius,
                     stall_samples, stall_force, cycle_anchor, cycle_xy_sum, cycle_count, cycle_goal_distance,
-                    cycle_radius, cycle_samples, cycle_progress, codes, code, stalled, cycling)  # fmt: skip
+                    cycle_radius, cycle_samples, cycle_progress, codes, code, stalled, cycling, lo, hi)  # fmt: skip
+        flagged = False
         for i in range(n):
             flagged |= code[i] != 0 or stalled[i] or cycling[i]
         if flagged:
-            return flown, _FRONT
-        integrate(state, rotors, mixer, mass, inertia, gravity, dt, substeps)
-        for i in range(n):
+            return flown, _FRONT, recorded
+        if (tick + flown) % record_every == 0:
+            for i in range(n):
+                fill_row(records[recorded], i, t, state, rotors, out, force, potential, clearance)
+            recorded += 1
+        integrate(state, rotors, mixer, mass, inertia, gravity, dt, substeps, lo, hi)
+        for i in range(lo, hi):
             path_length[i] += math.hypot(state[i, _X] - xy[i, 0], state[i, _Y] - xy[i, 1])
-    return periods, _ALL_FLOWN
+        if recorded == records.shape[0]:
+            return flown + 1, _ALL_FLOWN, recorded
+    return periods, _ALL_FLOWN, recorded
 
 
 _X, _Y, _Z, _VX, _VY, _ROLL, _PITCH = S.X, S.Y, S.Z, S.VX, S.VY, S.ROLL, S.PITCH

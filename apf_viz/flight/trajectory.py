@@ -9,6 +9,9 @@ groups below) for a vector, or by the name the CSV header and the JSON use
 from __future__ import annotations
 
 import enum
+import math
+
+import numba
 
 
 class Col(enum.IntEnum):
@@ -115,3 +118,28 @@ def index(name: str) -> int | slice:
         return GROUPS[name]
     known = ", ".join([*Col.__members__, *GROUPS])
     raise KeyError(f"no trajectory column {name!r} (known: {known})")
+
+
+@numba.njit(cache=True, nogil=True)
+def fill_row(rows, k, t, state, rotors, sums, force, potential, clearance):
+    """Row ``rows[k]`` of vehicle ``k``'s sample at ``t``, s, from its state (the columns
+    of :class:`apf_viz.vehicle.quadrotor.S`: position, velocity, Euler angles in rad, body
+    rates), rotor speeds, the field's sums ``sums`` ``(5, N, 2)`` (attraction, repulsion,
+    virtual repulsion, damping, total), the force flown, the potential and the clearance:
+    the row the simulation records, for compiled loops (the same numbers as numpy's)."""
+    row = rows[k]
+    row[0] = t
+    for c in range(6):  # position and velocity: state columns 0-5
+        row[1 + c] = state[k, c]
+    for c in range(6, 9):  # Euler angles, rad -> deg
+        row[1 + c] = math.degrees(state[k, c])
+    for c in range(9, 12):  # body rates
+        row[1 + c] = state[k, c]
+    for c in range(4):
+        row[13 + c] = rotors[k, c]
+    for part in range(4):  # attraction, repulsion, virtual, damping
+        row[17 + 2 * part] = sums[part, k, 0]
+        row[18 + 2 * part] = sums[part, k, 1]
+    row[25], row[26] = force[k, 0], force[k, 1]
+    row[27] = potential[k]
+    row[28] = clearance[k]

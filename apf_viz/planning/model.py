@@ -418,7 +418,7 @@ def field_sums(model: FieldModel, points: np.ndarray, velocity: np.ndarray, acti
     potential, out, surface = np.empty(n), np.empty((5, n, 2)), np.empty((n, m))
     _field_sums(np.ascontiguousarray(points, dtype=float), np.ascontiguousarray(velocity, dtype=float), model.goal,
                 model.k_a, model.d_l, model.damping, model.disc_centres, model.disc_radii, active, model.obstacle_valid,
-                model.rep_quadratic, model.rep_linear, model.d_o, m, potential, out, surface)  # fmt: skip
+                model.rep_quadratic, model.rep_linear, model.d_o, m, potential, out, surface, 0, n)  # fmt: skip
     return FieldSums(potential, out[0], out[1], out[2], out[3], out[4], surface)
 
 
@@ -457,17 +457,17 @@ def _pairwise(a: np.ndarray, lo: int, n: int) -> float:
 
 @numba.njit(cache=True, nogil=True)
 def _field_sums(points, velocity, goal, k_a, d_l, damping, centres, radii, active, valid, quadratic, linear, d_o, m,
-                potential, out, surface):  # fmt: skip
+                potential, out, surface, lo, hi):  # fmt: skip
     """The loop of :func:`field_sums`, in numpy's operations and order: for each vehicle
     ``i``, the attraction of :func:`apf_viz.planning.fields.attraction`; for each disc ``k`` the
     law of :func:`apf_viz.planning.fields.repulsion` (``rho = |p - c| - r``, ``u = 1/rho_c -
     1/d_o``, ``U = (a u / 2 + b) u``, ``|F| = (a u + b) / rho_c^2`` along ``(p - c) / |p -
     c|``), the real discs' and the virtual discs' summed apart; the damping; the sums.
     ``out[:, i]`` holds attraction, repulsion, virtual, damping and total;
-    ``surface[i, :m]`` the distances to the real surfaces."""
-    n, k_all = radii.shape
+    ``surface[i, :m]`` the distances to the real surfaces; vehicles ``lo`` to ``hi - 1``."""
+    k_all = radii.shape[1]
     pot = np.empty(k_all)
-    for i in range(n):
+    for i in range(lo, hi):
         px, py = points[i, 0], points[i, 1]
         # Attraction (eqs (10)-(12), (44)-(47)).
         ex, ey = px - goal[i, 0], py - goal[i, 1]

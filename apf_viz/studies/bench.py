@@ -181,7 +181,7 @@ def compare_rtf(repeat: int = 3, size: Sizes = FULL) -> Figure:
 
 
 def _batch(vehicles: list, repeat: int, size: Sizes, conditions: dict[str, Any]) -> Figure:
-    """Vehicle-steps per wall-clock second of :meth:`Simulation.step` on ``vehicles``:
+    """Vehicle-steps per wall-clock second of :meth:`Simulation.advance` on ``vehicles``:
     a vehicle-step is one vehicle advanced one physics step, sensing, planner, control
     and stall test included (each control period counts its running vehicles times its
     physics steps)."""
@@ -190,12 +190,14 @@ def _batch(vehicles: list, repeat: int, size: Sizes, conditions: dict[str, Any])
     for _ in range(repeat):
         sim = Simulation(vehicles, sim_params)
         sim.step()  # untimed: compiles the physics on a first use
-        steps = 0
+        first = sim.end_tick.copy()
+        first[sim.outcome == 0] = round(sim.t / sim_params.control_dt)
         t0 = time.perf_counter()
-        for _ in range(size.batch_periods):
-            steps += len(sim._w.ids) * sim_params.substeps
-            sim.step()
-        rates.append(steps / (time.perf_counter() - t0))
+        sim.advance(size.batch_periods)  # as run() flies: compiled periods, Python for samples and events
+        elapsed = time.perf_counter() - t0
+        last = sim.end_tick.copy()
+        last[sim.outcome == 0] = round(sim.t / sim_params.control_dt)
+        rates.append(int((last - first).sum()) * sim_params.substeps / elapsed)
     return {
         "value": max(rates),
         "unit": "vehicle-steps / wall s",

@@ -116,7 +116,7 @@ def control(
     u = np.empty((n, 4))
     _control(state, np.ascontiguousarray(force, dtype=float), altitude, fleet.mass, fleet.gravity, fleet.inertia,
              fleet.mixer_inv, fleet.speed_min, fleet.speed_max, gains.tan_tilt, gains.kp_z, gains.kd_z, gains.kp_att,
-             gains.kd_att, gains.kp_yaw, gains.kd_yaw, u, w2, speeds, saturated)  # fmt: skip
+             gains.kd_att, gains.kp_yaw, gains.kd_yaw, u, w2, speeds, saturated, 0, n)  # fmt: skip
     if saturated.any():
         lo, hi = (fleet.speed_min**2)[saturated, None], (fleet.speed_max**2)[saturated, None]
         fixed = prioritised(fleet.mixer_inv[saturated], u[saturated], lo[:, 0], hi[:, 0])
@@ -141,12 +141,13 @@ attributes)."""
 
 @numba.njit(cache=True, nogil=True)
 def _control(state, force, altitude, mass, gravity, inertia, mixer_inv, speed_min, speed_max, tan_tilt, kp_z, kd_z,
-             kp_att, kd_att, kp_yaw, kd_yaw, u, w2, speeds, saturated):  # fmt: skip
+             kp_att, kd_att, kp_yaw, kd_yaw, u, w2, speeds, saturated, lo, hi):  # fmt: skip
     """The loop of :func:`control`, vehicle by vehicle, in the operations and the order
     numpy evaluates them (the tests hold the two to the bit): the demand ``u`` ``(N, 4)``
     (thrust, N; torques, N m), the rotor speeds squared ``w2`` it asks for, and the rotor
-    speeds, rad/s, of the rows that are not ``saturated`` (those need :func:`prioritised`)."""
-    for i in range(state.shape[0]):
+    speeds, rad/s, of the rows that are not ``saturated`` (those need :func:`prioritised`);
+    vehicles ``lo`` to ``hi - 1``."""
+    for i in range(lo, hi):
         g = gravity[i]
         ax0, ay0 = force[i, 0] / mass[i], force[i, 1] / mass[i]
         a_v = g + kp_z[i] * (altitude[i] - state[i, _Z]) - kd_z[i] * state[i, _VZ]
@@ -167,17 +168,17 @@ def _control(state, force, altitude, mass, gravity, inertia, mixer_inv, speed_mi
         u[i, 1] = inertia[i, 0] * (kp_att[i] * (roll_d - roll) - kd_att[i] * state[i, _P])
         u[i, 2] = inertia[i, 1] * (kp_att[i] * (pitch_d - pitch) - kd_att[i] * state[i, _Q])
         u[i, 3] = inertia[i, 2] * (kp_yaw[i] * yaw_err - kd_yaw[i] * state[i, _R])
-        lo, hi = speed_min[i] * speed_min[i], speed_max[i] * speed_max[i]
+        w_lo, w_hi = speed_min[i] * speed_min[i], speed_max[i] * speed_max[i]
         out = False
         for k in range(4):  # the sum in the order numpy's einsum takes it (pairs 0+2 and 1+3)
             m = mixer_inv[i, k]
             w = (m[0] * u[i, 0] + m[2] * u[i, 2]) + (m[1] * u[i, 1] + m[3] * u[i, 3])
             w2[i, k] = w
-            out |= (w < lo) | (w > hi)
+            out |= (w < w_lo) | (w > w_hi)
         saturated[i] = out
         if not out:
             for k in range(4):
-                speeds[i, k] = math.sqrt(_minimum(_maximum(w2[i, k], lo), hi))
+                speeds[i, k] = math.sqrt(_minimum(_maximum(w2[i, k], w_lo), w_hi))
 
 
 def prioritised(mixer_inv: np.ndarray, u: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:

@@ -200,15 +200,15 @@ def step(state: np.ndarray, rotor_speeds: np.ndarray, fleet: Fleet, dt: float, n
     whether it is stepped alone or in a batch.
     """
     _integrate(state, np.ascontiguousarray(rotor_speeds, dtype=float), fleet.mixer, fleet.mass, fleet.inertia,
-               fleet.gravity, float(dt), int(n))  # fmt: skip
+               fleet.gravity, float(dt), int(n), 0, len(state))  # fmt: skip
 
 
 @numba.njit(cache=True, nogil=True)
-def _integrate(state, rotor_speeds, mixer, mass, inertia, gravity, dt, n):
+def _integrate(state, rotor_speeds, mixer, mass, inertia, gravity, dt, n, lo, hi):
     """The loop of :func:`step`. The thrust, N, and torques, N m, are ``A w^2``, summed
     in the order numpy's ``einsum`` sums them (pairs 0 + 2 and 1 + 3), so that a
-    vehicle's arithmetic is the same to the bit as in numpy."""
-    for i in range(state.shape[0]):
+    vehicle's arithmetic is the same to the bit as in numpy. Vehicles ``lo`` to ``hi - 1``."""
+    for i in range(lo, hi):
         w0, w1 = rotor_speeds[i, 0] * rotor_speeds[i, 0], rotor_speeds[i, 1] * rotor_speeds[i, 1]
         w2, w3 = rotor_speeds[i, 2] * rotor_speeds[i, 2], rotor_speeds[i, 3] * rotor_speeds[i, 3]
         m = mixer[i]
@@ -257,4 +257,5 @@ def _integrate(state, rotor_speeds, mixer, mass, inertia, gravity, dt, n):
 
 integrate = _integrate
 """The compiled loop of :func:`step`, for other compiled loops to call: ``(state,
-rotor_speeds, mixer, mass, inertia, gravity, dt, n)`` as :class:`Fleet` holds them."""
+rotor_speeds, mixer, mass, inertia, gravity, dt, n, lo, hi)`` as :class:`Fleet` holds
+them, for vehicles ``lo`` to ``hi - 1``."""
