@@ -108,7 +108,8 @@ class Bench:
     repeat: int = 3
     """Timed repetitions of each figure (the best is reported)."""
     view: bool = False
-    """Also the browser app's figures: frames/s, surface latency, bytes/s (needs Chromium and the view extra, Playwright)."""
+    """Also the browser app's figures: frames/s, surface latency, bytes/s (needs Chromium and the view extra,
+    Playwright)."""
     tiny: bool = False
     """Tiny cases (2 s flights, 16 vehicles, 32x32 grids): a smoke run that checks every figure runs; its
     numbers mean nothing."""

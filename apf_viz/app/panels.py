@@ -304,9 +304,12 @@ class Panels:
         cameras: Cameras | None = None,
         toasts: UploadToasts | None = None,
         scene_path: Path | None = None,
+        open_scene: Callable[[Scene, str], None] | None = None,
     ):
         self._submit = submit
         self._call = call
+        self._open: Callable[[Scene, str], None] = open_scene or (lambda sc, src: call(lambda r: r.load(sc, src)))
+        """Loads a scene in place of the world (:meth:`apf_viz.app.runner.Runner.open`)."""
         self._snapshot = snapshot
         self._state = state
         self._drawn = drawn
@@ -640,7 +643,7 @@ class Panels:
         the wait ran out never happens (:meth:`Runner.call`)."""
         notice.show("Loading scene", readable(f"{what}: {len(scene.obstacles):,} obstacles"), loading=True)
         try:
-            self._call(lambda r: r.load(scene, source))
+            self._open(scene, source)
         except (ValueError, OverflowError, MemoryError, TimeoutError, RuntimeError) as e:
             notice.show("Scene not loaded", readable(f"{what}: cannot be flown: {e}"), color="red", seconds=8.0)
             return False

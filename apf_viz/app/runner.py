@@ -45,6 +45,7 @@ from apf_viz.app.snapshot import Snapshot
 from apf_viz.flight.flightlog import Flight
 from apf_viz.flight.simulation import Outcome, RunResult
 from apf_viz.flight.world import World
+from apf_viz.planning.solver import Abandoned
 from apf_viz.worlds.scene import Scene
 
 log = logging.getLogger(__name__)
@@ -56,6 +57,8 @@ GESTURE_S = 1.0
 are one step to undo; the moves of one drag are one step however long it lasts."""
 UNDO_DEPTH = 200
 """Edits that can be undone, at most."""
+OPEN_POLL_S = 0.02
+"""How often :meth:`Runner.open` abandons the runner's flight until its load is taken, s."""
 
 
 class Runner:
@@ -78,6 +81,8 @@ class Runner:
         self._commands: queue.Queue[Command] = queue.Queue()
         self._wake = threading.Event()
         self._lock = threading.Lock()
+        self._swap = threading.Lock()
+        """Held while :meth:`open` abandons the flight, and while its load replaces it."""
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._seq = 0
@@ -202,8 +207,11 @@ class Runner:
         dt = self.flight.sim_params.control_dt
         n = int(seconds / dt + 1e-9)
         done = 0
-        while done < n and self.flight.flying:
-            self.flight.step()
+        while done < n and self.flight.flying and not self.flight.abandoned:
+            try:
+                self.flight.step()
+            except Abandoned:  # a scene is being loaded in its place (:meth:`open`): that step is not done
+                break
             done += 1
             if done % 8 == 0 and (time.perf_counter() > deadline or (interruptible and self._wake.is_set())):
                 break
@@ -242,7 +250,10 @@ class Runner:
         self._wake.wait(max(0.0, next_at - time.perf_counter()))  # the next frame, or a command
         self._wake.clear()
         edited = self.process()
-        if edited:  # an edit reaches the view, and its map is asked for, before the steps due
+        if self.flight.abandoned and self._commands.empty():  # its load gave up before it began (:meth:`open`)
+            log.warning("a load gave up; the flight starts again in the world as it is")
+            self._restart()
+        if edited and not self.flight.abandoned:  # an edit reaches the view, its map asked for, before the steps due
             self._publish()
         now = time.perf_counter()
         ticked = now >= next_at
@@ -258,7 +269,7 @@ class Runner:
             owed = 0.0
         last = now
         self._rate_window = [(t, s) for t, s in self._rate_window if now - t < 1.0] + [(now, stepped)]
-        if ticked and self._dirty:
+        if ticked and self._dirty and not self.flight.abandoned:  # an abandoned flight is not read
             self._publish()
         return next_at, last, owed
 
@@ -274,12 +285,64 @@ class Runner:
 
     def load(self, scene: Scene, source: str = "") -> None:
         """Open ``scene`` (on the runner's thread: through :class:`LoadScene` or
-        :meth:`call`), flown by its own planner if it names one; if it cannot be flown,
-        raise and leave the world and the flight as they were."""
-        world = World.open(scene, scene.planner or self.world.planner, compare=self.world.compare, source=source,
-                           after=self.world)  # fmt: skip
-        flight = Flight(world, loaded=source or scene.name)  # raises if it cannot be flown: nothing has changed yet
+        :meth:`call`; from another, :meth:`open`), flown by its own planner if it names
+        one; if it cannot be flown, raise and leave the world and the flight as they were."""
+        self._install(*self._opened(scene, source, self.world))
+
+    def open(self, scene: Scene, source: str = "", timeout: float = 10.0) -> None:
+        """:meth:`load` ``scene`` from any thread, however busy the runner is with the
+        world it replaces; returns once it is the world. Raises as :meth:`load` does
+        (the world as it was), or ``TimeoutError`` if the runner has not taken the load
+        within ``timeout`` s (then it never does).
+
+        The new world and its flight are made here, on the caller's thread, while the
+        old one flies on; then the old flight is abandoned (:meth:`Flight.abandon`): a
+        control period of it that waits for a navigation map (18 s for 2,000 obstacles
+        over 450 m x 450 m) ends at once and the runner takes the new flight, instead of
+        finishing the old world's work first. Should the load not be taken after all
+        (the wait ran out), the runner flies its world again from the start."""
+        thread = self._thread
+        if thread is None or not thread.is_alive():
+            self.call(lambda r: r.load(scene, source), timeout)
+            return
+        base = self.world
+        world, flight = self._opened(scene, source, base)  # raises if it cannot be flown: nothing has changed
+        taken = [False]
+
+        def take(r: Runner) -> None:
+            with r._swap:
+                taken[0] = True
+                if r.world is base:
+                    r._install(world, flight)
+                else:  # the world changed meanwhile (compare mode, say): opened again after it
+                    r.load(scene, source)
+
+        cmd = Call(fn=take)
+        self.submit(cmd)
+        deadline = time.perf_counter() + timeout
+        while not cmd.done.wait(OPEN_POLL_S):
+            with self._swap:
+                if not taken[0]:  # whatever flight the runner flies now (a Reset may have made another)
+                    self.flight.abandon()
+            if time.perf_counter() > deadline and cmd.claim.acquire(blocking=False):  # not started: now it never will
+                raise TimeoutError(f"the runner was busy for {timeout:g} s; nothing was done")
+        value = cmd.result[0] if cmd.result else None
+        if isinstance(value, BaseException):
+            raise value
+
+    def _opened(self, scene: Scene, source: str, base: World) -> tuple[World, Flight]:
+        """The world of ``scene`` loaded after ``base`` (its planner if it names one, else
+        ``base``'s; ``base``'s compare mode) and its flight from the start; raises if it
+        cannot be flown. Changes nothing: from any thread."""
+        world = World.open(scene, scene.planner or base.planner, compare=base.compare, source=source, after=base)
+        return world, Flight(world, loaded=source or scene.name)
+
+    def _install(self, world: World, flight: Flight) -> None:
+        """Make ``world``, just opened, the world, and ``flight`` its flight (the runner's thread)."""
+        old = self.flight
         self.world, self.flight = world, flight
+        if old is not flight:
+            old.abandon()  # its maps still being solved are not wanted
         self._undo.clear()
         self._redo.clear()
         self._gesture = None

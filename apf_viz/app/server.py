@@ -107,6 +107,7 @@ class App:
             cameras=self.cameras,
             toasts=UploadToasts(self.server),
             scene_path=scene_path,
+            open_scene=self.runner.open,
         )
         self.runner.subscribe(self.view.notify)
         self._stop = threading.Event()

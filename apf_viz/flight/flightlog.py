@@ -292,6 +292,19 @@ class Flight:
         """Simulated time since the start, s."""
         return self.offset + (self.sim.t if self.sim is not None else 0.0)
 
+    def abandon(self) -> None:
+        """Drop this flight's pending work, from any thread (a scene is loaded in its
+        place): the navigation maps asked for are not solved, and a step waiting for
+        one raises :class:`~apf_viz.planning.solver.Abandoned` (the flight is then not
+        to be flown on, nor read: that step was left unfinished)."""
+        if self.maps is not None:
+            self.maps.abandon()
+
+    @property
+    def abandoned(self) -> bool:
+        """Was :meth:`abandon` called?"""
+        return self.maps is not None and self.maps.abandoned
+
     @property
     def flying(self) -> bool:
         return self.sim is not None

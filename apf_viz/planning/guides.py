@@ -157,7 +157,12 @@ class NavMap:
                     self._install(last, inherited=True)
                     return True
                 return False
-        grid, field, room, count = self._solved(known)
+        try:  # where it is asked for (a flight not edited flies as headless), abandonable with its flight
+            grid, field, room, count = self._solved(known) if solver is None else solver.solve_here(
+                lambda: self._solved(known))
+        except BaseException:
+            self._mask = None  # not installed: asked for again
+            raise
         self._install((key, grid, field, room, count), inherited=False)
         if solver is not None:
             solver.keep(self.lineage, (key, grid, field, room, count))

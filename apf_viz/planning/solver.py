@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import os
 import threading
 from collections.abc import Callable, Hashable
+from typing import Any
 
 import numpy as np
 
@@ -12,11 +15,24 @@ from apf_viz.planning import navigation as nav
 
 log = logging.getLogger(__name__)
 
+POLL_S = 0.02
+"""How often a solve waited for on the caller's thread checks that its flight was not abandoned, s."""
+ABANDONED_NICE = 19
+"""The priority (Linux nice value) a thread solving an abandoned flight's map is lowered
+to: the sparse solver cannot be stopped midway, so it runs on, but only on what CPU the
+rest leaves (a 901 x 901 map took 18 s of a core of two from the world loaded after it)."""
+
 Solved = tuple[Hashable, nav.NavGrid, np.ndarray, np.ndarray, int]
 """A navigation map: its key, its grid, its field, its room (each node's distance to
 the nearest blocked node, m) and how many obstacles it knew."""
 Solve = Callable[[], tuple[nav.NavGrid, np.ndarray, np.ndarray, int]]
 """What solves a map: its grid, its field, its room and how many obstacles it knows."""
+
+
+class Abandoned(Exception):
+    """The flight a :class:`MapSolver` serves was abandoned (a scene loaded in its place):
+    no map of it is wanted any more, and the control period that asked for one is not
+    finished (the flight is dropped, not flown on)."""
 
 
 class MapSolver:
@@ -29,7 +45,10 @@ class MapSolver:
     takes the new one at its first step after the solve. A request replaces the one of
     its lineage not yet begun (a drag: the newest world wins). A lineage's first map is
     solved where it is asked for, as without a solver, so a flight that is not edited
-    flies exactly as it does headless.
+    flies exactly as it does headless; it is computed on a thread of its own all the
+    same, and waited for (:meth:`solve_here`), so that the flight can be abandoned
+    meanwhile (:meth:`abandon`: a scene loaded in its place does not wait for the old
+    world's map, 18 s for 2,000 obstacles over 450 m x 450 m).
     """
 
     def __init__(self) -> None:
@@ -37,6 +56,52 @@ class MapSolver:
         self._wanted: dict[Hashable, tuple[Hashable, Solve]] = {}
         self._solved: dict[Hashable, Solved] = {}
         self._busy = False
+        self._abandoned = threading.Event()
+        self._solving: set[int] = set()
+        """The native ids of the threads solving a map now."""
+
+    @property
+    def abandoned(self) -> bool:
+        """Was the flight it serves abandoned (:meth:`abandon`)?"""
+        return self._abandoned.is_set()
+
+    def abandon(self) -> None:
+        """No map is wanted any more (from any thread): the requests not begun are
+        dropped, a map being solved is dropped when it is done (the sparse solver cannot
+        be stopped midway; it runs on to its end on its own thread), and a solve waited
+        for (:meth:`solve_here`) raises :class:`Abandoned` within :data:`POLL_S`."""
+        self._abandoned.set()
+        with self._lock:
+            self._wanted.clear()
+            self._lock.notify_all()
+            for tid in self._solving:
+                _lower(tid)
+
+    def solve_here(self, solve: Solve) -> tuple[nav.NavGrid, np.ndarray, np.ndarray, int]:
+        """``solve()``, waited for on the caller's thread (the same map, to the bit, as if
+        solved there), but computed on a thread of its own, so that :meth:`abandon`
+        ends the wait: then this raises :class:`Abandoned`."""
+        if self._abandoned.is_set():
+            raise Abandoned
+        out: list[Any] = []
+        done = threading.Event()
+
+        def run() -> None:
+            try:
+                with self._solving_here():
+                    out.append(solve())
+            except BaseException as e:  # handed to the waiting thread
+                out.append(e)
+            finally:
+                done.set()
+
+        threading.Thread(target=run, name="apf-viz-nav-solve", daemon=True).start()
+        while not done.wait(POLL_S):
+            if self._abandoned.is_set():
+                raise Abandoned
+        if isinstance(out[0], BaseException):
+            raise out[0]
+        return out[0]
 
     def last(self, lineage: Hashable) -> Solved | None:
         """The newest map solved for ``lineage`` (None: none yet)."""
@@ -51,6 +116,8 @@ class MapSolver:
     def request(self, lineage: Hashable, key: Hashable, solve: Solve) -> None:
         """Have ``solve()`` (its grid, field, room and known count) solved for ``lineage`` as
         the map ``key``, unless it is that lineage's newest map or is wanted already."""
+        if self._abandoned.is_set():
+            return
         with self._lock:
             done = self._solved.get(lineage)
             wanted = self._wanted.get(lineage)
@@ -61,6 +128,21 @@ class MapSolver:
                 self._busy = True
                 threading.Thread(target=self._loop, name="apf-viz-nav-solver", daemon=True).start()
             self._lock.notify_all()
+
+    @contextlib.contextmanager
+    def _solving_here(self):
+        """Meanwhile this thread is one that :meth:`abandon` lowers (it is, at once, if
+        the flight was abandoned already)."""
+        tid = threading.get_native_id()
+        with self._lock:
+            self._solving.add(tid)
+            if self._abandoned.is_set():
+                _lower(tid)
+        try:
+            yield
+        finally:
+            with self._lock:
+                self._solving.discard(tid)
 
     def wait(self, timeout: float) -> bool:
         """Wait up to ``timeout`` s until nothing is left to solve; is nothing?"""
@@ -77,9 +159,18 @@ class MapSolver:
                 lineage = next(iter(self._wanted))
                 key, solve = self._wanted.pop(lineage)
             try:
-                grid, field, room, known = solve()
+                with self._solving_here():
+                    grid, field, room, known = solve()
             except Exception:  # a map that cannot be solved leaves the vehicle on its last one
                 log.exception("navigation map not solved")
                 continue
             with self._lock:
-                self._solved[lineage] = (key, grid, field, room, known)
+                if not self._abandoned.is_set():
+                    self._solved[lineage] = (key, grid, field, room, known)
+
+
+def _lower(tid: int) -> None:
+    """Lower the thread ``tid`` of this process to :data:`ABANDONED_NICE` (Linux keeps a
+    nice value per thread; elsewhere, or if refused, nothing changes)."""
+    with contextlib.suppress(OSError, AttributeError):
+        os.setpriority(os.PRIO_PROCESS, tid, ABANDONED_NICE)
