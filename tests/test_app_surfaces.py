@@ -1,0 +1,57 @@
+"""The surface service follows the hand: while a map is drawn, the requests that come
+are not queued; the newest one wins, and the overtaken ones are never drawn."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+from apf_viz.app import surface_service
+from apf_viz.app.surface_service import SurfaceService
+
+DRAW_S = 0.2
+"""How long the stand-in map takes to draw, s."""
+
+
+def test_a_drag_draws_the_newest_world_and_drops_the_overtaken_ones(monkeypatch):
+    drawn: list[int] = []
+    shown: list[int] = []
+    lock = threading.Lock()
+
+    def draw(tag: int) -> str:  # a map that takes DRAW_S to draw: the world of ``tag``
+        time.sleep(DRAW_S)
+        with lock:
+            drawn.append(tag)
+        return f"map {tag}"
+
+    monkeypatch.setattr(surface_service.surfaces, "draw", draw)
+    service = SurfaceService(lambda tag, map_: shown.append(tag), worker=False)
+    try:
+        for tag in range(1, 21):  # a drag at 20 Hz for 1 s: 20 worlds, each drawn in 0.2 s
+            service.request(("world", tag), tag, (tag,))
+            time.sleep(0.05)
+        assert service.sent(20, timeout=5.0) is not None, "the newest world's map was not sent"
+        time.sleep(2 * DRAW_S)  # nothing more comes
+    finally:
+        service.close()
+    assert drawn[-1] == 20 and shown[-1] == 20
+    # At most one map under way when each move came: about one drawn per DRAW_S, each the
+    # newest world asked for when the one before it was done, never an older one.
+    assert len(drawn) <= 1 + round(20 * 0.05 / DRAW_S) + 1, drawn
+    assert drawn == sorted(drawn) and len(set(drawn)) == len(drawn), drawn
+    assert all(b - a >= 2 for a, b in zip(drawn[1:-1], drawn[2:], strict=False)), drawn  # overtaken ones skipped
+    assert shown == sorted(shown) and set(shown) <= set(drawn)
+
+
+def test_a_request_for_the_map_asked_for_last_is_not_drawn_again(monkeypatch):
+    drawn: list[int] = []
+    monkeypatch.setattr(surface_service.surfaces, "draw", lambda tag: drawn.append(tag) or f"map {tag}")
+    service = SurfaceService(lambda tag, map_: None, worker=False)
+    try:
+        service.request(("world", 1), 1, (1,))
+        assert service.sent(1, timeout=5.0) is not None
+        service.request(("world", 1), 1, (1,))  # the same world again (a frame drawn meanwhile)
+        time.sleep(0.2)
+    finally:
+        service.close()
+    assert drawn == [1]
