@@ -26,6 +26,11 @@ Chromium through Playwright, as the browser tests do; both must be installed
   drawn for each new one).
 - ``view_bytes_per_s``: bytes the app's process wrote per second while flying with one
   browser connected: its websocket traffic to that browser.
+- ``view_gain_ms_p95``: a slider's run of one gain (``K_r``, 10 values 50 ms apart, as
+  a slider dragged at 20 Hz sends them) to the map of each value's world or a later one
+  being sent, compare mode, the browser connected; three runs, ms.
+- ``screenshot_ms``: the Screenshot PNG button clicked in the browser to the PNG
+  written under the exports folder; the median of three clicks, ms.
 
 Headless Chromium renders WebGL in software on the same cores as the server, which a
 browser with a GPU does not; by default its session is lowered to nice 10 once the page
@@ -46,6 +51,9 @@ from apf_viz.app import commands as cmd
 from apf_viz.app.browser import CHROMIUM_ARGS, require_chromium
 from apf_viz.planning import choose_planner
 from apf_viz.worlds import scene as scenes
+
+GAIN = "k_r"
+"""The gain whose slider's run :func:`_gain_runs` times (the repulsion's K_r, N m^2)."""
 
 
 def _percentile(values: list[float], q: float) -> float:
@@ -93,6 +101,52 @@ def _drag(app: Any, count: int, spacing_s: float) -> list[float]:
         if sent is None:
             raise RuntimeError("the surface was not rebuilt within 10 s")
         out.append((sent - t0) * 1e3)
+    return out
+
+
+def _gain_runs(app: Any, key: str, runs: int = 3, values: int = 10, spacing_s: float = 0.05,
+               rest_s: float = 1.0) -> list[float]:  # fmt: skip
+    """Latency, ms, from each value of a slider's run of the gain ``key`` (``values``
+    values ``spacing_s`` apart on a fixed schedule, as a slider dragged through them
+    sends them) to the first map sent of its world or a later one; ``runs`` runs
+    ``rest_s`` apart, each from the gain's value before it, up by 2 % a value."""
+    out = []
+    for _ in range(runs):
+        base = float(getattr(app.runner.snapshot.params, key))
+        sent_at = []
+        start = time.perf_counter()
+        for k in range(values):
+            time.sleep(max(0.0, start + k * spacing_s - time.perf_counter()))
+            version = app.runner.call(lambda r: r.snapshot.world_version)
+            t0 = time.perf_counter()
+            app.runner.submit(cmd.SetParam(key, base * (1.0 + 0.02 * (k + 1))))
+            sent_at.append((version + 1, t0))
+        for version, t0 in sent_at:
+            sent = app.view.surfaces.sent(version, timeout=20.0)
+            if sent is None:
+                raise RuntimeError(f"the map of a change of {key} was not sent within 20 s")
+            out.append((sent - t0) * 1e3)
+        time.sleep(rest_s)
+    return out
+
+
+def _screenshots(page: Any, folder: Path, count: int = 3, timeout_s: float = 60.0) -> list[float]:
+    """Wall time, ms, from a click on the Screenshot button to its PNG written under
+    ``folder`` (complete: a PNG's last chunk, IEND, read back), ``count`` times."""
+    out = []
+    for _ in range(count):
+        before = set(folder.glob("*.png"))
+        t0 = time.perf_counter()
+        page.get_by_role("button", name="Screenshot PNG").click()
+        while True:
+            new = [p for p in set(folder.glob("*.png")) - before if p.read_bytes()[-8:-4] == b"IEND"]
+            if new:
+                out.append((time.perf_counter() - t0) * 1e3)
+                break
+            if time.perf_counter() - t0 > timeout_s:
+                raise RuntimeError(f"the screenshot was not written within {timeout_s:g} s")
+            time.sleep(0.01)
+        page.wait_for_timeout(500)
     return out
 
 
@@ -226,6 +280,8 @@ def view_figures(
 
                 isolated = _moves(app, moves, 0.25)
                 dragging = _drag(app, moves, 0.05)
+                gains = _gain_runs(app, GAIN)
+                shots = _screenshots(page, Path(tmp))
                 browser.close()
         finally:
             app.stop()
@@ -253,7 +309,13 @@ def view_figures(
     alone_one = {**surf, "vehicles": 1, "compare": False, "browser": "none"}
     drawn = {"grid": "101x101", "planner": map_planner, "obstacles": obstacles, "draws": len(layers),
              "where": "this process, before the app starts"}  # fmt: skip
+    gain_run = {**surf, "gain": GAIN, "values": 10, "spacing_ms": 50, "runs": len(gains) // 10,
+                "schedule": "fixed", "median_ms": statistics.median(gains)}  # fmt: skip
     return {
+        "view_gain_ms_p95": {"value": _percentile(gains, 0.95), "unit": "ms", "conditions": gain_run},
+        "screenshot_ms": {"value": statistics.median(shots), "unit": "ms",
+                          "conditions": {**common, "clicks": len(shots), "each_ms": [round(x) for x in shots],
+                                         "from": "a click on Screenshot PNG", "to": "the PNG written in exports/"}},
         "view_map_layers_ms_median": {"value": statistics.median(layers), "unit": "ms",
                                       "conditions": {**drawn, "layers": "heat map + contours + basins"}},
         "view_map_ms_median": {"value": statistics.median(whole), "unit": "ms",
@@ -307,7 +369,7 @@ def main(json_output: bool = False, repeat: int = 3, browser_nice: int = 10) -> 
         "view_fps", "view_snapshots_per_s", "view_bytes_per_s", "view_surface_ms_median",
         "view_surface_ms_p95", "view_surface_ms_median_no_client", "view_surface_ms_p95_no_client",
         "view_drag_surface_ms_median", "view_drag_surface_ms_p95",
-        "view_surface_ms_p95_single", "view_drag_surface_ms_p95_single",
+        "view_surface_ms_p95_single", "view_drag_surface_ms_p95_single", "view_gain_ms_p95", "screenshot_ms",
     )  # fmt: skip
     bench.main(json_output, repeat, {**bench.FIGURES, **{n: figure(n) for n in names}})
 
