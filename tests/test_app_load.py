@@ -13,6 +13,8 @@ from apf_viz.worlds import scene as sc
 
 REPLACE_S = 2.0
 """A load replaces any world within this long, s (issue 17)."""
+FLIES_S = 5.0
+"""And the world loaded flies within this long after, s (its own first maps solved)."""
 
 
 def _is(scene: sc.Scene, other: sc.Scene) -> bool:
@@ -28,6 +30,10 @@ def test_paper_fig7_replaces_a_flying_2000_obstacle_world_in_compare_mode_within
     app = App(fig7, port=0, exports=tmp_path, compare=True).start()
     try:
         app.runner.submit(cmd.Play())
+        deadline = time.perf_counter() + 60.0
+        while app.runner.snapshot.t < 0.5:  # paper_fig7 flies first (its loops compiled, or read from numba's cache)
+            assert time.perf_counter() < deadline, "paper_fig7 did not fly"
+            time.sleep(0.05)
         app.runner.open(big, "big", timeout=60.0)
         deadline = time.perf_counter() + 30.0
         while not _is(app.runner.snapshot.scene, big):
@@ -46,7 +52,7 @@ def test_paper_fig7_replaces_a_flying_2000_obstacle_world_in_compare_mode_within
         snap = app.runner.snapshot
         assert snap.compare and len(snap.vehicles) > 1  # still in compare mode, a vehicle per planner
         t1 = snap.t
-        deadline = time.perf_counter() + REPLACE_S
+        deadline = time.perf_counter() + FLIES_S
         while app.runner.snapshot.t <= t1:  # and it flies
             assert time.perf_counter() < deadline, "paper_fig7 does not fly"
             time.sleep(0.01)

@@ -6,6 +6,8 @@ from __future__ import annotations
 import threading
 import time
 
+import pytest
+
 from apf_viz.app import surface_service
 from apf_viz.app.surface_service import SurfaceService
 
@@ -55,3 +57,34 @@ def test_a_request_for_the_map_asked_for_last_is_not_drawn_again(monkeypatch):
     finally:
         service.close()
     assert drawn == [1]
+
+
+@pytest.mark.slow
+def test_the_map_of_a_scene_loaded_over_a_big_one_does_not_wait_for_the_big_ones():
+    from studies.soak import big_scene
+
+    from apf_viz.output.maps import MapOptions
+    from apf_viz.planning import choose_planner, get_planner
+    from apf_viz.worlds import scene as sc
+
+    big = sc.from_bytes(big_scene(2000, 450.0), "big.toml")
+    fig7 = sc.load("paper_fig7")
+    shown: list[int] = []
+    service = SurfaceService(lambda tag, drawn: shown.append(tag), worker=True)
+    options = MapOptions(glb=False)
+    try:
+        service.request("warm", 0, (fig7, choose_planner(None, fig7.planner), None, options), scene=0)
+        assert service.sent(0, timeout=60.0) is not None  # the worker's loops compiled (or read from numba's cache)
+        # The map of a planner that solves a map of its own, over 901 x 901 nodes: about
+        # 20 s of the worker's.
+        service.request("big", 1, (big, get_planner("harmonic"), None, options), scene=1)
+        time.sleep(1.5)
+        t0 = time.perf_counter()
+        service.request("fig7", 2, (fig7, choose_planner(None, fig7.planner), None, options), scene=2)
+        sent = service.sent(2, timeout=30.0)
+        assert sent is not None, "paper_fig7's map was not sent within 30 s"
+        took = sent - t0
+    finally:
+        service.close()
+    assert service.restarts == 1 and shown == [0, 2], (service.restarts, shown)
+    assert took < 6.0, f"paper_fig7's map took {took:.1f} s"

@@ -7,7 +7,8 @@ the server's interpreter lock), at most one per ``period``, and hands the result
 ``on_ready`` on a thread of the service's that does only that: while one map is put on
 the scene the worker already draws the next (a drag's maps come at the pace of the
 slower of the two, not of both in turn), and a map that a newer one overtook before it
-was handed over is dropped. It records when each was handed over, for the
+was handed over is dropped. A map of a scene since replaced (a load) is not waited for
+once it has taken :data:`OBSOLETE_AFTER_S`: the worker is stopped and another started. It records when each was handed over, for the
 benchmark and the tests (:meth:`SurfaceService.sent`).
 
 The worker is spawned, not forked (a fork of a threaded server is unsafe); two guards
@@ -46,6 +47,14 @@ that computation, not for a period (a limit of 100 ms held a drag's moves back b
 that much); the server's threads only put the result on the scene."""
 WORKER_TIMEOUT_S = 30.0
 """A surface the worker has not returned within this long, s, is computed here instead."""
+OBSOLETE_AFTER_S = 0.5
+"""A map of a world that is gone (a scene loaded since it was asked for) that the
+worker has been drawing for this long, s, is not waited for: the worker is stopped
+and another started (about 1 s on 2 cores) for the new world's map (a 2,000-obstacle
+world's map can take the worker tens of seconds). A map of the same scene (a drag)
+is always waited for: the next one would take as long."""
+POLL_S = 0.02
+"""How often the service checks, while the worker draws, whether that map is obsolete, s."""
 PARENT_POLL_S = 0.2
 """How often the worker checks that the server that started it is still there, s."""
 
@@ -70,15 +79,18 @@ class SurfaceService:
         self._wanted = threading.Event()
         self._key: Hashable | None = None
         self._job: tuple[int, tuple[Any, ...]] | None = None
+        self._scene: Hashable = None
+        """The scene (a load's count, say) of the newest request."""
+        self._drawing: tuple[Hashable, float] | None = None
+        """The scene of the map the worker draws now, and since when (perf_counter s)."""
+        self.restarts = 0
+        """How many times the worker was stopped for an obsolete map (the tests read it)."""
         self._sent: list[tuple[int, float]] = []
         """``(tag, when handed over)`` of each surface, perf_counter s."""
         self._closed = False
         self._pool: ProcessPoolExecutor | None = None
         if worker:
-            self._pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"),
-                                             initializer=_watch_parent, initargs=(os.getpid(),))  # fmt: skip
-            with _interrupts_ignored(), main_not_reimported():  # the worker needs only apf_viz.output.maps
-                self._pool.submit(int)  # start it now, not at the first request
+            self._pool = _worker()
         self._ready: tuple[int, surfaces.Drawn] | None = None
         """The newest computed map not yet handed over."""
         self._has_ready = threading.Event()
@@ -92,13 +104,15 @@ class SurfaceService:
         """Are surfaces computed in the worker process (it has not failed)?"""
         return self._pool is not None
 
-    def request(self, key: Hashable, tag: int, args: tuple[Any, ...]) -> None:
+    def request(self, key: Hashable, tag: int, args: tuple[Any, ...], scene: Hashable = None) -> None:
         """Ask for the surface ``surface.draw(*args)``, unless ``key`` is the key of the
-        last one asked for. Cheap, from any thread."""
+        last one asked for. Cheap, from any thread. ``scene`` tells the scene's worlds
+        from another's: a map of another scene than the newest request's is obsolete
+        (:data:`OBSOLETE_AFTER_S`)."""
         with self._lock:
             if key == self._key:
                 return
-            self._key, self._job = key, (tag, args)
+            self._key, self._job, self._scene = key, (tag, args), scene
         self._wanted.set()
 
     def sent(self, tag: int, timeout: float = 0.0) -> float | None:
@@ -140,13 +154,16 @@ class SurfaceService:
                 return
             self._wanted.clear()
             with self._lock:
-                job = self._job
+                job, scene = self._job, self._scene
             if job is None:
                 continue
             tag, args = job
             last = time.perf_counter()
             try:
-                drawn = self._compute(args)
+                drawn = self._compute(args, scene)
+            except _Obsolete:  # a newer scene's map is wanted: the loop takes it
+                self._wanted.set()
+                continue
             except Exception:  # a bad world must not end the thread
                 log.exception("surface not rebuilt")
                 continue
@@ -175,14 +192,58 @@ class SurfaceService:
                 del self._sent[:-1000]
                 self._done.notify_all()
 
-    def _compute(self, args: tuple[Any, ...]) -> surfaces.Drawn:
-        if self._pool is not None:
+    def _compute(self, args: tuple[Any, ...], scene: Hashable = None) -> surfaces.Drawn:
+        pool = self._pool
+        if pool is not None:
+            started = time.perf_counter()
             try:
-                return self._pool.submit(surfaces.draw, *args).result(timeout=WORKER_TIMEOUT_S)
+                future = pool.submit(surfaces.draw, *args)
+                while True:
+                    try:
+                        return future.result(timeout=POLL_S)
+                    except TimeoutError:
+                        now = time.perf_counter()
+                        if now - started > WORKER_TIMEOUT_S:
+                            raise
+                        if now - started > OBSOLETE_AFTER_S and self._scene != scene and not self._closed:
+                            self._restart(pool)
+                            raise _Obsolete from None
             except (BrokenProcessPool, TimeoutError, OSError) as e:
                 log.warning("surface worker failed (%s); computing surfaces in the server", type(e).__name__)
                 self._pool = None
         return surfaces.draw(*args)
+
+    def _restart(self, pool: ProcessPoolExecutor) -> None:
+        """Stop the worker of ``pool`` (it draws an obsolete map) and start another."""
+        processes: dict[Any, Any] = getattr(pool, "_processes", None) or {}  # the executor's own, by pid
+        for process in list(processes.values()):
+            with contextlib.suppress(OSError, AttributeError):
+                process.kill()
+        pool.shutdown(wait=False, cancel_futures=True)
+        self._pool = _worker()
+        self.restarts += 1
+
+
+class _Obsolete(Exception):
+    """The map being drawn is of a scene that is gone."""
+
+
+def _worker() -> ProcessPoolExecutor:
+    """The worker process, spawned and started now (not at the first request)."""
+    pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"),
+                               initializer=_worker_starts, initargs=(os.getpid(),))  # fmt: skip
+    with _interrupts_ignored(), main_not_reimported():  # the worker needs only apf_viz.output.maps
+        pool.submit(int)
+    return pool
+
+
+def _worker_starts(parent: int) -> None:
+    """In the worker, as it starts: Ctrl-C ignored (it reaches the whole process group;
+    the server stops the worker), whichever thread of the server started it, and
+    :func:`_watch_parent`."""
+    with contextlib.suppress(ValueError, OSError):
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _watch_parent(parent)
 
 
 def _watch_parent(parent: int) -> None:

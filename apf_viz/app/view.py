@@ -309,7 +309,8 @@ class SceneView:
         # The planner itself, not its name: it travels to the map worker (a planner a user's
         # script registered is not registered there).
         args = (snap.scene, get_planner(snap.planner), {"planner": dataclasses.asdict(snap.params)}, options)
-        self.surfaces.request(key, snap.world_version, args)
+        # A map of a scene since replaced is not waited for (the loads tell the scenes apart).
+        self.surfaces.request(key, snap.world_version, args, scene=snap.loads)
 
     def _draw_bounds(self, scene: Scene) -> None:
         xmin, xmax, ymin, ymax = scene.bounds

@@ -22,7 +22,11 @@ The guides themselves are the planners': :mod:`apf_viz.planning.harmonic` and
 from __future__ import annotations
 
 import copy
+import functools
 import math
+import threading
+import types
+from collections import OrderedDict
 from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
@@ -37,6 +41,66 @@ from apf_viz.planning.solver import MapSolver, Solved
 
 MAX_NODES = 4_000_000
 """Most nodes in a navigation grid (a 1,000 m world at 0.5 m): a larger one is refused."""
+SOLVES_BUDGET_BYTES = 32 << 20
+"""The navigation maps kept for reuse in a process (:data:`SOLVES`) take at most this
+many bytes, B (a 450 m x 450 m world at 0.5 m: 7 MB a map)."""
+
+
+class Solves:
+    """Navigation maps solved in this process, kept by everything their solve reads (its
+    functions, the bounds, the obstacles' bytes, the goal, the inflation and the cell),
+    so that a map asked for again is the same arrays, not solved again: a flight started
+    again (Reset, compare mode, undo) and the app's map of a planner that shows its own
+    (each gain's change, each option's, in the map worker) reuse the solve. Exact: a
+    map is reused only for the very inputs it was solved from, and only where its solve
+    is a plain function (a guide's bound method may read its own parameters: not kept).
+    The oldest go first past :data:`SOLVES_BUDGET_BYTES`. The arrays are shared: no
+    reader writes to them (a guide that edits its grid copies it first)."""
+
+    def __init__(self, budget: int = SOLVES_BUDGET_BYTES):
+        self.budget = budget
+        self._lock = threading.Lock()
+        self._maps: OrderedDict[Hashable, tuple[nav.NavGrid, np.ndarray, np.ndarray]] = OrderedDict()
+        self.hits = 0
+        """How many maps were reused (the tests read it)."""
+
+    @staticmethod
+    def key(solve: Callable, room: Callable, bounds: Sequence[float], obstacles: np.ndarray, goal: Sequence[float],
+            inflate: float, cell: float) -> Hashable | None:  # fmt: skip
+        """The key of a map, or None if it is not kept (a solve not a plain function)."""
+        if not (isinstance(solve, types.FunctionType) and isinstance(room, types.FunctionType)):
+            return None
+        xy = np.ascontiguousarray(obstacles, dtype=float)
+        return (solve, room, tuple(map(float, bounds)), xy.shape, xy.tobytes(), tuple(map(float, goal)),
+                float(inflate), float(cell))  # fmt: skip
+
+    def get(self, key: Hashable) -> tuple[nav.NavGrid, np.ndarray, np.ndarray] | None:
+        with self._lock:
+            found = self._maps.get(key)
+            if found is not None:
+                self._maps.move_to_end(key)
+                self.hits += 1
+            return found
+
+    def put(self, key: Hashable, grid: nav.NavGrid, field: np.ndarray, room: np.ndarray) -> None:
+        size = grid.blocked.nbytes + field.nbytes + room.nbytes
+        if size > self.budget:
+            return
+        with self._lock:
+            self._maps[key] = (grid, field, room)
+            self._maps.move_to_end(key)
+            total = sum(g.blocked.nbytes + f.nbytes + r.nbytes for g, f, r in self._maps.values())
+            while total > self.budget:
+                _, (g, f, r) = self._maps.popitem(last=False)
+                total -= g.blocked.nbytes + f.nbytes + r.nbytes
+
+    def clear(self) -> None:
+        with self._lock:
+            self._maps.clear()
+
+
+SOLVES = Solves()
+"""This process's navigation maps kept for reuse."""
 
 
 @dataclass
@@ -82,6 +146,17 @@ def cached_route(holder: Any, field: np.ndarray, grid: nav.NavGrid, xy: np.ndarr
     return cached[1]
 
 
+def solve_map(solve: Callable[[nav.NavGrid, tuple[float, float], np.ndarray], np.ndarray],
+              room: Callable[[nav.NavGrid], np.ndarray], bounds: tuple[float, float, float, float],
+              obstacles: np.ndarray, goal: tuple[float, float], inflate: float, cell: float
+              ) -> tuple[nav.NavGrid, np.ndarray, np.ndarray]:  # fmt: skip
+    """The grid of ``obstacles`` (``(M, 3)``, m) inflated by ``inflate`` m at ``cell`` m,
+    its room (``room(grid)``) and its field (``solve(grid, goal, room)``)."""
+    grid = nav.nav_grid(bounds, obstacles, inflate, cell)
+    made = room(grid)
+    return grid, solve(grid, goal, made), made
+
+
 class NavMap:
     """A navigation field on the grid of the known obstacles, computed again when the
     set of known obstacles changes (with a :class:`MapSolver`, off the caller's thread
@@ -97,6 +172,8 @@ class NavMap:
         if nodes > MAX_NODES:
             raise ParamError("nav_cell", f"{cell:g} m over a {xmax - xmin:g} x {ymax - ymin:g} m world makes {nodes:,}"
                                          f" grid nodes (at most {MAX_NODES:,}): raise nav_cell")  # fmt: skip
+        self.nodes = nodes
+        """Nodes of its grid."""
         self.bounds, self.obstacles, self.goal = bounds, obstacles, goal
         self.inflate, self.cell, self._solve, self._room = inflate, cell, solve, room
         self.lineage = (lineage, tuple(bounds), float(inflate), float(cell))
@@ -125,10 +202,23 @@ class NavMap:
         yet true)?"""
         return self._inherited
 
-    def _solved(self, known: np.ndarray) -> tuple[nav.NavGrid, np.ndarray, np.ndarray, int]:
-        grid = nav.nav_grid(self.bounds, self.obstacles[known], self.inflate, self.cell)
-        room = self._room(grid)
-        return grid, self._solve(grid, self.goal, room), room, int(known.sum())
+    def _solved(self, known: np.ndarray, run: Callable[[Callable[[], Any], int], Any] | None = None
+                ) -> tuple[nav.NavGrid, np.ndarray, np.ndarray, int]:  # fmt: skip
+        """The map of the ``known`` obstacles: kept (:data:`SOLVES`), or solved, by
+        ``run(job, nodes)`` if given (:meth:`MapSolver.run`: a big one in a process of
+        its own, if its solve is made of plain functions, which pickle)."""
+        obstacles = self.obstacles[known]
+        key = Solves.key(self._solve, self._room, self.bounds, obstacles, self.goal, self.inflate, self.cell)
+        kept = SOLVES.get(key) if key is not None else None
+        if kept is not None:
+            grid, field, room = kept
+            return grid, field, room, int(known.sum())
+        job = functools.partial(solve_map, self._solve, self._room, self.bounds, obstacles, self.goal, self.inflate,
+                                self.cell)  # fmt: skip
+        grid, field, room = job() if run is None else run(job, self.nodes if key is not None else 0)
+        if key is not None:
+            SOLVES.put(key, grid, field, room)
+        return grid, field, room, int(known.sum())
 
     def _install(self, solved: Solved, inherited: bool) -> None:
         self._key, self.grid, self.field, self.room, self.known_count = solved
@@ -152,14 +242,14 @@ class NavMap:
                 return True
             if last is not None:  # after an edit: fly the lineage's map while this one is solved
                 mask = known.copy()
-                solver.request(self.lineage, key, lambda: self._solved(mask))
+                solver.request(self.lineage, key, lambda: self._solved(mask, run=solver.run))
                 if self.field is None:
                     self._install(last, inherited=True)
                     return True
                 return False
         try:  # where it is asked for (a flight not edited flies as headless), abandonable with its flight
             grid, field, room, count = self._solved(known) if solver is None else solver.solve_here(
-                lambda: self._solved(known))
+                lambda: self._solved(known, run=solver.run))
         except BaseException:
             self._mask = None  # not installed: asked for again
             raise

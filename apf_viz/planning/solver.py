@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import multiprocessing
 import os
+import signal
+import sys
 import threading
 from collections.abc import Callable, Hashable
 from typing import Any
@@ -17,6 +20,12 @@ log = logging.getLogger(__name__)
 
 POLL_S = 0.02
 """How often a solve waited for on the caller's thread checks that its flight was not abandoned, s."""
+APART_NODES = 250_000
+"""A map of at least this many nodes (250 m x 250 m at 0.5 m: seconds of a sparse
+solve) is solved in a process of its own (:meth:`MapSolver.run`), which is killed if
+its flight is abandoned: a sparse solve cannot be stopped midway, and one left running
+on a thread of the server takes a core, and ends the server with a segmentation fault
+if it is still running when the server exits."""
 ABANDONED_NICE = 19
 """The priority (Linux nice value) a thread solving an abandoned flight's map is lowered
 to: the sparse solver cannot be stopped midway, so it runs on, but only on what CPU the
@@ -48,7 +57,8 @@ class MapSolver:
     flies exactly as it does headless; it is computed on a thread of its own all the
     same, and waited for (:meth:`solve_here`), so that the flight can be abandoned
     meanwhile (:meth:`abandon`: a scene loaded in its place does not wait for the old
-    world's map, 18 s for 2,000 obstacles over 450 m x 450 m).
+    world's map, 18 s for 2,000 obstacles over 450 m x 450 m); a big map is solved in a
+    process of its own (:meth:`run`), killed when its flight is abandoned.
     """
 
     def __init__(self) -> None:
@@ -67,9 +77,10 @@ class MapSolver:
 
     def abandon(self) -> None:
         """No map is wanted any more (from any thread): the requests not begun are
-        dropped, a map being solved is dropped when it is done (the sparse solver cannot
-        be stopped midway; it runs on to its end on its own thread), and a solve waited
-        for (:meth:`solve_here`) raises :class:`Abandoned` within :data:`POLL_S`."""
+        dropped; a big map being solved (:meth:`run`, in a process of its own) is
+        killed, and a small one (a fraction of a second) is dropped when it is done, its
+        thread lowered to :data:`ABANDONED_NICE` meanwhile; a solve waited for
+        (:meth:`solve_here`) raises :class:`Abandoned` within :data:`POLL_S`."""
         self._abandoned.set()
         with self._lock:
             self._wanted.clear()
@@ -102,6 +113,37 @@ class MapSolver:
         if isinstance(out[0], BaseException):
             raise out[0]
         return out[0]
+
+    def run(self, job: Callable[[], Any], nodes: int) -> Any:
+        """``job()`` (a map's solve, ``nodes`` nodes): here, or, from :data:`APART_NODES`
+        nodes, in a spawned process of its own (``job`` must then pickle: a
+        ``functools.partial`` of plain functions), waited for here and killed if the
+        flight is abandoned meanwhile (then this raises :class:`Abandoned`). The same
+        map to the bit either way: the same code on the same inputs."""
+        if self._abandoned.is_set():
+            raise Abandoned
+        if nodes < APART_NODES:
+            return job()
+        ctx = multiprocessing.get_context("spawn")
+        receive, send = ctx.Pipe(duplex=False)
+        with _main_not_reimported():  # a user's script without a main guard is not run again
+            process = ctx.Process(target=_run_apart, args=(job, send), name="apf-viz-nav-solve", daemon=True)
+            process.start()
+        send.close()
+        try:
+            while not receive.poll(POLL_S):
+                if self._abandoned.is_set():
+                    process.kill()
+                    raise Abandoned
+                if not process.is_alive() and not receive.poll(0):
+                    raise RuntimeError(f"the navigation map's process ended (exit code {process.exitcode})")
+            out = receive.recv()
+        finally:
+            receive.close()
+            process.join(timeout=5.0)
+        if isinstance(out, BaseException):
+            raise out
+        return out
 
     def last(self, lineage: Hashable) -> Solved | None:
         """The newest map solved for ``lineage`` (None: none yet)."""
@@ -161,6 +203,8 @@ class MapSolver:
             try:
                 with self._solving_here():
                     grid, field, room, known = solve()
+            except Abandoned:
+                continue
             except Exception:  # a map that cannot be solved leaves the vehicle on its last one
                 log.exception("navigation map not solved")
                 continue
@@ -174,3 +218,32 @@ def _lower(tid: int) -> None:
     nice value per thread; elsewhere, or if refused, nothing changes)."""
     with contextlib.suppress(OSError, AttributeError):
         os.setpriority(os.PRIO_PROCESS, tid, ABANDONED_NICE)
+
+
+def _run_apart(job: Callable[[], Any], send: Any) -> None:
+    """In the process :meth:`MapSolver.run` spawned: ``job()`` sent back (or what it
+    raised). Ctrl-C, which reaches the whole process group, is the server's to handle."""
+    with contextlib.suppress(ValueError, OSError):
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        out = job()
+    except Exception as e:
+        out = e
+    with contextlib.suppress(OSError):
+        send.send(out)
+        send.close()
+
+
+@contextlib.contextmanager
+def _main_not_reimported():
+    """Processes spawned meanwhile do not import this program's main script again (as
+    :func:`apf_viz.studies.processes.main_not_reimported`, which this floor cannot import)."""
+    main = sys.modules["__main__"]
+    saved = {k: main.__dict__[k] for k in ("__file__", "__spec__") if k in main.__dict__}
+    main.__dict__.pop("__file__", None)
+    main.__spec__ = None
+    try:
+        yield
+    finally:
+        main.__dict__.pop("__spec__", None)
+        main.__dict__.update(saved)
