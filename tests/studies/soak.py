@@ -259,9 +259,11 @@ def big_upload_memory(big_count: int = 1000, settle_s: float = 10.0, side: float
         loaded = process_figures(server.pid)["rss_mb"]
         peak = max(peak, loaded)
         viewer.notes.clear()
+        t0 = time.perf_counter()
         viewer.upload("Upload scene (TOML)", "paper_fig7.toml", scenes.shipped()["paper_fig7"].read_bytes())
         if not viewer.wait_for(lambda v: any(t == "Scene loaded" for t, _ in v.notes), 60):
             raise RuntimeError("paper_fig7 did not replace the big scene within 60 s")
+        replace_s = time.perf_counter() - t0
         time.sleep(settle_s)
         after = process_figures(server.pid)["rss_mb"]
         return {
@@ -269,7 +271,8 @@ def big_upload_memory(big_count: int = 1000, settle_s: float = 10.0, side: float
             "unit": "MB (server RSS after the big scene is replaced)",
             "conditions": {"baseline_mb": baseline, "big_scene_mb": loaded, "big_scene_peak_mb": peak,
                            "replaced_mb": after, "big_obstacles": big_count, "world_m": f"{side:g}x{side:g}",
-                           "compare_mode": True, "settle_s": settle_s, "viewers": 1},
+                           "compare_mode": True, "settle_s": settle_s, "viewers": 1,
+                           "replace_s": round(replace_s, 2)},
         }  # fmt: skip
     finally:
         if viewer is not None:
