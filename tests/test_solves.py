@@ -5,6 +5,9 @@ solve it again; a change that does (an obstacle moved, another cell) solves anew
 from __future__ import annotations
 
 import dataclasses
+import pickle
+import threading
+import time
 
 import numpy as np
 import pytest
@@ -59,3 +62,38 @@ def test_a_kept_map_is_the_map_solved_afresh(solves):
     guides.SOLVES.clear()
     afresh = maps.draw(scene, "harmonic", None, maps.MapOptions(glb=False)).surface.potential
     assert len(solves) == 2 and np.array_equal(kept, afresh)
+
+
+def test_the_map_worker_is_handed_the_flights_solve_and_solves_nothing(solves):
+    scene = sc.load("paper_fig7")
+    Simulation([make_vehicle(scene, "harmonic")], SimParams(t_max=0.2)).run()
+    entries = maps.solves_for(scene, "harmonic", None)  # in the server, as the surface service asks
+    assert len(solves) == 1 and len(entries) == 1
+    handed = pickle.loads(pickle.dumps(entries))  # to the worker
+    guides.SOLVES.clear()  # the worker's own: empty
+    drawn = maps.draw(scene, "harmonic", None, maps.MapOptions(glb=False), solves=handed)
+    assert len(solves) == 1, "the worker solved the map again"
+    guides.SOLVES.clear()
+    afresh = maps.draw(scene, "harmonic", None, maps.MapOptions(glb=False))
+    assert np.array_equal(drawn.surface.potential, afresh.surface.potential)
+    assert len(solves) == 2
+    assert maps.solves_for(scene, "virtual", None) == []  # a planner whose map is its field's: nothing to hand
+
+
+def test_a_map_asked_for_while_a_flight_solves_it_waits_for_that_solve(solves, monkeypatch):
+    scene = sc.load("paper_fig7")
+    started = threading.Event()
+    counted = nav.harmonic  # the fixture's: it counts
+
+    def slow(grid, goal):
+        started.set()
+        time.sleep(0.5)
+        return counted(grid, goal)
+
+    monkeypatch.setattr(nav, "harmonic", slow)
+    flight = threading.Thread(target=lambda: Simulation([make_vehicle(scene, "harmonic")], SimParams(t_max=0.1)).run())
+    flight.start()
+    assert started.wait(10.0)
+    entries = maps.solves_for(scene, "harmonic", None)  # while the flight's solve is under way
+    flight.join()
+    assert len(solves) == 1 and len(entries) == 1

@@ -8,8 +8,11 @@ the server's interpreter lock), at most one per ``period``, and hands the result
 the scene the worker already draws the next (a drag's maps come at the pace of the
 slower of the two, not of both in turn), and a map that a newer one overtook before it
 was handed over is dropped. A map of a scene since replaced (a load) is not waited for
-once it has taken :data:`OBSOLETE_AFTER_S`: the worker is stopped and another started. It records when each was handed over, for the
-benchmark and the tests (:meth:`SurfaceService.sent`).
+once it has taken :data:`OBSOLETE_AFTER_S`: the worker is stopped and another started.
+The maps a planner's map solves are solved here, where its flights solve the same,
+and handed to the worker with the request (:func:`apf_viz.output.maps.solves_for`).
+It records when each was handed over, for the benchmark and the tests
+(:meth:`SurfaceService.sent`).
 
 The worker is spawned, not forked (a fork of a threaded server is unsafe); two guards
 keep the spawn harmless: the user's script is not imported again in the worker (a
@@ -197,7 +200,7 @@ class SurfaceService:
         if pool is not None:
             started = time.perf_counter()
             try:
-                future = pool.submit(surfaces.draw, *args)
+                future = pool.submit(surfaces.draw, *args, solves=self._solves(args))
                 while True:
                     try:
                         return future.result(timeout=POLL_S)
@@ -212,6 +215,16 @@ class SurfaceService:
                 log.warning("surface worker failed (%s); computing surfaces in the server", type(e).__name__)
                 self._pool = None
         return surfaces.draw(*args)
+
+    @staticmethod
+    def _solves(args: tuple[Any, ...]) -> list:
+        """The maps the map of ``args`` solves, solved here, where the flight solves the
+        same (:func:`apf_viz.output.maps.solves_for`): the worker does not solve them again."""
+        try:
+            return surfaces.solves_for(*args[:3])
+        except Exception:  # the worker solves them (and says what is wrong)
+            log.debug("map solves not shared", exc_info=True)
+            return []
 
     def _restart(self, pool: ProcessPoolExecutor) -> None:
         """Stop the worker of ``pool`` (it draws an obsolete map) and start another."""

@@ -24,6 +24,7 @@ from scipy.spatial import KDTree
 
 from apf_viz.flight.simulation import make_vehicle
 from apf_viz.planning import FieldModel, Planner, adopt, build_or_refuse, evaluate, get_planner, potential_grid
+from apf_viz.planning.guides import SOLVES
 from apf_viz.worlds.scene import Scene
 
 _RING = ((-1, -1), (-1, 0), (-1, 1), (0, 1), (1, 1), (1, 0), (1, -1), (0, -1))
@@ -578,11 +579,26 @@ def height_at(surface: Surface, depth: float, points: np.ndarray) -> np.ndarray:
     return (v - 1.0) * depth
 
 
-def draw(scene: Scene, planner: str | Planner, overrides: dict | None, options: MapOptions) -> Drawn:
+def solves_for(scene: Scene, planner: str | Planner, overrides: dict | None) -> list:
+    """What the map of ``planner`` on ``scene`` solves, solved in this process (the
+    server, where the flights solve the same: one solve for both), to hand to
+    :func:`draw` in the worker (:meth:`~apf_viz.planning.planner.Planner.map_solves`)."""
+    name = adopt(planner)
+    v = make_vehicle(scene, name, overrides)
+    return get_planner(name).map_solves(scene.bounds, scene.obstacle_array(), scene.goal, v.params,
+                                        v.quadrotor.body_radius)  # fmt: skip
+
+
+def draw(scene: Scene, planner: str | Planner, overrides: dict | None, options: MapOptions,
+         solves: list | tuple = ()) -> Drawn:  # fmt: skip
     """Everything the view sends for a map, computed in one call (the app runs it in
     a worker process, so the server's threads never wait on it). ``planner`` is a name,
     or the planner itself, which travels to the worker with the work (a planner
-    registered in a user's script only is not registered there: :func:`~apf_viz.planning.adopt`)."""
+    registered in a user's script only is not registered there: :func:`~apf_viz.planning.adopt`).
+    ``solves``: maps solved already (:func:`solves_for`), kept here first, so that the
+    map does not solve them again."""
+    for key, solved in solves:
+        SOLVES.put(key, *solved)
     planner = adopt(planner)
     timings: dict[str, float] = {}
     clock = time.perf_counter()

@@ -61,6 +61,8 @@ class Solves:
         self.budget = budget
         self._lock = threading.Lock()
         self._maps: OrderedDict[Hashable, tuple[nav.NavGrid, np.ndarray, np.ndarray]] = OrderedDict()
+        self._pending: dict[Hashable, threading.Event] = {}
+        """The maps being solved now, by a thread of this process: another asking waits."""
         self.hits = 0
         """How many maps were reused (the tests read it)."""
 
@@ -81,6 +83,39 @@ class Solves:
                 self._maps.move_to_end(key)
                 self.hits += 1
             return found
+
+    def obtain(self, key: Hashable, make: Callable[[], tuple[nav.NavGrid, np.ndarray, np.ndarray]]
+               ) -> tuple[nav.NavGrid, np.ndarray, np.ndarray]:  # fmt: skip
+        """The map of ``key``: kept; or, if another thread of this process is solving
+        it now, that one, waited for (the flight's solve and the app's map's are one);
+        else ``make()``, kept. If the other's solve fails (its flight abandoned), this
+        one solves it."""
+        while True:
+            with self._lock:
+                found = self._maps.get(key)
+                if found is not None:
+                    self._maps.move_to_end(key)
+                    self.hits += 1
+                    return found
+                underway = self._pending.get(key)
+                if underway is None:  # solved here
+                    mine = threading.Event()
+                    self._pending[key] = mine
+                    break
+            underway.wait()  # then kept, or (it failed, or is over the budget) solved here
+        try:
+            made = make()
+            self.put(key, *made)
+            return made
+        finally:
+            with self._lock:
+                self._pending.pop(key, None)
+            mine.set()
+
+    def entries(self, keys: Sequence[Hashable]) -> list[tuple[Hashable, tuple[nav.NavGrid, np.ndarray, np.ndarray]]]:
+        """The kept maps of ``keys``, as ``(key, (grid, field, room))`` (to hand to another process's :meth:`put`)."""
+        with self._lock:
+            return [(k, self._maps[k]) for k in keys if k in self._maps]
 
     def put(self, key: Hashable, grid: nav.NavGrid, field: np.ndarray, room: np.ndarray) -> None:
         size = grid.blocked.nbytes + field.nbytes + room.nbytes
@@ -157,6 +192,22 @@ def solve_map(solve: Callable[[nav.NavGrid, tuple[float, float], np.ndarray], np
     return grid, solve(grid, goal, made), made
 
 
+def shared_map(bounds: tuple[float, float, float, float], obstacles: np.ndarray, goal: tuple[float, float],
+               inflate: float, cell: float, solve: Callable[[nav.NavGrid, tuple[float, float], np.ndarray], np.ndarray],
+               room: Callable[[nav.NavGrid], np.ndarray], most_nodes: int
+               ) -> list[tuple[Hashable, tuple[nav.NavGrid, np.ndarray, np.ndarray]]]:  # fmt: skip
+    """The map of every one of ``obstacles`` known, as :data:`SOLVES` keeps it, for a
+    planner's :meth:`~apf_viz.planning.planner.Planner.map_solves`: kept, or being
+    solved by a flight of this process (waited for), or solved here; none (``[]``) if
+    its grid has more than ``most_nodes`` nodes or its solve is not kept."""
+    m = NavMap(bounds, np.asarray(obstacles, dtype=float).reshape(-1, 3), goal, inflate, cell, solve, room)
+    key = Solves.key(solve, room, bounds, m.obstacles, goal, inflate, cell)
+    if key is None or m.nodes > most_nodes:
+        return []
+    m.update(np.ones(len(m.obstacles), dtype=bool))
+    return SOLVES.entries([key])
+
+
 class NavMap:
     """A navigation field on the grid of the known obstacles, computed again when the
     set of known obstacles changes (with a :class:`MapSolver`, off the caller's thread
@@ -209,15 +260,13 @@ class NavMap:
         its own, if its solve is made of plain functions, which pickle)."""
         obstacles = self.obstacles[known]
         key = Solves.key(self._solve, self._room, self.bounds, obstacles, self.goal, self.inflate, self.cell)
-        kept = SOLVES.get(key) if key is not None else None
-        if kept is not None:
-            grid, field, room = kept
-            return grid, field, room, int(known.sum())
         job = functools.partial(solve_map, self._solve, self._room, self.bounds, obstacles, self.goal, self.inflate,
                                 self.cell)  # fmt: skip
-        grid, field, room = job() if run is None else run(job, self.nodes if key is not None else 0)
-        if key is not None:
-            SOLVES.put(key, grid, field, room)
+
+        def make() -> tuple[nav.NavGrid, np.ndarray, np.ndarray]:
+            return job() if run is None else run(job, self.nodes if key is not None else 0)
+
+        grid, field, room = make() if key is None else SOLVES.obtain(key, make)
         return grid, field, room, int(known.sum())
 
     def _install(self, solved: Solved, inherited: bool) -> None:

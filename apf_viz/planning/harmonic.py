@@ -31,9 +31,11 @@ from apf_viz.planning.guides import (
     guided_crew,
     no_room,
     pull_along,
+    shared_map,
     track,
 )
 from apf_viz.planning.planner import FieldPlanner, Member, PlannerParams, register
+from apf_viz.planning.solver import APART_NODES
 
 
 def _solve(grid: nav.NavGrid, goal: tuple[float, float], room: np.ndarray) -> np.ndarray:
@@ -130,6 +132,12 @@ class HarmonicPlanner(FieldPlanner):
 
     def map_potential(self, bounds, obstacles, goal, params, body_radius, x, y):
         return harmonic_surface(bounds, obstacles, goal, params, body_radius, x, y)
+
+    def map_solves(self, bounds, obstacles, goal, params, body_radius):
+        # A map past APART_NODES is the worker's to solve (stopped if it is obsolete).
+        at = (float(goal[0]), float(goal[1]))
+        return shared_map(bounds, obstacles, at, body_radius + params.nav_margin, params.nav_cell, _solve, no_room,
+                          most_nodes=APART_NODES)
 
 
 HARMONIC = register(HarmonicPlanner(

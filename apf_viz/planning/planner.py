@@ -282,6 +282,14 @@ class Planner:
         shapes), J, for ``obstacles`` (those known); None: its field model's."""
         return None
 
+    def map_solves(self, bounds: tuple[float, float, float, float], obstacles: np.ndarray, goal: Sequence[float],
+                   params: PlannerParams, body_radius: float) -> list[tuple[Any, Any]]:  # fmt: skip
+        """What :meth:`map_potential` solves for these arguments, solved in this process
+        (where its flights solve the same, shared: :data:`apf_viz.planning.guides.SOLVES`)
+        as ``(key, map)`` entries the map worker keeps before it draws, so that it does
+        not solve them again; ``[]``: nothing (the worker solves what it needs)."""
+        return []
+
 
 @dataclass(frozen=True)
 class FieldPlanner(Planner):
