@@ -130,14 +130,20 @@ def _gain_runs(app: Any, key: str, runs: int = 3, values: int = 10, spacing_s: f
     return out
 
 
-def _screenshots(page: Any, folder: Path, count: int = 3, timeout_s: float = 60.0) -> list[float]:
+def _screenshots(page: Any, folder: Path, count: int = 3, timeout_s: float = 120.0) -> list[float]:
     """Wall time, ms, from a click on the Screenshot button to its PNG written under
     ``folder`` (complete: a PNG's last chunk, IEND, read back), ``count`` times."""
     out = []
+    button = page.get_by_role("button", name="Screenshot PNG")
     for _ in range(count):
+        # Found and in view first (headless Chromium's software rendering on a loaded
+        # machine can keep the page from answering for tens of seconds): the figure runs
+        # from the click.
+        button.wait_for(state="visible", timeout=timeout_s * 1000)
+        button.scroll_into_view_if_needed(timeout=timeout_s * 1000)
         before = set(folder.glob("*.png"))
         t0 = time.perf_counter()
-        page.get_by_role("button", name="Screenshot PNG").click()
+        button.click(timeout=timeout_s * 1000)
         while True:
             new = [p for p in set(folder.glob("*.png")) - before if p.read_bytes()[-8:-4] == b"IEND"]
             if new:
