@@ -16,33 +16,43 @@ DRAW_S = 0.2
 
 
 def test_a_drag_draws_the_newest_world_and_drops_the_overtaken_ones(monkeypatch):
-    drawn: list[int] = []
+    drawn: list[tuple[int, float]] = []
+    """Each map drawn: its world and when its drawing began (perf_counter s)."""
+    asked: list[tuple[int, float]] = []
+    """Each world asked for and when (after the request)."""
     shown: list[int] = []
     lock = threading.Lock()
 
     def draw(tag: int) -> str:  # a map that takes DRAW_S to draw: the world of ``tag``
+        began = time.perf_counter()
         time.sleep(DRAW_S)
         with lock:
-            drawn.append(tag)
+            drawn.append((tag, began))
         return f"map {tag}"
 
     monkeypatch.setattr(surface_service.surfaces, "draw", draw)
     service = SurfaceService(lambda tag, map_: shown.append(tag), worker=False)
     try:
+        t0 = time.perf_counter()
         for tag in range(1, 21):  # a drag at 20 Hz for 1 s: 20 worlds, each drawn in 0.2 s
             service.request(("world", tag), tag, (tag,))
+            asked.append((tag, time.perf_counter()))
             time.sleep(0.05)
+        dragged = time.perf_counter() - t0
         assert service.sent(20, timeout=5.0) is not None, "the newest world's map was not sent"
         time.sleep(2 * DRAW_S)  # nothing more comes
     finally:
         service.close()
-    assert drawn[-1] == 20 and shown[-1] == 20
-    # At most one map under way when each move came: about one drawn per DRAW_S, each the
-    # newest world asked for when the one before it was done, never an older one.
-    assert len(drawn) <= 1 + round(20 * 0.05 / DRAW_S) + 1, drawn
-    assert drawn == sorted(drawn) and len(set(drawn)) == len(drawn), drawn
-    assert all(b - a >= 2 for a, b in zip(drawn[1:-1], drawn[2:], strict=False)), drawn  # overtaken ones skipped
-    assert shown == sorted(shown) and set(shown) <= set(drawn)
+    tags = [t for t, _ in drawn]
+    assert tags[-1] == 20 and shown[-1] == 20
+    assert tags == sorted(tags) and len(set(tags)) == len(tags), tags  # never an older world, none twice
+    # One map under way at a time, each of the newest world asked for when it began:
+    # not a queue of every world (20 maps, 4 s).
+    assert len(tags) <= dragged / DRAW_S + 2, tags
+    for tag, began in drawn:
+        newest = max(t for t, at in asked if at <= began - 0.03) if asked[0][1] <= began - 0.03 else tag
+        assert tag >= newest, f"drew world {tag} when world {newest} had been asked for"
+    assert shown == sorted(shown) and set(shown) <= set(tags)
 
 
 def test_a_request_for_the_map_asked_for_last_is_not_drawn_again(monkeypatch):
