@@ -1,0 +1,100 @@
+"""The surface service follows the hand: while a map is drawn, the requests that come
+are not queued; the newest one wins, and the overtaken ones are never drawn."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+
+from apf_viz.app import surface_service
+from apf_viz.app.surface_service import SurfaceService
+
+DRAW_S = 0.2
+"""How long the stand-in map takes to draw, s."""
+
+
+def test_a_drag_draws_the_newest_world_and_drops_the_overtaken_ones(monkeypatch):
+    drawn: list[tuple[int, float]] = []
+    """Each map drawn: its world and when its drawing began (perf_counter s)."""
+    asked: list[tuple[int, float]] = []
+    """Each world asked for and when (after the request)."""
+    shown: list[int] = []
+    lock = threading.Lock()
+
+    def draw(tag: int) -> str:  # a map that takes DRAW_S to draw: the world of ``tag``
+        began = time.perf_counter()
+        time.sleep(DRAW_S)
+        with lock:
+            drawn.append((tag, began))
+        return f"map {tag}"
+
+    monkeypatch.setattr(surface_service.surfaces, "draw", draw)
+    service = SurfaceService(lambda tag, map_: shown.append(tag), worker=False)
+    try:
+        t0 = time.perf_counter()
+        for tag in range(1, 21):  # a drag at 20 Hz for 1 s: 20 worlds, each drawn in 0.2 s
+            service.request(("world", tag), tag, (tag,))
+            asked.append((tag, time.perf_counter()))
+            time.sleep(0.05)
+        dragged = time.perf_counter() - t0
+        assert service.sent(20, timeout=5.0) is not None, "the newest world's map was not sent"
+        time.sleep(2 * DRAW_S)  # nothing more comes
+    finally:
+        service.close()
+    tags = [t for t, _ in drawn]
+    assert tags[-1] == 20 and shown[-1] == 20
+    assert tags == sorted(tags) and len(set(tags)) == len(tags), tags  # never an older world, none twice
+    # One map under way at a time, each of the newest world asked for when it began:
+    # not a queue of every world (20 maps, 4 s).
+    assert len(tags) <= dragged / DRAW_S + 2, tags
+    for tag, began in drawn:
+        newest = max(t for t, at in asked if at <= began - 0.03) if asked[0][1] <= began - 0.03 else tag
+        assert tag >= newest, f"drew world {tag} when world {newest} had been asked for"
+    assert shown == sorted(shown) and set(shown) <= set(tags)
+
+
+def test_a_request_for_the_map_asked_for_last_is_not_drawn_again(monkeypatch):
+    drawn: list[int] = []
+    monkeypatch.setattr(surface_service.surfaces, "draw", lambda tag: drawn.append(tag) or f"map {tag}")
+    service = SurfaceService(lambda tag, map_: None, worker=False)
+    try:
+        service.request(("world", 1), 1, (1,))
+        assert service.sent(1, timeout=5.0) is not None
+        service.request(("world", 1), 1, (1,))  # the same world again (a frame drawn meanwhile)
+        time.sleep(0.2)
+    finally:
+        service.close()
+    assert drawn == [1]
+
+
+@pytest.mark.slow
+def test_the_map_of_a_scene_loaded_over_a_big_one_does_not_wait_for_the_big_ones():
+    from studies.soak import big_scene
+
+    from apf_viz.output.maps import MapOptions
+    from apf_viz.planning import choose_planner, get_planner
+    from apf_viz.worlds import scene as sc
+
+    big = sc.from_bytes(big_scene(2000, 450.0), "big.toml")
+    fig7 = sc.load("paper_fig7")
+    shown: list[int] = []
+    service = SurfaceService(lambda tag, drawn: shown.append(tag), worker=True)
+    options = MapOptions(glb=False)
+    try:
+        service.request("warm", 0, (fig7, choose_planner(None, fig7.planner), None, options), scene=0)
+        assert service.sent(0, timeout=60.0) is not None  # the worker's loops compiled (or read from numba's cache)
+        # The map of a planner that solves a map of its own, over 901 x 901 nodes: about
+        # 20 s of the worker's.
+        service.request("big", 1, (big, get_planner("harmonic"), None, options), scene=1)
+        time.sleep(1.5)
+        t0 = time.perf_counter()
+        service.request("fig7", 2, (fig7, choose_planner(None, fig7.planner), None, options), scene=2)
+        sent = service.sent(2, timeout=30.0)
+        assert sent is not None, "paper_fig7's map was not sent within 30 s"
+        took = sent - t0
+    finally:
+        service.close()
+    assert service.restarts == 1 and shown == [0, 2], (service.restarts, shown)
+    assert took < 6.0, f"paper_fig7's map took {took:.1f} s"
