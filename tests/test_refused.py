@@ -99,6 +99,8 @@ EXAMPLES = {
     "FamilyError": ("unknown family 'ring'",),
     "SweepError": ("nothing to fly: no scene loaded",),
     "UsageError": ("--port: must be in 0..65535, got 70000",),
+    "Abandoned": ("the flight was abandoned: a scene was loaded in its place",),
+    "_Obsolete": (),
 }
 """An instance of every exception the package defines, by class name (a new one must
 be added here: the test fails on a class it has no example for)."""
