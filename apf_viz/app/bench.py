@@ -39,9 +39,11 @@ is up (``--browser-nice``; 0 leaves it as started).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -252,7 +254,8 @@ def view_figures(
     map_planner = choose_planner(None, scene.planner).name  # the app's, whose map the latencies time
     layers, whole = _map_times(scene, map_planner, 20)
     with tempfile.TemporaryDirectory() as tmp:
-        app = App(scene, port=0, exports=Path(tmp), compare=True, fps=fps).start()
+        with contextlib.redirect_stdout(sys.stderr):  # viser's banner: stdout is the figures' (--json: one object)
+            app = App(scene, port=0, exports=Path(tmp), compare=True, fps=fps).start()
         app.runner.submit(cmd.Play())  # flying from the start, before any browser connects
         try:
             time.sleep(3.0)  # the surface worker starts
@@ -292,7 +295,8 @@ def view_figures(
         finally:
             app.stop()
         # The app as it starts by default: one vehicle, its planner's map; no browser.
-        single = App(scene, port=0, exports=Path(tmp), fps=fps).start()
+        with contextlib.redirect_stdout(sys.stderr):
+            single = App(scene, port=0, exports=Path(tmp), fps=fps).start()
         single.runner.submit(cmd.Play())
         try:
             time.sleep(3.0)
