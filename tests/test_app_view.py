@@ -303,3 +303,22 @@ def test_a_screenshot_is_the_canvas_size_while_slow_frames_shrink_the_reported_o
     client.camera.report(1000, 900)  # the window made narrower: a new size
     app.exporter.screenshot(client)
     assert client.rendered[-1] == (1000, 900)
+
+
+def test_the_status_says_when_the_machine_cannot_keep_the_speed_asked(make_app, fig7):
+    """A flight paced below the speed asked for (a loaded machine) says so, with both
+    factors; at the speed asked it says what it achieved."""
+    import dataclasses
+
+    from apf_viz.app.panels import BUSY_SHARE, status_text
+
+    app = make_app(fig7, planner="modified")
+    app.runner.submit(cmd.Play())
+    app.runner.advance(1.0)
+    snap = app.runner.snapshot
+    busy = dataclasses.replace(snap, playing=True, speed=5.0, rate=3.0)
+    assert 3.0 < BUSY_SHARE * 5.0
+    assert "x3.0 of x5 asked, the machine is busy" in status_text(busy, None)
+    kept = dataclasses.replace(snap, playing=True, speed=5.0, rate=4.9)
+    text = status_text(kept, None)
+    assert "x4.9 achieved" in text and "busy" not in text

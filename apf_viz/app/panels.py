@@ -193,12 +193,20 @@ def key_html(snap: Snapshot, drawn: Drawn | None, options: ViewOptions) -> str:
     return "".join(parts)
 
 
+BUSY_SHARE = 0.8
+"""Below this share of the speed asked for, the status says the machine is busy: the
+runner flies as fast as it can and never in bursts, so a loaded machine shows as a
+lower real-time factor, said in words."""
+
+
 def status_text(snap: Snapshot, drawn: Drawn | None, map_shown: bool = True) -> str:
     """The status panel's text (markdown) for ``snap`` and the map last ``drawn``."""
     p = snap.primary
     goal = np.asarray(snap.scene.goal)
     if not snap.flying:
         clock = "flight over"
+    elif snap.playing and 0 < snap.rate < BUSY_SHARE * snap.speed:  # the flight keeps the pace it can afford
+        clock = f"playing, x{snap.rate:.1f} of x{snap.speed:g} asked, the machine is busy"
     elif snap.playing:
         clock = f"playing, x{snap.rate:.1f} achieved"
     else:
