@@ -67,7 +67,7 @@ def test_no_module_imports_itself_through_others():
 
 
 LAYERS: dict[str, int] = {
-    "apf_viz.checks": 0, "apf_viz._version": 0,
+    "apf_viz.checks": 0, "apf_viz._version": 0, "apf_viz.processes": 0,
     "apf_viz.planning": 1, "apf_viz.vehicle": 1,
     "apf_viz.worlds": 2,
     "apf_viz.flight": 3,

@@ -24,8 +24,8 @@ Chromium through Playwright, as the browser tests do; both must be installed
   browser; their medians are in the conditions.
 - ``view_snapshots_per_s``: snapshots the runner published per second (a frame is
   drawn for each new one).
-- ``view_bytes_per_s``: bytes the app's process wrote per second while flying with one
-  browser connected: its websocket traffic to that browser.
+- ``view_bytes_per_s``: bytes the browser acknowledged per second on the app's
+  connections while it flies: its websocket traffic to that browser.
 - ``view_gain_ms_p95``: a slider's run of one gain (``K_r``, 10 values 50 ms apart, as
   a slider dragged at 20 Hz sends them) to the map of each value's world or a later one
   being sent, compare mode, the browser connected; three runs, ms.
@@ -42,6 +42,7 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import socket
 import statistics
 import sys
 import tempfile
@@ -175,16 +176,33 @@ def _map_times(scene: Any, planner: str, count: int, resolution: int = 101) -> t
     return layers, whole
 
 
-def _bytes_written() -> int:
-    """Bytes this process has written so far, to files and sockets (``wchar`` of
-    ``/proc/self/io``): while the app flies here with one browser connected, its
-    websocket traffic to that browser, read without reaching into viser's websocket
-    library (viser's client reads the messages in a web worker, out of reach of the
-    page's network events)."""
-    for line in Path("/proc/self/io").read_text().splitlines():
-        if line.startswith("wchar:"):
-            return int(line.split()[1])
-    raise RuntimeError("/proc/self/io has no wchar")
+def _bytes_sent(port: int) -> int:
+    """Bytes this process's connections from ``port`` have had acknowledged so far (the
+    kernel's ``tcpi_bytes_acked`` of each socket's ``TCP_INFO``): while the app flies here
+    with one browser connected, its websocket traffic to that browser, read without
+    reaching into viser's websocket library (viser's client reads the messages in a web
+    worker, out of reach of the page's network events; ``wchar`` of ``/proc/self/io``
+    does not count what a socket sends)."""
+    total = 0
+    for fd in Path("/proc/self/fd").iterdir():
+        try:
+            if not os.readlink(fd).startswith("socket:"):
+                continue
+            with socket.socket(fileno=os.dup(int(fd.name))) as sock:
+                inet = sock.family in (socket.AF_INET, socket.AF_INET6) and sock.type == socket.SOCK_STREAM
+                if not inet or sock.getsockname()[1] != port:
+                    continue
+                sock.getpeername()  # connected (raises on the listening socket)
+                info = sock.getsockopt(socket.IPPROTO_TCP, socket.TCP_INFO, 256)
+        except OSError:
+            continue
+        total += int.from_bytes(info[_BYTES_ACKED : _BYTES_ACKED + 8], sys.byteorder)
+    return total
+
+
+_BYTES_ACKED = 120
+"""Offset of ``tcpi_bytes_acked`` (u64) in Linux's ``struct tcp_info``: 8 one-byte
+fields, 24 u32 ones, then ``tcpi_pacing_rate`` and ``tcpi_max_pacing_rate``."""
 
 
 def _descendants(root: int) -> list[int]:
@@ -276,11 +294,11 @@ def view_figures(
                 app.runner.submit(cmd.Play())
                 page.wait_for_timeout(3000)  # past the first frames of software rendering
 
-                b0, t0 = _bytes_written(), time.perf_counter()
+                b0, t0 = _bytes_sent(app.port), time.perf_counter()
                 s0, f0 = app.runner.snapshot.seq, app.frames_drawn
                 page.wait_for_timeout(seconds * 1000)  # Playwright delivers the CDP events while it waits
                 t1 = time.perf_counter()
-                b1 = _bytes_written()
+                b1 = _bytes_sent(app.port)
                 snapshots, frames = app.runner.snapshot.seq - s0, app.frames_drawn - f0
                 fps_value = frames / (t1 - t0)
                 rate = app.runner.snapshot.rate
@@ -336,7 +354,7 @@ def view_figures(
                                     "flying_at_end": flying}},
         "view_snapshots_per_s": {"value": snapshots / (t1 - t0), "unit": "snapshots/s", "conditions": common},
         "view_bytes_per_s": {"value": (b1 - b0) / (t1 - t0), "unit": "B/s",
-                             "conditions": {**common, "counted": "bytes the app's process wrote (/proc/self/io)"}},
+                             "conditions": {**common, "counted": "bytes acknowledged on the app's connections"}},
         "view_surface_ms_median": {"value": statistics.median(isolated), "unit": "ms",
                               "conditions": {**surf, "moves": moves, "spacing_ms": 250}},
         "view_surface_ms_p95": {"value": _percentile(isolated, 0.95), "unit": "ms",

@@ -38,7 +38,7 @@ from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
 from apf_viz.output import maps as surfaces
-from apf_viz.studies.processes import main_not_reimported
+from apf_viz.processes import main_not_reimported
 
 log = logging.getLogger(__name__)
 

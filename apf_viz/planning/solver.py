@@ -7,7 +7,6 @@ import logging
 import multiprocessing
 import os
 import signal
-import sys
 import threading
 from collections.abc import Callable, Hashable
 from typing import Any
@@ -15,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from apf_viz.planning import navigation as nav
+from apf_viz.processes import main_not_reimported
 
 log = logging.getLogger(__name__)
 
@@ -126,7 +126,7 @@ class MapSolver:
             return job()
         ctx = multiprocessing.get_context("spawn")
         receive, send = ctx.Pipe(duplex=False)
-        with _main_not_reimported():  # a user's script without a main guard is not run again
+        with main_not_reimported():  # a user's script without a main guard is not run again
             process = ctx.Process(target=_run_apart, args=(job, send), name="apf-viz-nav-solve", daemon=True)
             process.start()
         send.close()
@@ -232,18 +232,3 @@ def _run_apart(job: Callable[[], Any], send: Any) -> None:
     with contextlib.suppress(OSError):
         send.send(out)
         send.close()
-
-
-@contextlib.contextmanager
-def _main_not_reimported():
-    """Processes spawned meanwhile do not import this program's main script again (as
-    :func:`apf_viz.studies.processes.main_not_reimported`, which this floor cannot import)."""
-    main = sys.modules["__main__"]
-    saved = {k: main.__dict__[k] for k in ("__file__", "__spec__") if k in main.__dict__}
-    main.__dict__.pop("__file__", None)
-    main.__spec__ = None
-    try:
-        yield
-    finally:
-        main.__dict__.pop("__spec__", None)
-        main.__dict__.update(saved)

@@ -32,9 +32,9 @@ import numpy as np
 
 from apf_viz.flight.simulation import Outcome, RunResult, Simulation, make_vehicle, sim_params
 from apf_viz.planning import PLANNERS, get_planner
+from apf_viz.processes import spawned_pool
 from apf_viz.studies import families as fams
 from apf_viz.studies import solvability
-from apf_viz.studies.processes import spawned_pool
 from apf_viz.worlds import scene as scenes
 from apf_viz.worlds.params import SimParams
 from apf_viz.worlds.scene import Scene
