@@ -272,8 +272,7 @@ def view_figures(
     map_planner = choose_planner(None, scene.planner).name  # the app's, whose map the latencies time
     layers, whole = _map_times(scene, map_planner, 20)
     with tempfile.TemporaryDirectory() as tmp:
-        with contextlib.redirect_stdout(sys.stderr):  # viser's banner: stdout is the figures' (--json: one object)
-            app = App(scene, port=0, exports=Path(tmp), compare=True, fps=fps).start()
+        app = App(scene, port=0, exports=Path(tmp), compare=True, fps=fps).start()
         app.runner.submit(cmd.Play())  # flying from the start, before any browser connects
         try:
             time.sleep(3.0)  # the surface worker starts
@@ -313,8 +312,7 @@ def view_figures(
         finally:
             app.stop()
         # The app as it starts by default: one vehicle, its planner's map; no browser.
-        with contextlib.redirect_stdout(sys.stderr):
-            single = App(scene, port=0, exports=Path(tmp), fps=fps).start()
+        single = App(scene, port=0, exports=Path(tmp), fps=fps).start()
         single.runner.submit(cmd.Play())
         try:
             time.sleep(3.0)
@@ -387,7 +385,8 @@ def main(json_output: bool = False, repeat: int = 3, browser_nice: int = 10) -> 
     def figure(name: str) -> bench.Measure:
         def measure(_repeat: int, _size: bench.Sizes) -> dict[str, Any]:
             if not view:
-                view.update(view_figures(browser_nice=browser_nice or None))
+                with contextlib.redirect_stdout(sys.stderr):  # viser's lines: stdout is the figures' (--json)
+                    view.update(view_figures(browser_nice=browser_nice or None))
             return view[name]
 
         return measure
