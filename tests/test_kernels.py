@@ -169,7 +169,7 @@ def test_the_compiled_periods_fly_what_the_period_by_period_code_flies_to_the_bi
     monkeypatch.setattr(simmod, "_periods", counted)
     compiled = Simulation(vehicles, sim_params(s)).run()
     assert sum(flown) > 0.8 * max(r.steps for r in compiled) / 5  # most periods flew in the compiled loop
-    monkeypatch.setattr(simmod.Simulation, "_compiled", lambda self, periods: (0, simmod._WHOLE))
+    monkeypatch.setattr(simmod.Simulation, "_compiled", lambda self, *args: (0, simmod._WHOLE))
     stepped = Simulation(vehicles, sim_params(s)).run()
     for a, b in zip(compiled, stepped, strict=True):
         assert a.outcome is b.outcome and [e.kind for e in a.events] == [e.kind for e in b.events]
@@ -189,7 +189,7 @@ def test_a_big_batch_flies_compiled_what_it_flies_in_python(monkeypatch):
     vehicles = [make_vehicle(sc.random_clutter(seed, 15), p) for seed in range(64) for p in PAPER_PLANNERS]
     params = SimParams(t_max=20.0)
     compiled = Simulation(vehicles, params).run()
-    monkeypatch.setattr(simmod.Simulation, "_compiled", lambda self, periods: (0, simmod._WHOLE))
+    monkeypatch.setattr(simmod.Simulation, "_compiled", lambda self, *args: (0, simmod._WHOLE))
     stepped = Simulation(vehicles, params).run()
     assert {r.outcome for r in compiled} != {simmod.Outcome.TIMEOUT}  # some end on the way: events are handed back
     for a, b in zip(compiled, stepped, strict=True):

@@ -185,8 +185,10 @@ def key_html(snap: Snapshot, drawn: Drawn | None, options: ViewOptions) -> str:
         state = f"{v.label} at {v.ended_at:.1f} s" if v.ended_at is not None else "flying"
         rows.append(f"<div>{_dot(v.color, '&#9632;')} <b>{html.escape(v.planner)}</b>: {html.escape(state)}</div>")
     title = "Planners (each in its colour, a ring round it)" if snap.compare else "Planner"
-    parts.append(f'<div style="margin-top:0.3em"><i>{title}</i></div>'
-                 f'<div style="display:grid; grid-template-columns:1fr 1fr; column-gap:0.5em">{"".join(rows)}</div>')
+    parts.append(
+        f'<div style="margin-top:0.3em"><i>{title}</i></div>'
+        f'<div style="display:grid; grid-template-columns:1fr 1fr; column-gap:0.5em">{"".join(rows)}</div>'
+    )
     if drawn is not None and options.surface:
         parts.append(colour_bar_html(drawn, options, compact=True))
     parts.append("</div>")
@@ -656,7 +658,7 @@ class Panels:
             notice.show("Scene not loaded", readable(f"{what}: cannot be flown: {e}"), color="red", seconds=8.0)
             return False
         if scene.edits:
-            note += (f"; its {len(scene.edits)} edits are not made here (apf-viz run or compare replays them)")
+            note += f"; its {len(scene.edits)} edits are not made here (apf-viz run or compare replays them)"
         notice.show("Scene loaded", readable(f"{what}: {scene.name}{note}"), seconds=8.0 if note else 4.0)
         self.select(None)
         return True

@@ -555,8 +555,9 @@ class SceneView:
             "attraction": v.attraction.reshape(1, 2),
             "repulsion": rep,
             "virtual": v.virtual.reshape(1, 2) if np.hypot(*v.virtual) > 1e-9 else np.zeros((0, 2)),
-            "navigation": (np.zeros((0, 2)) if v.guidance is None or v.guidance.force is None
-                           else v.guidance.force.reshape(1, 2)),  # fmt: skip
+            "navigation": (
+                np.zeros((0, 2)) if v.guidance is None or v.guidance.force is None else v.guidance.force.reshape(1, 2)
+            ),  # fmt: skip
             "total": v.total.reshape(1, 2),
         }
         for kind, forces in wanted.items():

@@ -32,6 +32,7 @@ from apf_viz.flight.trajectory import COLUMNS, Col, fill_row
 from apf_viz.planning import (
     ESCAPE_EVENT,
     PLANNERS,
+    Compiled,
     Crew,
     FieldModel,
     FieldSums,
@@ -48,6 +49,8 @@ from apf_viz.planning import (
     potentials,
     stack_models,
 )
+from apf_viz.planning.governor import govern_loop
+from apf_viz.planning.guides import map_pull
 from apf_viz.planning.model import field_sums_loop
 from apf_viz.planning.solver import MapSolver
 from apf_viz.vehicle import quadrotor
@@ -332,6 +335,8 @@ class Simulation:
                 self.crews.append((crew, vids))
                 self._crew_of.update({int(vid): crew for vid in vids})
         self._pending: dict[int, int] = {}
+        self._packed: tuple[tuple[int, ...], np.ndarray, list[np.ndarray]] | None = None
+        """The crews' maps packed into one flat array for the compiled loop, by the maps' identities."""
         """Outcomes decided between checks (an escape that finds no path), by vehicle."""
         self._w = _Working(
             ids=np.arange(n),
@@ -438,12 +443,12 @@ class Simulation:
         numbers to the bit."""
         done = 0
         while done < periods and self.running:
-            w = self._w
-            if self.crews or self._pending or w.governed.any():
+            guided = None if self._pending else self._guided()
+            if guided is None:  # an outcome decided between checks, or a crew that needs its period in Python
                 self._step_python()
                 done += 1
                 continue
-            flown, front = self._compiled(periods - done)
+            flown, front = self._compiled(periods - done, guided)
             done += flown
             if front is _WHOLE:  # the compiled loop left this period to Python whole
                 self._step_python()
@@ -453,11 +458,43 @@ class Simulation:
                 done += 1
         return done
 
-    def _compiled(self, periods: int) -> tuple[int, Any]:
+    def _guided(self) -> _Guided | None:
+        """The crews' :class:`~apf_viz.planning.planner.Compiled` arrays for the running
+        rows, gathered over the batch; None if a crew cannot hand them now."""
+        w = self._w
+        n = len(w.ids)
+        g = _Guided.empty(n)
+        if not self.crews:
+            return g
+        row_of = {vid: row for row, vid in enumerate(w.ids.tolist())}
+        fields, base = [], 0
+        for crew, vids in self.crews:
+            rows = np.array([row_of[vid] for vid in vids.tolist() if vid in row_of], dtype=np.intp)
+            if not len(rows):
+                continue
+            ids = w.ids[rows].tolist()
+            c = crew.compiled(ids)
+            if c is None:
+                return None
+            for name in _GUIDED_ROWS:
+                getattr(g, name)[rows] = getattr(c, name)
+            g.offset[rows] = c.offset + base
+            fields.append(c.fields)
+            base += c.fields.size
+            g.parts.append((crew, ids, rows, c))
+        key = tuple(id(f) for f in fields)
+        if self._packed is None or self._packed[0] != key:  # packed anew only when a map is solved again
+            flat = fields[0] if len(fields) == 1 else np.concatenate(fields) if fields else g.fields
+            self._packed = (key, flat, fields)
+        g.fields = self._packed[1]
+        return g
+
+    def _compiled(self, periods: int, guided: _Guided) -> tuple[int, Any]:
         """Run :func:`_periods` for at most ``periods`` periods: the periods it flew whole,
         and None (it flew them all), :data:`_WHOLE` (the next period needs Python from its
         start) or the next period's results up to its checks (for :meth:`_back`)."""
         w, p, model, fleet, gains = self._w, self.params, self._w.model, self._w.fleet, self._w.gains
+        g = guided
         n, m = len(w.ids), model.obstacle_radii.shape[1]
         xy, vel = np.empty((n, 2)), np.empty((n, 2))
         potential, out, surface = np.empty(n), np.empty((5, n, 2)), np.empty((n, m))
@@ -481,7 +518,15 @@ class Simulation:
             w.min_clearance, w.min_tilt_cos, w.path_length, records,
             xy, vel, potential, out, surface, force, u, w2, rotors, saturated, clearance, tilt_cos, pushing, code,
             stalled, cycling,
+            w.governed, w.known & model.obstacle_valid, model.obstacle_centres, model.obstacle_radii, w.stop_margin,
+            w.brake, w.speed_cap, w.a_cap, governor.GAMMA, governor.PASSES, np.empty((n, 2)),
+            g.steering, g.law, g.leave_at, g.watches, g.edge_guard, g.patience, g.best_distance, g.best_time,
+            g.fields, g.offset, g.shape, g.origin, g.cell, g.pulled, g.pulled_potential,
         )  # fmt: skip
+        for crew, ids, rows, c in g.parts:  # the crews' figures back, before Python decides anything
+            for name in _GUIDED_BACK:
+                getattr(c, name)[:] = getattr(g, name)[rows]
+            crew.flown(ids, c)
         self._tick += flown
         if recorded:
             ids = w.ids.copy()
@@ -590,8 +635,11 @@ class Simulation:
         """Row ``row`` (vehicle ``vid``) is trapped at ``where`` by ``why``: what its
         planner's crew says it does (:class:`~apf_viz.planning.planner.Reaction`) is done.
         Returns the outcome's code (0: it flies on)."""
-        reaction = crew.trapped(vid, where, w.known[row, : len(self.vehicles[vid].scene.obstacles)], self.t, why) \
-            if crew is not None else Reaction.ENDS
+        reaction = (
+            crew.trapped(vid, where, w.known[row, : len(self.vehicles[vid].scene.obstacles)], self.t, why)
+            if crew is not None
+            else Reaction.ENDS
+        )
         here = (float(where[0]), float(where[1]))
         if reaction is Reaction.ENDS:
             self.events[vid].append(Event(self.t, why, here))
@@ -847,6 +895,43 @@ class Simulation:
         return out
 
 
+@dataclass
+class _Guided:
+    """:class:`~apf_viz.planning.planner.Compiled`'s arrays over the running rows (rows
+    of no crew fly their field and watch nothing), with the crews they came from."""
+
+    steering: np.ndarray
+    law: np.ndarray
+    leave_at: np.ndarray
+    watches: np.ndarray
+    edge_guard: np.ndarray
+    patience: np.ndarray
+    best_distance: np.ndarray
+    best_time: np.ndarray
+    fields: np.ndarray
+    offset: np.ndarray
+    shape: np.ndarray
+    origin: np.ndarray
+    cell: np.ndarray
+    pulled: np.ndarray
+    pulled_potential: np.ndarray
+    parts: list[tuple[Crew, list[int], np.ndarray, Compiled]]
+
+    @staticmethod
+    def empty(n: int) -> _Guided:
+        return _Guided(np.zeros(n, dtype=np.bool_), np.zeros(n, dtype=np.int64), np.full(n, -np.inf),
+                       np.zeros(n, dtype=np.bool_), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(4),
+                       np.zeros(n, dtype=np.int64), np.full((n, 2), 2, dtype=np.int64), np.zeros((n, 2)), np.ones(n),
+                       np.full((n, 2), np.nan), np.full(n, np.nan), [])  # fmt: skip
+
+
+_GUIDED_ROWS = ("steering", "law", "leave_at", "watches", "edge_guard", "patience", "best_distance", "best_time",
+                "shape", "origin", "cell", "pulled", "pulled_potential")  # fmt: skip
+"""The per-row arrays of :class:`_Guided` copied from each crew's (``offset`` is shifted)."""
+_GUIDED_BACK = ("best_distance", "best_time", "pulled", "pulled_potential")
+"""Those the compiled loop writes, read back into each crew's."""
+
+
 _FIGURES = ("path_length", "min_clearance", "min_tilt_cos")
 """Per-vehicle figures of :class:`_Working` that :class:`Simulation` reports."""
 
@@ -939,7 +1024,11 @@ def _periods(periods, tick, record_every, control_dt, t_max, substeps, dt,
                   cycle_radius, cycle_samples, cycle_progress, codes,
                   min_clearance, min_tilt_cos, path_length, records,
                   xy, vel, potential, out, surface, force, u, w2, rotors, saturated, clearance, tilt_cos, pushing,
-                  code, stalled, cycling):  # fmt: skip
+                  code, stalled, cycling,
+                  governed, counted, obstacle_centres, obstacle_radii, stop_margin, brake, speed_cap, a_cap, gamma,
+                  passes, governed_force,
+                  steering, law, leave_at, watches, edge_guard, patience, best_distance, best_time,
+                  fields, offset, shape, origin, cell, pulled, pulled_potential):  # fmt: skip
     """Up to ``periods`` control periods of :meth:`Simulation._step_python` for vehicles
     that fly by their fields alone, in one compiled loop and in the same operations and
     order (the same numbers to the bit): the field (:func:`~apf_viz.planning.model.field_sums`),
@@ -971,12 +1060,47 @@ def _periods(periods, tick, record_every, control_dt, t_max, substeps, dt,
                     known[i, j] = sensed = True
             if sensed:  # its discs count anew, and its field is evaluated again
                 for j in range(m):
-                    active[i, j] = known[i, j] and valid[i, j]
+                    active[i, j] = counted[i, j] = known[i, j] and valid[i, j]
                 for v in range(parents.shape[1]):
                     a, b = parents[i, v, 0], parents[i, v, 1]
                     active[i, m + v] = virtual_valid[i, v] and active[i, a] and active[i, b]
                 field_sums_loop(xy, vel, goal, k_a, d_l, damping, centres, radii, active, valid, quadratic,
                                 linear, d_o, m, potential, out, surface, i, i + 1)  # fmt: skip
+                if steering[i]:  # its map is to be solved again: the period is Python's
+                    return flown, _NEEDS_PYTHON, recorded
+            if watches[i]:  # on its field: the world's edge ahead, or no progress, is a trap for Python
+                x, y, vx, vy = xy[i, 0], xy[i, 1], vel[i, 0], vel[i, 1]
+                guard = edge_guard[i]
+                if (
+                    (x - bounds[i, 0] < guard and vx < 0)
+                    or (bounds[i, 1] - x < guard and vx > 0)
+                    or (y - bounds[i, 2] < guard and vy < 0)
+                    or (bounds[i, 3] - y < guard and vy > 0)
+                ):
+                    return flown, _NEEDS_PYTHON, recorded
+                d = math.hypot(x - goal[i, 0], y - goal[i, 1])
+                if d < best_distance[i] - 1.0:
+                    best_distance[i], best_time[i] = d, t
+                if t - best_time[i] > patience[i]:
+                    return flown, _NEEDS_PYTHON, recorded
+            if steering[i]:  # its map's pull in place of the attraction and repulsion; the damping kept
+                x, y = xy[i, 0], xy[i, 1]
+                if math.hypot(x - goal[i, 0], y - goal[i, 1]) < leave_at[i]:
+                    nearest = np.inf
+                    for j in range(m):
+                        if counted[i, j]:
+                            nearest = min(nearest, surface[i, j])
+                    if nearest > d_o[i]:  # out of every known obstacle's repulsion: the field again, Python's
+                        return flown, _NEEDS_PYTHON, recorded
+                fx, fy, pot = map_pull(law[i], fields, offset[i], shape[i, 0], shape[i, 1], origin[i, 0],
+                                       origin[i, 1], cell[i], x, y, vel[i, 0], vel[i, 1], goal[i, 0], goal[i, 1],
+                                       k_a[i], d_l[i], damping[i])  # fmt: skip
+                pulled[i, 0], pulled[i, 1], pulled_potential[i] = fx, fy, pot
+                out[0, i, 0], out[0, i, 1] = fx, fy
+                out[1, i, 0] = out[1, i, 1] = out[2, i, 0] = out[2, i, 1] = 0.0
+                for c in range(2):
+                    out[4, i, c] = out[0, i, c] + out[1, i, c] + out[2, i, c] + out[3, i, c]
+                potential[i] = pot
             closest = np.inf
             for j in range(m):
                 closest = minimum(closest, surface[i, j])
@@ -995,6 +1119,14 @@ def _periods(periods, tick, record_every, control_dt, t_max, substeps, dt,
                 push = escape_force * (1.0 if pushing[i] else 0.0)
                 force[i, 0] = force[i, 0] + push * escape_dir[i, 0]
                 force[i, 1] = force[i, 1] + push * escape_dir[i, 1]
+        any_governed = False
+        for i in range(n):
+            any_governed |= governed[i]
+        if any_governed:  # the speed governor (apf_viz.planning.governor.govern) on its rows
+            govern_loop(governed, force, xy, vel, obstacle_centres, obstacle_radii, counted, bounds, mass,
+                        body_radius, stop_margin, brake, speed_cap, a_cap, gamma, passes, governed_force)  # fmt: skip
+            for i in range(n):
+                force[i, 0], force[i, 1] = governed_force[i, 0], governed_force[i, 1]
         control_loop(state, force, altitude, mass, gravity, inertia, mixer_inv, speed_min, speed_max, tan_tilt,
                      kp_z, kd_z, kp_att, kd_att, kp_yaw, kd_yaw, u, w2, rotors, saturated, lo, hi)  # fmt: skip
         for i in range(n):

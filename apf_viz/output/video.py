@@ -199,8 +199,16 @@ class _Frames:
             self._static.append(ax.add_patch(Circle((o.x, o.y), max(o.radius, 0.3), facecolor=_rgb(OBSTACLE_COLOR),
                                                     edgecolor="black", linewidth=0.6, zorder=3)))  # fmt: skip
         if len(surface.minima):
-            self._static += ax.plot(surface.minima[:, 0], surface.minima[:, 1], marker="o", markersize=5,
-                                    linestyle="none", color=_rgb(MINIMUM_COLOR), markeredgecolor="white", zorder=3)
+            self._static += ax.plot(
+                surface.minima[:, 0],
+                surface.minima[:, 1],
+                marker="o",
+                markersize=5,
+                linestyle="none",
+                color=_rgb(MINIMUM_COLOR),
+                markeredgecolor="white",
+                zorder=3,
+            )
         self._static += ax.plot(*scene.start, marker="o", markersize=9, color=_rgb(START_COLOR),
                                 markeredgecolor="black", zorder=6)  # fmt: skip
         self._static += ax.plot(*scene.goal, marker="*", markersize=14, color=_rgb(GOAL_COLOR),

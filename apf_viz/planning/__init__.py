@@ -44,6 +44,7 @@ from apf_viz.planning.planner import DEFAULT_PLANNER as DEFAULT_PLANNER
 from apf_viz.planning.planner import ESCAPE_EVENT as ESCAPE_EVENT
 from apf_viz.planning.planner import PAPER_PLANNERS as PAPER_PLANNERS
 from apf_viz.planning.planner import PLANNERS as PLANNERS
+from apf_viz.planning.planner import Compiled as Compiled
 from apf_viz.planning.planner import Crew as Crew
 from apf_viz.planning.planner import FieldPlanner as FieldPlanner
 from apf_viz.planning.planner import Guidance as Guidance

@@ -34,11 +34,17 @@ from apf_viz.planning.guides import (
     NavMap,
     cached_route,
     guided_crew,
-    pull_along,
     room,
-    track,
 )
-from apf_viz.planning.planner import MODIFIED_USES, FieldPlanner, Member, PlannerParams, Reaction, register
+from apf_viz.planning.planner import (
+    DESCENT_DISTANCE,
+    MODIFIED_USES,
+    FieldPlanner,
+    Member,
+    PlannerParams,
+    Reaction,
+    register,
+)
 
 
 class EscapeGuide(Guide):
@@ -159,18 +165,25 @@ class EscapeGuide(Guide):
             return None
         d = math.hypot(float(xy[0] - self.goal[0]), float(xy[1] - self.goal[1]))
         self.map.update(known)
-        grid, field = self.map.grid, self.map.field
-        assert grid is not None and field is not None
-        value, gx, gy = nav.sample(field, grid.x0, grid.y0, grid.cell, float(xy[0]), float(xy[1]))
         if not m.keep and d < m.trap_distance - self.params.leave_margin and self._open(xy, known):
             # Nearer the goal than where it was trapped, and out of every known
             # obstacle's repulsion, which made the trap: the field again.
             m.escaping = False
             m.best_distance, m.best_time = d, t  # the field's patience starts again
             return None
-        ka, dl = self.params.k_a, self.params.d_l
-        potential = 0.5 * ka * value * value if value <= dl else ka * dl * (value - 0.5 * dl)
-        return track(self.params, pull_along(self.params, self.goal, xy, -gx, -gy), velocity), potential
+        return self.pull_by_map(DESCENT_DISTANCE, xy, velocity)
+
+    def compiled_row(self) -> tuple[bool, int, float, bool, float, float] | None:
+        """While it escapes: its geodesic map, left nearer the goal than where it was
+        trapped by ``leave_margin`` (unless it keeps to the map); on the field: its watch
+        for the edge and for progress (:meth:`check`)."""
+        m = self.mode
+        if not m.escaping:
+            return False, DESCENT_DISTANCE, -math.inf, True, self.params.edge_guard, self.params.patience
+        if self.map.field is None or self.map.inherited:
+            return None
+        leave_at = -math.inf if m.keep else m.trap_distance - self.params.leave_margin
+        return True, DESCENT_DISTANCE, leave_at, False, 0.0, 0.0
 
     def guidance(self, xy: np.ndarray) -> Guidance:
         m = self.mode

@@ -120,8 +120,13 @@ def _govern(governed, force, xy, vel, centres, radii, known, bounds, mass, body,
         for e in range(4):
             ex = -1.0 if e == 0 else (1.0 if e == 1 else 0.0)
             ey = -1.0 if e == 2 else (1.0 if e == 3 else 0.0)
-            room = (px - bounds[i, 0]) if e == 0 else (bounds[i, 1] - px) if e == 1 else (
-                (py - bounds[i, 2]) if e == 2 else (bounds[i, 3] - py))
+            room = (
+                (px - bounds[i, 0])
+                if e == 0
+                else (bounds[i, 1] - px)
+                if e == 1
+                else ((py - bounds[i, 2]) if e == 2 else (bounds[i, 3] - py))
+            )
             c = _limit(room - margin[i], vx * ex + vy * ey, 0.0, b, gamma, cap)
             if c < cap:
                 nx[count], ny[count], limit[count] = ex, ey, c
@@ -188,3 +193,9 @@ def _limit(h, vn, centripetal, b, gamma, cap):
     if u <= 1e-9:
         return -cap if vn > 0 else gamma * (-vn) + centripetal
     return max(gamma * (u - vn) - b * vn / u + centripetal, -cap)
+
+
+govern_loop = _govern
+"""The compiled loop of :func:`govern`, for other compiled loops to call: ``(governed,
+force, xy, velocity, centres, radii, known, bounds, mass, body, margin, brake,
+speed_cap, a_cap, gamma, passes, out)``, the governed force written to ``out``."""

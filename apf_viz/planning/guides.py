@@ -1,7 +1,7 @@
 """What the planners that fly by a map of their own share: their navigation maps, solved
 again as the vehicle senses more (off the simulation's thread after an edit,
 :class:`MapSolver`), the mode of a guide, what it says of itself (:class:`Guidance`),
-how it flies a pull (:func:`track`), and the :class:`Guide` and :class:`GuidedCrew` that
+how it flies a pull (:func:`map_pull`), and the :class:`Guide` and :class:`GuidedCrew` that
 hand a batch of guided vehicles to the simulation.
 
 A guide flies by a navigation field (:mod:`apf_viz.planning.navigation`) computed on a
@@ -11,7 +11,7 @@ again when it senses a new one. Its pull has the modified attraction's magnitude
 the field's direction: a harmonic potential is nearly flat far from the goal (it falls
 like a power of the distance in the open and exponentially along a corridor), but its
 direction is as good there as anywhere, so the force stays usable everywhere. The
-force flown is :func:`track`'s: the speed that pull would reach against the damping,
+force flown is :func:`map_pull`'s: the speed that pull would reach against the damping,
 along its direction; the simulation's speed governor (:mod:`apf_viz.planning.governor`)
 then holds it to what lets the vehicle stop before every obstacle it knows.
 
@@ -31,12 +31,24 @@ from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
+import numba
 import numpy as np
 from scipy import ndimage
 
 from apf_viz.checks import ParamError
 from apf_viz.planning import navigation as nav
-from apf_viz.planning.planner import Crew, Guidance, Member, PlannerParams, Reaction, State, Steered, refusal
+from apf_viz.planning.planner import (
+    ASCENT_LOG,
+    Compiled,
+    Crew,
+    Guidance,
+    Member,
+    PlannerParams,
+    Reaction,
+    State,
+    Steered,
+    refusal,
+)
 from apf_viz.planning.solver import MapSolver, Solved
 
 MAX_NODES = 4_000_000
@@ -297,8 +309,11 @@ class NavMap:
                     return True
                 return False
         try:  # where it is asked for (a flight not edited flies as headless), abandonable with its flight
-            grid, field, room, count = self._solved(known) if solver is None else solver.solve_here(
-                lambda: self._solved(known, run=solver.run))
+            grid, field, room, count = (
+                self._solved(known)
+                if solver is None
+                else solver.solve_here(lambda: self._solved(known, run=solver.run))
+            )
         except BaseException:
             self._mask = None  # not installed: asked for again
             raise
@@ -318,37 +333,66 @@ def room(grid: nav.NavGrid) -> np.ndarray:
     return np.asarray(ndimage.distance_transform_edt(~grid.blocked), dtype=float) * grid.cell
 
 
-def pull_along(params: PlannerParams, goal: np.ndarray, xy: np.ndarray, gx: float, gy: float) -> np.ndarray:
-    """The modified attraction's magnitude (eqs (10)-(12), (44)-(47)) along ``(gx, gy)``
-    (straight to the goal where the field gives no direction), N."""
-    to_goal = goal - xy
-    d = math.hypot(float(to_goal[0]), float(to_goal[1]))
+@numba.njit(cache=True, nogil=True)
+def map_pull(law, fields, offset, ny, nx, x0, y0, cell, x, y, vx, vy, goal_x, goal_y, k_a, d_l, xi):
+    """The force, N, and potential, J, a vehicle at ``(x, y)``, m, moving at ``(vx, vy)``,
+    m/s, flies by its map (``fields[offset:]`` in ``(ny, nx)`` nodes ``cell`` m apart
+    from ``(x0, y0)``): the guides' pull, in Python (:meth:`Guide.pull_by_map`) and in
+    the simulation's compiled loop alike. Returns ``(fx, fy, potential)``.
+
+    1. The map's value and gradient at ``(x, y)``: bilinear, as
+       :func:`apf_viz.planning.navigation.sample` (the nearest cell's patch outside).
+    2. ``law`` :data:`~apf_viz.planning.planner.ASCENT_LOG`: climb ``psi``, potential
+       ``-k_a d_l ln psi`` (``psi`` at least 1e-300, about 690.8 k_a d_l cut off from
+       the goal); else descend the distance ``D``, potential the modified attraction's
+       law of it (``k_a D^2 / 2`` within ``d_l``, ``k_a d_l (D - d_l / 2)`` beyond; eqs
+       (10)-(12), (44)-(47)).
+    3. The pull: the modified attraction's magnitude, ``k_a min(d, d_l)`` with ``d``
+       the distance to the goal, along that direction (straight to the goal where the
+       map gives none).
+    4. The force flown: the speed that pull would reach against the damping ``xi``
+       (``|pull| / xi``) along its direction, ``2 xi (v_des - v) + xi v``, the last term
+       cancelling the damping the simulation adds, the whole capped at ``1.5 k_a d_l``
+       (room to brake). How fast it may go where obstacles are near is the governor's
+       to say (:mod:`apf_viz.planning.governor`): it brakes for each obstacle by its
+       distance and the speed towards it, where a limit by the distance to the nearest
+       one in any direction slowed the vehicle to 1 m/s along every corridor."""
+    # Bilinear sample and gradient (navigation.sample), the nearest patch outside.
+    u, v = (x - x0) / cell, (y - y0) / cell
+    j = min(max(int(math.floor(u)), 0), nx - 2)
+    i = min(max(int(math.floor(v)), 0), ny - 2)
+    fu, fv = u - j, v - i
+    base = offset + i * nx + j
+    a, b, c, d = fields[base], fields[base + 1], fields[base + nx], fields[base + nx + 1]
+    value = a * (1 - fu) * (1 - fv) + b * fu * (1 - fv) + c * (1 - fu) * fv + d * fu * fv
+    gx = ((b - a) * (1 - fv) + (d - c) * fv) / cell
+    gy = ((c - a) * (1 - fu) + (d - b) * fu) / cell
+    if law == ASCENT_LOG:
+        potential = -k_a * d_l * math.log(max(value, 1e-300))
+    else:
+        gx, gy = -gx, -gy
+        potential = 0.5 * k_a * value * value if value <= d_l else k_a * d_l * (value - 0.5 * d_l)
+    # The pull: the modified attraction's magnitude along the field's direction.
+    tx, ty = goal_x - x, goal_y - y
+    dist = math.hypot(tx, ty)
     norm = math.hypot(gx, gy)
     if norm > 0 and math.isfinite(norm):
         ux, uy = gx / norm, gy / norm
     else:
-        ux, uy = float(to_goal[0]) / max(d, 1e-12), float(to_goal[1]) / max(d, 1e-12)
-    magnitude = params.k_a * min(d, params.d_l)
-    return np.array([magnitude * ux, magnitude * uy])
-
-
-def track(params: PlannerParams, pull: np.ndarray, velocity: np.ndarray) -> np.ndarray:
-    """The force, N, that flies along ``pull``'s direction at the speed the pull would
-    reach against the damping (``|pull| / xi``): ``2 xi (v_des - v) + xi v``, the last
-    term cancelling the damping the simulation adds, the whole capped at ``1.5 k_a d_l``.
-    How fast it may go where obstacles are near is the governor's to say
-    (:mod:`apf_viz.planning.governor`): it brakes for each obstacle by its distance and the
-    speed towards it, where a limit by the distance to the nearest one in any direction
-    slowed the vehicle to 1 m/s along every corridor."""
-    xi = params.damping
-    magnitude = float(np.hypot(*pull))
-    if magnitude == 0 or xi <= 0:
-        return pull
-    wanted = pull / xi  # the terminal speed |pull| / xi along it
-    force = 2 * xi * (wanted - velocity) + xi * velocity
-    limit = 1.5 * params.k_a * params.d_l if math.isfinite(params.d_l) else 1.5 * magnitude  # room to brake
-    norm = float(np.hypot(*force))
-    return force if norm <= limit else force * (limit / norm)
+        ux, uy = tx / max(dist, 1e-12), ty / max(dist, 1e-12)
+    magnitude = k_a * min(dist, d_l)
+    px, py = magnitude * ux, magnitude * uy
+    # The force flown: the pull's terminal speed along it, capped.
+    pull = math.hypot(px, py)
+    if pull == 0 or xi <= 0:
+        return px, py, potential
+    fx = 2 * xi * (px / xi - vx) + xi * vx
+    fy = 2 * xi * (py / xi - vy) + xi * vy
+    limit = 1.5 * k_a * d_l if math.isfinite(d_l) else 1.5 * pull
+    f = math.hypot(fx, fy)
+    if f > limit:
+        fx, fy = fx * (limit / f), fy * (limit / f)
+    return fx, fy, potential
 
 
 class Guide:
@@ -358,6 +402,8 @@ class Guide:
 
     map: NavMap
     mode: Mode
+    params: PlannerParams
+    goal: np.ndarray
     clock: float = 0.0
     """When its simulation began on the flight's clock, s (the app flies a flight in
     segments, one per edit; a guide's text that gives a time gives the flight's)."""
@@ -383,6 +429,25 @@ class Guide:
 
     def guidance(self, xy: np.ndarray) -> Guidance:
         raise NotImplementedError
+
+    def pull_by_map(self, law: int, xy: np.ndarray, velocity: np.ndarray) -> tuple[np.ndarray, float]:
+        """The force, N, and potential, J, of its map at ``xy`` by ``law`` (:func:`map_pull`)."""
+        grid, field = self.map.grid, self.map.field
+        assert grid is not None and field is not None
+        p = self.params
+        fx, fy, potential = map_pull(law, field.ravel(), 0, field.shape[0], field.shape[1], grid.x0, grid.y0,
+                                     grid.cell, float(xy[0]), float(xy[1]), float(velocity[0]), float(velocity[1]),
+                                     float(self.goal[0]), float(self.goal[1]), p.k_a, p.d_l, p.damping)  # fmt: skip
+        return np.array([fx, fy]), potential
+
+    def compiled_row(self) -> tuple[bool, int, float, bool, float, float] | None:
+        """Its row of :class:`~apf_viz.planning.planner.Compiled`: ``(steering, law,
+        leave_at, watches, edge_guard, patience)``; None while a map it flies by is not
+        yet its own (unsolved, or a stand-in from before an edit). By default it flies
+        by its map always, by :data:`~apf_viz.planning.planner.ASCENT_LOG`."""
+        if self.map.field is None or self.map.inherited:
+            return None
+        return True, ASCENT_LOG, -math.inf, False, 0.0, 0.0
 
 
 class GuidedCrew(Crew):
@@ -420,6 +485,49 @@ class GuidedCrew(Crew):
     def trapped(self, vid, where, known, t, why):
         return self.guides[vid].trapped(where, known, t, why)
 
+    def compiled(self, vids):
+        k = len(vids)
+        steering, watches = np.zeros(k, dtype=np.bool_), np.zeros(k, dtype=np.bool_)
+        law, offset = np.zeros(k, dtype=np.int64), np.zeros(k, dtype=np.int64)
+        leave_at, edge_guard, patience = np.full(k, -np.inf), np.zeros(k), np.zeros(k)
+        best_distance, best_time = np.zeros(k), np.zeros(k)
+        shape, origin, cell = np.full((k, 2), 2, dtype=np.int64), np.zeros((k, 2)), np.ones(k)
+        pulled, pulled_potential = np.full((k, 2), np.nan), np.full(k, np.nan)
+        maps: dict[int, tuple[int, np.ndarray]] = {}  # by the field's identity: a shared map packed once
+        for r, vid in enumerate(vids):
+            guide = self.guides[vid]
+            row = guide.compiled_row()
+            if row is None:
+                return None
+            steering[r], law[r], leave_at[r], watches[r], edge_guard[r], patience[r] = row
+            best_distance[r], best_time[r] = guide.mode.best_distance, guide.mode.best_time
+            if guide.last is not None:
+                pulled[r], pulled_potential[r] = guide.last
+            if steering[r]:
+                grid, field = guide.map.grid, guide.map.field
+                assert grid is not None and field is not None
+                packed = maps.setdefault(id(field), (sum(f.size for _, f in maps.values()), field))
+                offset[r], shape[r], origin[r], cell[r] = packed[0], field.shape, (grid.x0, grid.y0), grid.cell
+        key = tuple(maps)
+        cached = getattr(self, "_packed", None)
+        if cached is None or cached[0] != key:  # the maps change when solved again: packed anew then only
+            flat = np.concatenate([f.ravel() for _, f in maps.values()]) if maps else np.zeros(4)
+            cached = self._packed = (key, flat, [f for _, f in maps.values()])  # the fields kept: ids stay theirs
+        return Compiled(steering, law, leave_at, watches, edge_guard, patience, best_distance, best_time, cached[1],
+                        offset, shape, origin, cell, pulled, pulled_potential)  # fmt: skip
+
+    def flown(self, vids, compiled):
+        for r, vid in enumerate(vids):
+            guide = self.guides[vid]
+            if compiled.watches[r]:
+                guide.mode.best_distance = float(compiled.best_distance[r])
+                guide.mode.best_time = float(compiled.best_time[r])
+            if compiled.steering[r]:
+                if math.isfinite(compiled.pulled_potential[r]) or not np.isnan(compiled.pulled[r]).any():
+                    guide.last = (compiled.pulled[r].copy(), float(compiled.pulled_potential[r]))
+            else:
+                guide.last = None
+
     def guidance(self, vid, xy):
         return self.guides[vid].guidance(xy)
 
@@ -447,4 +555,3 @@ def guided_crew(members: Sequence[Member], make: Callable[[Member], Guide]) -> t
             guide.mode = copy.copy(m.mode)  # type: ignore[assignment]  # a guide's own Mode, resumed
         guides[m.vid] = guide
     return (GuidedCrew(guides) if guides else None), refused
-

@@ -5,7 +5,7 @@ Laplace's equation on a grid of the obstacles the vehicle knows (the 5-point
 Laplacian, :func:`apf_viz.planning.navigation.harmonic`), the inflated obstacles and
 the world's edge held at 0, the goal at 1: the discrete field has no maximum but the
 goal, so climbing it reaches the goal from every node joined to it. Only its gradient's
-direction is flown (:func:`~apf_viz.planning.guides.track`, with the modified
+direction is flown (:func:`~apf_viz.planning.guides.map_pull`, with the modified
 attraction's magnitude); the obstacles do not repel, and every force goes through the
 governor. By default it senses the whole world at once (``sensing_range`` 1,000 m):
 solved once; with a shorter range it is solved again as it senses.
@@ -21,6 +21,7 @@ import numpy as np
 
 from apf_viz.planning import navigation as nav
 from apf_viz.planning.guides import (
+    ASCENT_LOG,
     Guidance,
     Guide,
     GuidedCrew,
@@ -30,9 +31,7 @@ from apf_viz.planning.guides import (
     cached_route,
     guided_crew,
     no_room,
-    pull_along,
     shared_map,
-    track,
 )
 from apf_viz.planning.planner import FieldPlanner, Member, PlannerParams, register
 from apf_viz.planning.solver import APART_NODES
@@ -61,15 +60,10 @@ class HarmonicGuide(Guide):
         """The last pull, N, and potential, J, it gave."""
 
     def pull(self, xy: np.ndarray, velocity: np.ndarray, known: np.ndarray, t: float) -> tuple[np.ndarray, float]:
-        """The force, N (:func:`track` along the field's direction), and the potential at
-        ``xy``, J: ``-k_a d_l ln psi`` times 1 m, a navigation function (``psi`` taken as
-        at least 1e-300 where it is 0, cut off from the goal: about 690.8 k_a d_l)."""
+        """The force, N, along the field's direction, and the potential at ``xy``, J:
+        ``-k_a d_l ln psi`` times 1 m, a navigation function (:func:`~apf_viz.planning.guides.map_pull`)."""
         self.map.update(known)
-        grid, psi = self.map.grid, self.map.field
-        assert grid is not None and psi is not None
-        value, gx, gy = nav.sample(psi, grid.x0, grid.y0, grid.cell, float(xy[0]), float(xy[1]))
-        potential = -self.params.k_a * self.params.d_l * math.log(max(value, 1e-300))
-        return track(self.params, pull_along(self.params, self.goal, xy, gx, gy), velocity), potential
+        return self.pull_by_map(ASCENT_LOG, xy, velocity)
 
     def connected(self, xy: np.ndarray) -> bool:
         """Is there a free path on the map from ``xy`` to the goal (``psi > 0`` there)?"""
@@ -136,8 +130,16 @@ class HarmonicPlanner(FieldPlanner):
     def map_solves(self, bounds, obstacles, goal, params, body_radius):
         # A map past APART_NODES is the worker's to solve (stopped if it is obsolete).
         at = (float(goal[0]), float(goal[1]))
-        return shared_map(bounds, obstacles, at, body_radius + params.nav_margin, params.nav_cell, _solve, no_room,
-                          most_nodes=APART_NODES)
+        return shared_map(
+            bounds,
+            obstacles,
+            at,
+            body_radius + params.nav_margin,
+            params.nav_cell,
+            _solve,
+            no_room,
+            most_nodes=APART_NODES,
+        )
 
 
 HARMONIC = register(HarmonicPlanner(

@@ -174,10 +174,69 @@ class Steered:
     outcome is ``no_path``."""
 
 
+ASCENT_LOG, DESCENT_DISTANCE = 0, 1
+"""The laws of a map's pull the compiled loop knows (:attr:`Compiled.law`): climb a
+field ``psi`` in [0, 1] whose potential is ``-k_a d_l ln psi`` (a harmonic map), or
+descend a distance whose potential is the modified attraction's law of it (a geodesic
+map)."""
+
+
+@dataclass
+class Compiled:
+    """What a :class:`Crew` hands the simulation's compiled loop so that it flies its
+    vehicles' control periods without calling it (rows as the ``vids`` asked for): the
+    maps as flat arrays and the modes as numbers, no objects. The loop gives the batch
+    back to Python (and so to :meth:`Crew.check` and :meth:`Crew.steer`) for any period
+    in which one of these rows would change its mode: a row that flies by its map and
+    senses a new obstacle (its map is solved again), one that would leave its map for
+    its field, one whose watch finds the world's edge ahead or no progress."""
+
+    steering: np.ndarray
+    """Which rows fly by their map's pull, ``(K,)`` bool (the others fly their field)."""
+    law: np.ndarray
+    """Each row's map law, :data:`ASCENT_LOG` or :data:`DESCENT_DISTANCE`, ``(K,)`` int."""
+    leave_at: np.ndarray
+    """A row that flies by its map leaves it for its field nearer the goal than this, m,
+    and out of the repulsion range ``d_o`` of every known obstacle (-inf: never), ``(K,)``."""
+    watches: np.ndarray
+    """Which rows, on their field, watch for the world's edge ahead (within
+    ``edge_guard``, m, heading out) and for progress (1 m nearer the goal within
+    ``patience``, s), ``(K,)`` bool."""
+    edge_guard: np.ndarray
+    patience: np.ndarray
+    best_distance: np.ndarray
+    """The nearest to the goal each row has come since ``best_time``, m; the loop
+    updates it and the crew reads it back (:meth:`Crew.flown`), ``(K,)``."""
+    best_time: np.ndarray
+    """When that was, s, ``(K,)``."""
+    fields: np.ndarray
+    """The maps' nodes, flat, float: row ``k``'s map is ``fields[offset[k]:]`` in
+    ``shape[k]`` (rows, columns), C order, its node ``(0, 0)`` at ``origin[k]``, m, its
+    nodes ``cell[k]`` m apart."""
+    offset: np.ndarray
+    shape: np.ndarray
+    origin: np.ndarray
+    cell: np.ndarray
+    pulled: np.ndarray
+    """The last pull each row flew by its map, N, ``(K, 2)`` (the loop writes it)."""
+    pulled_potential: np.ndarray
+    """Its potential, J, ``(K,)`` (the loop writes it)."""
+
+
 class Crew:
     """The per-vehicle state of one planner's vehicles in one simulation, handled as a
     batch: each method takes the vehicles' ids (``vids``) and arrays with a row each.
     The base class keeps none: its vehicles fly their field and a trap ends their run."""
+
+    def compiled(self, vids: Sequence[int]) -> Compiled | None:
+        """The arrays with which the compiled loop flies these vehicles' periods
+        (:class:`Compiled`); None: not now, every period goes through :meth:`check` and
+        :meth:`steer` (the base class: always)."""
+        return None
+
+    def flown(self, vids: Sequence[int], compiled: Compiled) -> None:
+        """The compiled loop flew periods with ``compiled`` (from :meth:`compiled`): its
+        figures read back into the crew's state."""
 
     def check(self, vids: Sequence[int], xy: np.ndarray, velocity: np.ndarray, t: float) -> list[tuple[int, str]]:
         """Traps its own tests find now (its vehicles at ``xy``, m, moving at
