@@ -19,7 +19,6 @@ through the governor.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,18 +27,16 @@ from apf_viz.planning import navigation as nav
 from apf_viz.planning.guides import (
     Guidance,
     Guide,
-    GuidedCrew,
+    GuidedPlanner,
     MapSolver,
     Mode,
     NavMap,
     cached_route,
-    guided_crew,
     room,
 )
 from apf_viz.planning.planner import (
     DESCENT_DISTANCE,
     MODIFIED_USES,
-    FieldPlanner,
     Member,
     PlannerParams,
     Reaction,
@@ -213,18 +210,12 @@ class EscapeGuide(Guide):
 
 
 @dataclass(frozen=True)
-class EscapePlanner(FieldPlanner):
+class EscapePlanner(GuidedPlanner):
     """``escape`` (see the module): the modified field, each vehicle with its escape."""
 
-    @property
-    def steers(self) -> bool:
-        return True
-
-    def crew(self, members: Sequence[Member], solver: MapSolver | None) -> tuple[GuidedCrew | None, dict[int, str]]:
-        def make(m: Member) -> EscapeGuide:
-            return EscapeGuide(m.bounds, m.obstacles, m.goal, m.params, m.body_radius, solver)
-
-        return guided_crew(members, make)
+    def guide(self, member: Member, solver: MapSolver | None) -> EscapeGuide:
+        m = member
+        return EscapeGuide(m.bounds, m.obstacles, m.goal, m.params, m.body_radius, solver)
 
 
 ESCAPE = register(EscapePlanner(

@@ -41,6 +41,7 @@ from apf_viz.planning.planner import (
     ASCENT_LOG,
     Compiled,
     Crew,
+    FieldPlanner,
     Guidance,
     Member,
     PlannerParams,
@@ -555,3 +556,20 @@ def guided_crew(members: Sequence[Member], make: Callable[[Member], Guide]) -> t
             guide.mode = copy.copy(m.mode)  # type: ignore[assignment]  # a guide's own Mode, resumed
         guides[m.vid] = guide
     return (GuidedCrew(guides) if guides else None), refused
+
+
+@dataclass(frozen=True)
+class GuidedPlanner(FieldPlanner):
+    """A planner whose vehicles each keep a :class:`Guide` (made by :meth:`guide`): its
+    field, and a crew of guides that steers by their maps."""
+
+    @property
+    def steers(self) -> bool:
+        return True
+
+    def guide(self, member: Member, solver: MapSolver | None) -> Guide:
+        """The guide of one vehicle (may raise :class:`~apf_viz.checks.ParamError`: refused)."""
+        raise NotImplementedError
+
+    def crew(self, members: Sequence[Member], solver: MapSolver | None) -> tuple[GuidedCrew | None, dict[int, str]]:
+        return guided_crew(members, lambda m: self.guide(m, solver))

@@ -14,7 +14,6 @@ solved once; with a shorter range it is solved again as it senses.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,16 +23,15 @@ from apf_viz.planning.guides import (
     ASCENT_LOG,
     Guidance,
     Guide,
-    GuidedCrew,
+    GuidedPlanner,
     MapSolver,
     Mode,
     NavMap,
     cached_route,
-    guided_crew,
     no_room,
     shared_map,
 )
-from apf_viz.planning.planner import FieldPlanner, Member, PlannerParams, register
+from apf_viz.planning.planner import Member, PlannerParams, register
 from apf_viz.planning.solver import APART_NODES
 
 
@@ -104,21 +102,15 @@ def harmonic_surface(bounds, obstacles: np.ndarray, goal, params: PlannerParams,
 
 
 @dataclass(frozen=True)
-class HarmonicPlanner(FieldPlanner):
+class HarmonicPlanner(GuidedPlanner):
     """``harmonic`` (see the module): the attraction's field without repulsion, steered by
     the harmonic map of each vehicle."""
 
     repels: bool = False
 
-    @property
-    def steers(self) -> bool:
-        return True
-
-    def crew(self, members: Sequence[Member], solver: MapSolver | None) -> tuple[GuidedCrew | None, dict[int, str]]:
-        def make(m: Member) -> HarmonicGuide:
-            return HarmonicGuide(m.bounds, m.obstacles, m.goal, m.params, m.body_radius, solver)
-
-        return guided_crew(members, make)
+    def guide(self, member: Member, solver: MapSolver | None) -> HarmonicGuide:
+        m = member
+        return HarmonicGuide(m.bounds, m.obstacles, m.goal, m.params, m.body_radius, solver)
 
     @property
     def arrows(self) -> bool:
