@@ -180,8 +180,10 @@ def test_after_an_edit_harmonic_flies_its_old_map_while_the_new_one_is_solved_of
 
     solve, gate, off_thread = nav.harmonic, threading.Event(), []
 
-    def gated(grid, goal):  # a solve off the runner's thread waits for the gate
-        if threading.current_thread() is not threading.main_thread():
+    def gated(grid, goal):  # a solve in the background (the MapSolver's thread) waits for the gate
+        # (a solve the runner waits for runs on a thread of its own too, "apf-viz-nav-solve",
+        # so that abandoning the flight ends the wait: not gated)
+        if threading.current_thread().name == "apf-viz-nav-solver":
             off_thread.append(goal)
             assert gate.wait(30), "the gate was never opened"
         return solve(grid, goal)

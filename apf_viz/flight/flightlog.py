@@ -321,20 +321,35 @@ class Flight:
 
     def step(self) -> None:
         """One control period of every vehicle still flying."""
-        sim = self.sim
-        if sim is None:
-            return
-        sim.step()
-        dt = self.sim_params.control_dt
-        if round(sim.t / dt) % max(1, round(TRAIL_DT / dt)) == 0:
-            self._sample()
-        if not sim.running:
-            self._close()
-            # The control period in which the last vehicle ended is over: the flight's clock
-            # stands after it, so that an edit made now is told from one made before it.
-            self.offset += dt
-            for tr in self.tracks:
-                tr.live = False
+        self.advance(1)
+
+    def advance(self, periods: int) -> int:
+        """Up to ``periods`` control periods of every vehicle still flying, in compiled
+        runs of the simulation (:meth:`Simulation.advance`) broken only at the trail's
+        samples; returns the periods flown (fewer if the flight ends)."""
+        done = 0
+        every = max(1, round(TRAIL_DT / self.sim_params.control_dt))
+        while done < periods and self.sim is not None:
+            sim = self.sim
+            ticks = round(sim.t / self.sim_params.control_dt)
+            flown = sim.advance(min(periods - done, every - ticks % every))
+            done += flown
+            if round(sim.t / self.sim_params.control_dt) % every == 0:
+                self._sample()
+            if not sim.running:
+                self._end()
+            elif flown == 0:
+                break
+        return done
+
+    def _end(self) -> None:
+        """The last vehicle has ended: the flight is closed."""
+        self._close()
+        # The control period in which the last vehicle ended is over: the flight's clock
+        # stands after it, so that an edit made now is told from one made before it.
+        self.offset += self.sim_params.control_dt
+        for tr in self.tracks:
+            tr.live = False
 
     def rebuild(self, world: World) -> None:
         """The world changed: rebuild the fields and resume every vehicle that can fly
@@ -567,10 +582,10 @@ def replay_flight(scene: Scene, planners: list[str], *, compare: bool | None = N
     dt = flight.sim_params.control_dt
     for edit in scene.edits:
         due = math.ceil(edit.t / dt - 1e-6)  # the first control period at or after it (times written as flown)
-        while flight.flying and flight.ticks < due:
-            flight.step()
+        if flight.flying and flight.ticks < due:
+            flight.advance(due - flight.ticks)
         world = world.applied(edit)
         flight.rebuild(world)
     while flight.flying:
-        flight.step()
+        flight.advance(1 << 30)
     return flight
