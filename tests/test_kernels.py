@@ -1,6 +1,8 @@
-"""The compiled kernels against the numpy code they replace: the same numbers, to the bit,
-on random batches (numba's sin, cos, atan2 and sqrt give numpy's bits on the machines
-this project runs on; the sums are taken in the order numpy takes them)."""
+"""The compiled kernels against the numpy code they replace, on random batches: one
+control period's outputs agree to 1e-12 relative (the kernels take reciprocals for
+divisions and their own sin, cos and arctangent, so they differ from numpy's in the last
+bits), a vehicle's numbers do not depend on its batch, and the compiled control periods
+fly what the same kernels fly period by period, to the bit."""
 
 from __future__ import annotations
 
@@ -10,6 +12,16 @@ import pytest
 from apf_viz.vehicle import controller
 from apf_viz.vehicle.controller import ControllerParams, Gains, control, prioritised
 from apf_viz.vehicle.quadrotor import Fleet, QuadrotorParams, S
+
+RTOL = 1e-12
+"""The agreement asked of a kernel and its numpy reference over one control period."""
+
+
+def assert_speeds_agree(compiled: np.ndarray, reference: np.ndarray, fleet: Fleet) -> None:
+    """Rotor speeds, rad/s, to :data:`RTOL` in their squares (the thrusts they give): the
+    square root magnifies a difference in the last bits of a nearly stopped rotor's
+    ``w^2`` (whose scale is ``speed_max^2``) to some 1e-5 rad/s."""
+    np.testing.assert_allclose(compiled**2, reference**2, rtol=RTOL, atol=RTOL * 1e-3 * fleet.speed_max.max() ** 2)
 
 
 def control_numpy(state, force, altitude, fleet: Fleet, gains: Gains) -> np.ndarray:
@@ -66,14 +78,18 @@ def _batch(rng: np.random.Generator, n: int, spread: float):
 
 
 @pytest.mark.parametrize("spread", [0.05, 0.5, 5.0])  # gentle, strong, far past the tilt limit
-def test_the_compiled_controller_gives_numpys_rotor_speeds_to_the_bit(spread):
+def test_the_compiled_controller_gives_numpys_rotor_speeds(spread):
     rng = np.random.default_rng(int(spread * 100))
     for n in (1, 7, 256):
         state, force, altitude, fleet, gains = _batch(rng, n, spread)
+        state[: n // 2, S.YAW] *= 12  # yaws beyond pi, wrapped
         compiled = control(state, force, altitude, fleet, gains)
         reference = control_numpy(state, force, altitude, fleet, gains)
         assert compiled.shape == (n, 4)
-        assert np.array_equal(compiled, reference), np.abs(compiled - reference).max()
+        assert_speeds_agree(compiled, reference, fleet)
+        alone = np.concatenate([control(state[i : i + 1], force[i : i + 1], altitude[i : i + 1],
+                                        fleet.take([i]), gains.take([i])) for i in range(n)])  # fmt: skip
+        np.testing.assert_array_equal(alone, compiled)  # a vehicle's numbers do not depend on its batch
 
 
 def test_the_compiled_controller_meets_saturated_rotors_by_priority():
@@ -89,7 +105,7 @@ def test_the_compiled_controller_meets_saturated_rotors_by_priority():
                         gains.kd_att, gains.kp_yaw, gains.kd_yaw, u, w2, speeds, saturated, 0, n)  # fmt: skip
     assert 0 < saturated.sum() < n
     compiled = control(state, force, altitude, fleet, gains)
-    assert np.array_equal(compiled, control_numpy(state, force, altitude, fleet, gains))
+    assert_speeds_agree(compiled, control_numpy(state, force, altitude, fleet, gains), fleet)
     assert (compiled >= fleet.speed_min[:, None]).all() and (compiled <= fleet.speed_max[:, None]).all()
 
 
@@ -101,7 +117,9 @@ def test_the_compiled_controller_passes_non_finite_demands_through_as_numpy_does
     state[5, S.ROLL] = np.inf
     compiled = control(state, force, altitude, fleet, gains)
     reference = control_numpy(state, force, altitude, fleet, gains)
-    assert np.array_equal(compiled, reference, equal_nan=True)
+    np.testing.assert_array_equal(np.isnan(compiled), np.isnan(reference))
+    assert np.isnan(compiled[[2, 5]]).all()
+    assert_speeds_agree(compiled, reference, fleet)  # NaN where numpy has NaN, the rest to RTOL
 
 
 def step_numpy(state: np.ndarray, rotor_speeds: np.ndarray, fleet: Fleet, dt: float, n: int) -> None:
@@ -134,17 +152,66 @@ def step_numpy(state: np.ndarray, rotor_speeds: np.ndarray, fleet: Fleet, dt: fl
     state[:] = np.stack([x, y, z, vx, vy, vz, roll, pitch, yaw, p, q, r], axis=1)
 
 
-def test_the_compiled_physics_steps_as_numpy_does_to_the_bit():
+def test_the_compiled_physics_steps_as_numpy_does():
     from apf_viz.vehicle import quadrotor
 
     rng = np.random.default_rng(3)
-    for n in (1, 5, 300):
+    for n in (1, 5, 33, 300):
         state, _, _, fleet, _ = _batch(rng, n, 0.5)
+        state[: n // 3, S.EULER] *= 20  # angles of many turns
         rotors = rng.uniform(0, 1300, (n, 4))
         compiled, reference = state.copy(), state.copy()
         quadrotor.step(compiled, rotors, fleet, 0.001, 5)
         step_numpy(reference, rotors, fleet, 0.001, 5)
-        assert np.array_equal(compiled, reference), np.abs(compiled - reference).max()
+        np.testing.assert_allclose(compiled, reference, rtol=RTOL, atol=1e-300)
+        for i in range(0, n, 7):  # a vehicle's numbers do not depend on its batch
+            alone = state[i : i + 1].copy()
+            quadrotor.step(alone, rotors[i : i + 1], fleet.take([i]), 0.001, 5)
+            np.testing.assert_array_equal(alone[0], compiled[i])
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")  # numpy's sin(inf), in the reference
+def test_the_compiled_physics_takes_libms_trig_where_its_own_declines():
+    """Angles beyond :data:`~apf_viz.vehicle.quadrotor.TRIG_LIMIT`, inf and NaN: libm's
+    sin and cos, NaN where numpy's steps give NaN."""
+    from apf_viz.vehicle import quadrotor
+
+    rng = np.random.default_rng(4)
+    state, _, _, fleet, _ = _batch(rng, 40, 0.5)
+    state[3, S.ROLL], state[7, S.PITCH], state[11, S.YAW] = 3e5, -1e7, 2.5e9
+    state[20, S.ROLL], state[21, S.YAW] = np.inf, np.nan
+    rotors = rng.uniform(0, 1300, (40, 4))
+    compiled, reference = state.copy(), state.copy()
+    quadrotor.step(compiled, rotors, fleet, 0.001, 5)
+    step_numpy(reference, rotors, fleet, 0.001, 5)
+    np.testing.assert_array_equal(np.isnan(compiled), np.isnan(reference))
+    assert np.isnan(compiled[[20, 21]]).any(axis=1).all()
+    np.testing.assert_allclose(compiled, reference, rtol=RTOL, atol=1e-300)
+
+
+def test_the_kernels_sin_cos_and_arctangent_are_within_two_ulps_of_numpys():
+    import numba
+
+    from apf_viz.vehicle.controller import _atan2_right
+    from apf_viz.vehicle.quadrotor import TRIG_LIMIT, sincos
+
+    @numba.njit(error_model="numpy")
+    def run(xs, ys, s, c, ok, at):
+        for i in range(len(xs)):
+            s[i], c[i], ok[i] = sincos(xs[i])
+            at[i] = _atan2_right(ys[i], abs(xs[i]))
+
+    rng = np.random.default_rng(6)
+    xs = np.concatenate([rng.normal(0, scale, 20000) for scale in (1e-300, 1e-9, 1e-3, 0.4, 3.0, 1e3, 3e4)])
+    xs = np.concatenate([xs, np.arange(-8, 9) * np.pi / 4, [0.0, TRIG_LIMIT, 2 * TRIG_LIMIT, np.inf, np.nan]])
+    ys = xs * rng.lognormal(0, 3, len(xs))
+    s, c, ok, at = np.empty_like(xs), np.empty_like(xs), np.empty(len(xs), dtype=bool), np.empty_like(xs)
+    run(xs, ys, s, c, ok, at)
+    np.testing.assert_array_equal(ok, np.abs(xs) <= TRIG_LIMIT)
+    for mine, numpys in ((s[ok], np.sin(xs[ok])), (c[ok], np.cos(xs[ok])), (at, np.arctan2(ys, np.abs(xs)))):
+        finite = np.isfinite(numpys)
+        assert (np.abs(mine[finite] - numpys[finite]) <= 2 * np.spacing(np.abs(numpys[finite]))).all()
+        np.testing.assert_array_equal(np.isnan(mine), np.isnan(numpys))
 
 
 @pytest.mark.parametrize("scene", ["paper_fig7", "paper_fig8", "corridor", "random_clutter", "pair-s0003"])
@@ -196,3 +263,40 @@ def test_a_big_batch_flies_compiled_what_it_flies_in_python(monkeypatch):
         assert a.outcome is b.outcome
         assert [(e.t, e.kind) for e in a.events] == [(e.t, e.kind) for e in b.events]
         assert np.array_equal(a.trajectory, b.trajectory)
+
+
+def test_the_compiled_field_sums_are_numpys_field():
+    """:func:`~apf_viz.planning.model.field_sums` against :func:`~apf_viz.planning.model.evaluate`
+    (numpy, disc by disc) for the paper's planners over clutter: vehicles near and inside
+    the obstacles' ranges, some obstacles known, fields of up to 53 discs (numpy's
+    pairwise sums past 8)."""
+    from apf_viz.flight.simulation import make_vehicle
+    from apf_viz.planning import PAPER_PLANNERS, PLANNERS
+    from apf_viz.planning.model import evaluate, field_sums, stack_models
+    from apf_viz.worlds import scene as sc
+
+    rng = np.random.default_rng(8)
+    models, points = [], []
+    for seed in range(12):
+        s = sc.random_clutter(seed, 15)
+        obstacles = s.obstacle_array()
+        for name in PAPER_PLANNERS:
+            v = make_vehicle(s, name)
+            models.append(PLANNERS[name].model(v.params, obstacles, s.goal))
+            near = obstacles[rng.integers(len(obstacles))]
+            points.append(near[:2] + rng.normal(0, 1.5 * near[2] + 2.0, 2))
+    model = stack_models(models)
+    n = len(models)
+    points, velocity = np.array(points), rng.normal(0, 2, (n, 2))
+    known = rng.random(model.obstacle_valid.shape) < 0.7
+    active = model.active(known)
+    sums = field_sums(model, points, velocity, active)
+    ev = evaluate(model, points, velocity=velocity, active=active)
+    assert model.disc_radii.shape[1] > 8 and (np.abs(ev.repulsion_sum) > 0).any()
+    for mine, numpys in ((sums.potential, ev.potential), (sums.attraction, ev.attraction),
+                         (sums.repulsion, ev.repulsion_sum), (sums.virtual, ev.virtual_sum),
+                         (sums.damping, ev.damping), (sums.total, ev.total)):  # fmt: skip
+        np.testing.assert_allclose(mine, numpys, rtol=RTOL, atol=1e-300)
+    surface = np.where(model.obstacle_valid, np.hypot(*(points[:, None] - model.obstacle_centres).transpose(2, 0, 1))
+                       - model.obstacle_radii, np.inf)  # fmt: skip
+    np.testing.assert_allclose(sums.surface, surface, rtol=RTOL, atol=1e-300)

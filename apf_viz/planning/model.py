@@ -406,12 +406,12 @@ def field_sums(model: FieldModel, points: np.ndarray, velocity: np.ndarray, acti
     """The field of N vehicles at their ``points`` ``(N, 2)``, m, moving at
     ``velocity`` ``(N, 2)``, m/s, summed over the discs: what :func:`evaluate` gives
     (its potential, attraction, ``repulsion_sum``, ``virtual_sum``, damping and total),
-    to the last bit, without the per-disc arrays. The laws (eqs (5)-(17), (44)-(53) as
-    :mod:`apf_viz.planning.fields` has them) run in one compiled loop over vehicles and discs, in
-    the same operations and the same order of summation as numpy's (each force disc
-    after disc; each potential by numpy's pairwise sum), so a vehicle flies the same
-    whichever is used; the simulation uses this one, the arrows and the surfaces
-    :func:`evaluate`. ``active`` ``(N, M + V)`` says which discs count
+    to about 1e-15 relative (the tests hold them to 1e-12), without the per-disc arrays.
+    The laws (eqs (5)-(17), (44)-(53) as :mod:`apf_viz.planning.fields` has them) run in
+    one compiled loop over vehicles and discs, in the same order of summation as numpy's
+    (each force disc after disc; each potential by numpy's pairwise sum) but with
+    reciprocals for some divisions, so the two differ in the last bits; the simulation
+    uses this one, the arrows and the surfaces :func:`evaluate`. ``active`` ``(N, M + V)`` says which discs count
     (:meth:`FieldModel.active`)."""
     n, _ = model.disc_radii.shape
     m = model.obstacle_radii.shape[1]
@@ -455,16 +455,19 @@ def _pairwise(a: np.ndarray, lo: int, n: int) -> float:
     return _pairwise(a, lo, n2) + _pairwise(a, lo + n2, n - n2)
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _field_sums(points, velocity, goal, k_a, d_l, damping, centres, radii, active, valid, quadratic, linear, d_o, m,
                 potential, out, surface, lo, hi):  # fmt: skip
-    """The loop of :func:`field_sums`, in numpy's operations and order: for each vehicle
-    ``i``, the attraction of :func:`apf_viz.planning.fields.attraction`; for each disc ``k`` the
-    law of :func:`apf_viz.planning.fields.repulsion` (``rho = |p - c| - r``, ``u = 1/rho_c -
+    """The loop of :func:`field_sums`: for each vehicle ``i``, the attraction of
+    :func:`apf_viz.planning.fields.attraction`; for each disc ``k`` the law of
+    :func:`apf_viz.planning.fields.repulsion` (``rho = |p - c| - r``, ``u = 1/rho_c -
     1/d_o``, ``U = (a u / 2 + b) u``, ``|F| = (a u + b) / rho_c^2`` along ``(p - c) / |p -
-    c|``), the real discs' and the virtual discs' summed apart; the damping; the sums.
-    ``out[:, i]`` holds attraction, repulsion, virtual, damping and total;
-    ``surface[i, :m]`` the distances to the real surfaces; vehicles ``lo`` to ``hi - 1``."""
+    c|``), the real discs' and the virtual discs' summed apart (the forces disc after
+    disc, the potentials by numpy's pairwise sum); the damping; the sums. ``out[:, i]``
+    holds attraction, repulsion, virtual, damping and total; ``surface[i, :m]`` the
+    distances to the real surfaces; vehicles ``lo`` to ``hi - 1``. The divisions are
+    taken as reciprocals (``1/rho_c`` once per disc), so the numbers agree with numpy's
+    to about 1e-15 relative rather than to the bit."""
     k_all = radii.shape[1]
     pot = np.empty(k_all)
     for i in range(lo, hi):
@@ -479,36 +482,43 @@ def _field_sums(points, velocity, goal, k_a, d_l, damping, centres, radii, activ
         else:
             att_u = ka * dl * (d - 0.5 * dl)
             scale = ka * dl / max(d, 1e-12)
-        out[0, i, 0], out[0, i, 1] = -scale * ex, -scale * ey
+        fx0, fy0 = -scale * ex, -scale * ey
+        out[0, i, 0], out[0, i, 1] = fx0, fy0
         # Repulsion, real discs then virtual ones.
         a, b, reach = quadratic[i], linear[i], d_o[i]
         inv_reach = 1.0 / reach
-        sums = np.zeros(2)
+        total_u = att_u
+        fx_total, fy_total = fx0, fy0
         for part in range(2):
-            lo, hi = (0, m) if part == 0 else (m, k_all)
-            fx, fy = 0.0, 0.0
-            for k in range(lo, hi):
+            lo_k, hi_k = (0, m) if part == 0 else (m, k_all)
+            fx, fy, u_sum = 0.0, 0.0, 0.0
+            for k in range(lo_k, hi_k):
                 dx, dy = px - centres[i, k, 0], py - centres[i, k, 1]
                 dist = np.sqrt(dx * dx + dy * dy)
                 rho = dist - radii[i, k]
                 if part == 0:
                     surface[i, k] = rho if valid[i, k] else np.inf
                 in_range = active[i, k] and rho <= reach
-                rho_c = max(rho, fields.RHO_MIN)
-                u = 1.0 / rho_c - inv_reach
-                pot[k] = (0.5 * a * u + b) * u if in_range else 0.0
-                magnitude = (a * u + b) / (rho_c * rho_c) if in_range and rho > fields.RHO_MIN else 0.0
+                inv_rho = 1.0 / max(rho, fields.RHO_MIN)
+                u = inv_rho - inv_reach
+                pot_k = (0.5 * a * u + b) * u if in_range else 0.0
+                pot[k] = pot_k
+                u_sum += pot_k
+                magnitude = (a * u + b) * (inv_rho * inv_rho) if in_range and rho > fields.RHO_MIN else 0.0
                 scale = magnitude / max(dist, 1e-12)
                 fx += scale * dx
                 fy += scale * dy
-            sums[part] = _pairwise(pot, lo, hi - lo)
+            # numpy's pairwise sum is the plain one below 8 terms
+            total_u += u_sum if hi_k - lo_k < 8 else _pairwise(pot, lo_k, hi_k - lo_k)
             out[1 + part, i, 0], out[1 + part, i, 1] = fx, fy
-        potential[i] = att_u + sums[0] + sums[1]
+            fx_total += fx
+            fy_total += fy
+        potential[i] = total_u
         # Damping (eq (6)) and the resultant.
         xi = -damping[i]
-        out[3, i, 0], out[3, i, 1] = xi * velocity[i, 0], xi * velocity[i, 1]
-        for c in range(2):
-            out[4, i, c] = out[0, i, c] + out[1, i, c] + out[2, i, c] + out[3, i, c]
+        dx_, dy_ = xi * velocity[i, 0], xi * velocity[i, 1]
+        out[3, i, 0], out[3, i, 1] = dx_, dy_
+        out[4, i, 0], out[4, i, 1] = fx_total + dx_, fy_total + dy_
 
 
 field_sums_loop = _field_sums

@@ -20,7 +20,7 @@ import numba
 import numpy as np
 
 from apf_viz.checks import ParamError, check_numbers
-from apf_viz.vehicle.quadrotor import Fleet, S
+from apf_viz.vehicle.quadrotor import TRIG_LIMIT, Fleet, S, sincos
 
 MAX_TILT_DEG = 60.0
 """Largest tilt limit a controller may have, deg.
@@ -138,47 +138,143 @@ _Z, _VZ, _ROLL, _PITCH, _YAW, _P, _Q, _R = S.Z, S.VZ, S.ROLL, S.PITCH, S.YAW, S.
 """The state's columns the kernel reads, as module constants (numba reads no class
 attributes)."""
 
+# fdlibm's (FreeBSD msun, s_atan.c) arctangent: atan(t) = atan_hi[i] + atan_lo[i] +
+# atan((t - c_i) / (1 + c_i t)) round the points c_i = 0.5, 1, 1.5, inf, and an odd
+# polynomial of degree 23 on |t| < 7/16 (errors below 1 ulp).
+_ATAN_HI = (4.63647609000806093515e-01, 7.85398163397448278999e-01, 9.82793723247329054082e-01,
+            1.57079632679489655800e00)  # fmt: skip
+_ATAN_LO = (2.26987774529616870924e-17, 3.06161699786838301793e-17, 1.39033110312309984516e-17,
+            6.12323399573676603587e-17)  # fmt: skip
+_AT0, _AT1, _AT2 = 3.33333333333329318027e-01, -1.99999999998764832476e-01, 1.42857142725034663711e-01
+_AT3, _AT4, _AT5 = -1.11111104054623557880e-01, 9.09088713343650656196e-02, -7.69187620504482999495e-02
+_AT6, _AT7, _AT8 = 6.66107313738753120669e-02, -5.83357013379057348645e-02, 4.97687799461593236017e-02
+_AT9, _AT10 = -3.65315727442169155270e-02, 1.62858201153657823623e-02
 
-@numba.njit(cache=True, nogil=True)
+
+@numba.njit(inline="always", error_model="numpy")
+def _atan_finite(t: float) -> float:
+    """``atan(t)``, rad, for a finite ``t``: fdlibm's reduction and polynomial, its
+    branches taken as selects (no branch, so that a loop over vehicles vectorises)."""
+    at = abs(t)
+    r0, r1, r2, r3 = at >= 0.4375, at >= 0.6875, at >= 1.1875, at >= 2.4375
+    # (ca at - cb) / (cc + cd at): at, (2at - 1)/(2 + at), (at - 1)/(at + 1), (at - 1.5)/(1 + 1.5at), -1/at
+    ca = 0.0 if r3 else (1.0 if r1 else (2.0 if r0 else 1.0))
+    cb = 1.0 if r3 else (1.5 if r2 else (1.0 if r0 else 0.0))
+    cc = 0.0 if r3 else (1.0 if r1 else (2.0 if r0 else 1.0))
+    cd = 1.0 if r3 else (1.5 if r2 else (1.0 if r0 else 0.0))
+    hi = _ATAN_HI[3] if r3 else (_ATAN_HI[2] if r2 else (_ATAN_HI[1] if r1 else (_ATAN_HI[0] if r0 else 0.0)))
+    lo = _ATAN_LO[3] if r3 else (_ATAN_LO[2] if r2 else (_ATAN_LO[1] if r1 else (_ATAN_LO[0] if r0 else 0.0)))
+    x = (ca * at - cb) / (cc + cd * at)
+    z = x * x
+    w = z * z
+    s1 = z * (_AT0 + w * (_AT2 + w * (_AT4 + w * (_AT6 + w * (_AT8 + w * _AT10)))))
+    s2 = w * (_AT1 + w * (_AT3 + w * (_AT5 + w * (_AT7 + w * _AT9))))
+    a = hi - ((x * (s1 + s2) - lo) - x)
+    return -a if t < 0 else a
+
+
+@numba.njit(inline="always", error_model="numpy")
+def _atan2_right(y: float, x: float) -> float:
+    """``atan2(y, x)`` for ``x > 0``, rad, as ``atan(y / x)`` (fdlibm's atan2 in that
+    half-plane): within an ulp or two of libm's; libm's where the ratio is not finite
+    or ``x`` not positive."""
+    t = y / x
+    if not (abs(t) <= 1.0e300 and x > 0.0):
+        return math.atan2(y, x)
+    return _atan_finite(t)
+
+
+_BLOCK = 32
+"""Vehicles :func:`_control` takes together, column by column (SIMD)."""
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _control(state, force, altitude, mass, gravity, inertia, mixer_inv, speed_min, speed_max, tan_tilt, kp_z, kd_z,
              kp_att, kd_att, kp_yaw, kd_yaw, u, w2, speeds, saturated, lo, hi):  # fmt: skip
-    """The loop of :func:`control`, vehicle by vehicle, in the operations and the order
-    numpy evaluates them (the tests hold the two to the bit): the demand ``u`` ``(N, 4)``
-    (thrust, N; torques, N m), the rotor speeds squared ``w2`` it asks for, and the rotor
-    speeds, rad/s, of the rows that are not ``saturated`` (those need :func:`prioritised`);
-    vehicles ``lo`` to ``hi - 1``."""
-    for i in range(lo, hi):
-        g = gravity[i]
-        ax0, ay0 = force[i, 0] / mass[i], force[i, 1] / mass[i]
-        a_v = g + kp_z[i] * (altitude[i] - state[i, _Z]) - kd_z[i] * state[i, _VZ]
-        a_v = _minimum(_maximum(a_v, 0.3 * g), 1.8 * g)
-        a_norm = math.sqrt(ax0 * ax0 + ay0 * ay0)
-        a_max = a_v * tan_tilt[i]
-        scale = _minimum(1.0, a_max / _maximum(a_norm, 1e-12))
-        ax0, ay0 = ax0 * scale, ay0 * scale
-        roll, pitch, yaw = state[i, _ROLL], state[i, _PITCH], state[i, _YAW]
-        cy, sy = math.cos(yaw), math.sin(yaw)
-        ax = cy * ax0 + sy * ay0
-        ay = -sy * ax0 + cy * ay0
-        pitch_d = math.atan2(ax, a_v)
-        roll_d = math.atan2(-ay, math.sqrt(ax * ax + a_v * a_v))
-        tilt_cos = _maximum(math.cos(roll) * math.cos(pitch), 0.5)
-        yaw_err = -math.atan2(sy, cy)  # wrapped to (-pi, pi]
-        u[i, 0] = mass[i] * a_v / tilt_cos
-        u[i, 1] = inertia[i, 0] * (kp_att[i] * (roll_d - roll) - kd_att[i] * state[i, _P])
-        u[i, 2] = inertia[i, 1] * (kp_att[i] * (pitch_d - pitch) - kd_att[i] * state[i, _Q])
-        u[i, 3] = inertia[i, 2] * (kp_yaw[i] * yaw_err - kd_yaw[i] * state[i, _R])
-        w_lo, w_hi = speed_min[i] * speed_min[i], speed_max[i] * speed_max[i]
-        out = False
-        for k in range(4):  # the sum in the order numpy's einsum takes it (pairs 0+2 and 1+3)
-            m = mixer_inv[i, k]
-            w = (m[0] * u[i, 0] + m[2] * u[i, 2]) + (m[1] * u[i, 1] + m[3] * u[i, 3])
-            w2[i, k] = w
-            out |= (w < w_lo) | (w > w_hi)
-        saturated[i] = out
-        if not out:
-            for k in range(4):
-                speeds[i, k] = math.sqrt(_minimum(_maximum(w2[i, k], w_lo), w_hi))
+    """The loop of :func:`control`: the demand ``u`` ``(N, 4)`` (thrust, N; torques,
+    N m), the rotor speeds squared ``w2`` it asks for, and the rotor speeds, rad/s, of
+    the rows that are not ``saturated`` (those need :func:`prioritised`); vehicles ``lo``
+    to ``hi - 1``, in blocks of :data:`_BLOCK` taken pass by pass (so that the vehicles
+    of a block are computed side by side rather than one long chain of dependent
+    operations after another). numpy's operations in its order, but for the division by
+    the mass (one reciprocal), the sin and cos (:func:`apf_viz.vehicle.quadrotor.sincos`),
+    the arctangents (:func:`_atan_finite`, fdlibm's) and the yaw wrapped by
+    ``atan2(sin, cos)`` (the yaw itself when it lies in ``[-pi, pi]``); libm's where
+    those decline (non-finite or huge arguments). The numbers agree with numpy's to
+    about 1e-15 relative (the tests hold them to 1e-12), not to the bit, and a vehicle's
+    do not depend on its batch."""
+    b = _BLOCK
+    cols = np.empty((8, b))
+    a_v_, ax_, ay_, hyp_, tilt_, yaw_err_, pitch_d_, roll_d_ = cols[0], cols[1], cols[2], cols[3], cols[4], cols[5], \
+        cols[6], cols[7]  # fmt: skip
+    for start in range(lo, hi, b):
+        nb = min(b, hi - start)
+        declined = 0
+        for j in range(nb):
+            i = start + j
+            g = gravity[i]
+            inv_mass = 1.0 / mass[i]
+            ax0, ay0 = force[i, 0] * inv_mass, force[i, 1] * inv_mass
+            a_v = g + kp_z[i] * (altitude[i] - state[i, _Z]) - kd_z[i] * state[i, _VZ]
+            a_v = _minimum(_maximum(a_v, 0.3 * g), 1.8 * g)
+            a_norm = math.sqrt(ax0 * ax0 + ay0 * ay0)
+            a_max = a_v * tan_tilt[i]
+            scale = _minimum(1.0, a_max / _maximum(a_norm, 1e-12))
+            ax0, ay0 = ax0 * scale, ay0 * scale
+            roll, pitch, yaw = state[i, _ROLL], state[i, _PITCH], state[i, _YAW]
+            sy, cy, ok_y = sincos(yaw)
+            ax = cy * ax0 + sy * ay0
+            ay = -sy * ax0 + cy * ay0
+            hyp = math.sqrt(ax * ax + a_v * a_v)
+            t_pitch, t_roll = ax / a_v, -ay / hyp
+            ok = ok_y and abs(t_pitch) <= 1.0e300 and abs(t_roll) <= 1.0e300 and a_v > 0.0 and hyp > 0.0
+            t_pitch, t_roll = (t_pitch, t_roll) if ok else (0.0, 0.0)
+            cr, cp = sincos(roll)[1], sincos(pitch)[1]
+            a_v_[j], ax_[j], ay_[j], hyp_[j] = a_v, ax, ay, hyp
+            tilt_[j] = _maximum(cr * cp, 0.5)
+            yaw_err_[j] = -yaw  # wrapped to (-pi, pi] where it lies there; atan2(sin, cos) below otherwise
+            pitch_d_[j], roll_d_[j] = _atan_finite(t_pitch), _atan_finite(t_roll)
+            ok = ok and abs(roll) <= TRIG_LIMIT and abs(pitch) <= TRIG_LIMIT and abs(yaw) <= math.pi
+            declined += 0 if ok else 1
+        if declined:  # libm's for what the fast paths decline
+            for j in range(nb):
+                i = start + j
+                roll, pitch, yaw = state[i, _ROLL], state[i, _PITCH], state[i, _YAW]
+                if not (abs(roll) <= TRIG_LIMIT and abs(pitch) <= TRIG_LIMIT and abs(yaw) <= TRIG_LIMIT):
+                    tilt_[j] = _maximum(math.cos(roll) * math.cos(pitch), 0.5)
+                if not abs(yaw) <= math.pi:
+                    sy, cy = math.sin(yaw), math.cos(yaw)
+                    yaw_err_[j] = -math.atan2(sy, cy)
+                    if not abs(yaw) <= TRIG_LIMIT:
+                        g = gravity[i]
+                        inv_mass = 1.0 / mass[i]
+                        ax0, ay0 = force[i, 0] * inv_mass, force[i, 1] * inv_mass
+                        a_v = a_v_[j]
+                        a_norm = math.sqrt(ax0 * ax0 + ay0 * ay0)
+                        scale = _minimum(1.0, a_v * tan_tilt[i] / _maximum(a_norm, 1e-12))
+                        ax0, ay0 = ax0 * scale, ay0 * scale
+                        ax_[j], ay_[j] = cy * ax0 + sy * ay0, -sy * ax0 + cy * ay0
+                        hyp_[j] = math.sqrt(ax_[j] * ax_[j] + a_v * a_v)
+                pitch_d_[j] = _atan2_right(ax_[j], a_v_[j])
+                roll_d_[j] = _atan2_right(-ay_[j], hyp_[j])
+        for j in range(nb):
+            i = start + j
+            u0 = mass[i] * a_v_[j] / tilt_[j]
+            u1 = inertia[i, 0] * (kp_att[i] * (roll_d_[j] - state[i, _ROLL]) - kd_att[i] * state[i, _P])
+            u2 = inertia[i, 1] * (kp_att[i] * (pitch_d_[j] - state[i, _PITCH]) - kd_att[i] * state[i, _Q])
+            u3 = inertia[i, 2] * (kp_yaw[i] * yaw_err_[j] - kd_yaw[i] * state[i, _R])
+            u[i, 0], u[i, 1], u[i, 2], u[i, 3] = u0, u1, u2, u3
+            w_lo, w_hi = speed_min[i] * speed_min[i], speed_max[i] * speed_max[i]
+            out = False
+            for k in range(4):  # the sum in the order numpy's einsum takes it (pairs 0+2 and 1+3)
+                m = mixer_inv[i, k]
+                w = (m[0] * u0 + m[2] * u2) + (m[1] * u1 + m[3] * u3)
+                w2[i, k] = w
+                out |= (w < w_lo) | (w > w_hi)
+            saturated[i] = out
+            if not out:
+                for k in range(4):
+                    speeds[i, k] = math.sqrt(_minimum(_maximum(w2[i, k], w_lo), w_hi))
 
 
 def prioritised(mixer_inv: np.ndarray, u: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:

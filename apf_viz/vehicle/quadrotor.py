@@ -203,56 +203,152 @@ def step(state: np.ndarray, rotor_speeds: np.ndarray, fleet: Fleet, dt: float, n
                fleet.gravity, float(dt), int(n), 0, len(state))  # fmt: skip
 
 
-@numba.njit(cache=True, nogil=True)
+TRIG_LIMIT = 1.0e5
+"""Largest ``|x|``, rad, for which :func:`sincos` uses its own reduction and
+polynomials; beyond it (and for inf and NaN) it calls libm's ``sin`` and ``cos``."""
+
+# fdlibm's (FreeBSD msun) reduction by pi/2 (e_rem_pio2.c, two rounds of Cody-Waite)
+# and its kernels on [-pi/4, pi/4] (k_sin.c, k_cos.c, errors below 1 ulp).
+_INV_PIO2 = 6.36619772367581382433e-01
+_PIO2_1, _PIO2_2, _PIO2_2T = 1.57079632673412561417e00, 6.07710050630396597660e-11, 2.02226624879595063154e-21
+_S1, _S2, _S3 = -1.66666666666666324348e-01, 8.33333333332248946124e-03, -1.98412698298579493134e-04
+_S4, _S5, _S6 = 2.75573137070700676789e-06, -2.50507602534068634195e-08, 1.58969099521155010221e-10
+_C1, _C2, _C3 = 4.16666666666666019037e-02, -1.38888888888741095749e-03, 2.48015872894767294178e-05
+_C4, _C5, _C6 = -2.75573143513906633035e-07, 2.08757232129817482790e-09, -1.13596475577881948265e-11
+
+
+@numba.njit(inline="always", error_model="numpy")
+def sincos(x: float) -> tuple[float, float, bool]:
+    """``(sin x, cos x, ok)``: within a few units in the last place of libm's for
+    ``|x| <= TRIG_LIMIT`` (``ok``), in straight-line arithmetic (no call, no branch, so
+    that a loop over vehicles vectorises); otherwise ``ok`` is False and the caller takes
+    libm's (the values returned are then those of 0)."""
+    ok = abs(x) <= TRIG_LIMIT  # False for inf and NaN
+    x = x if ok else 0.0
+    fn = math.floor(x * _INV_PIO2 + 0.5)
+    quadrant = int(fn) & 3
+    t = x - fn * _PIO2_1  # exact
+    w = fn * _PIO2_2
+    r = t - w
+    w = fn * _PIO2_2T - ((t - r) - w)
+    y = r - w  # x - fn pi/2, |y| <= pi/4
+    z = y * y
+    w = z * z
+    rs = _S2 + z * (_S3 + z * _S4) + z * w * (_S5 + z * _S6)
+    ks = y + z * y * (_S1 + z * rs)
+    rc = z * (_C1 + z * (_C2 + z * _C3)) + w * w * (_C4 + z * (_C5 + z * _C6))
+    hz = 0.5 * z
+    w = 1.0 - hz
+    kc = w + (((1.0 - w) - hz) + z * rc)
+    odd = (quadrant & 1) == 1
+    s = kc if odd else ks
+    c = ks if odd else kc
+    s = -s if (quadrant & 2) == 2 else s
+    c = -c if ((quadrant + 1) & 2) == 2 else c
+    return s, c, ok
+
+
+@numba.njit(inline="always", error_model="numpy")
+def sin_cos(x: float) -> tuple[float, float]:
+    """``(sin x, cos x)``: :func:`sincos`'s, libm's where it declines."""
+    s, c, ok = sincos(x)
+    if not ok:
+        s, c = math.sin(x), math.cos(x)
+    return s, c
+
+
+_BLOCK = 32
+"""Vehicles :func:`_integrate` steps together, their states in columns (a few kB)."""
+
+
+@numba.njit(inline="always", error_model="numpy")
+def _trig_block(nb, roll, pitch, yaw, sr, cr, sp, cp, sy, cy):
+    """sin and cos of a block's Euler angles, libm's where :func:`sincos` declines."""
+    bad = 0
+    for j in range(nb):
+        sr[j], cr[j], ok_r = sincos(roll[j])
+        sp[j], cp[j], ok_p = sincos(pitch[j])
+        sy[j], cy[j], ok_y = sincos(yaw[j])
+        bad += 0 if (ok_r and ok_p and ok_y) else 1
+    if bad:
+        for j in range(nb):
+            if not (abs(roll[j]) <= TRIG_LIMIT and abs(pitch[j]) <= TRIG_LIMIT and abs(yaw[j]) <= TRIG_LIMIT):
+                sr[j], cr[j] = math.sin(roll[j]), math.cos(roll[j])
+                sp[j], cp[j] = math.sin(pitch[j]), math.cos(pitch[j])
+                sy[j], cy[j] = math.sin(yaw[j]), math.cos(yaw[j])
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _integrate(state, rotor_speeds, mixer, mass, inertia, gravity, dt, n, lo, hi):
-    """The loop of :func:`step`. The thrust, N, and torques, N m, are ``A w^2``, summed
-    in the order numpy's ``einsum`` sums them (pairs 0 + 2 and 1 + 3), so that a
-    vehicle's arithmetic is the same to the bit as in numpy. Vehicles ``lo`` to ``hi - 1``."""
-    for i in range(lo, hi):
-        w0, w1 = rotor_speeds[i, 0] * rotor_speeds[i, 0], rotor_speeds[i, 1] * rotor_speeds[i, 1]
-        w2, w3 = rotor_speeds[i, 2] * rotor_speeds[i, 2], rotor_speeds[i, 3] * rotor_speeds[i, 3]
-        m = mixer[i]
-        thrust = (m[0, 0] * w0 + m[0, 2] * w2) + (m[0, 1] * w1 + m[0, 3] * w3)
-        tx = (m[1, 0] * w0 + m[1, 2] * w2) + (m[1, 1] * w1 + m[1, 3] * w3)
-        ty = (m[2, 0] * w0 + m[2, 2] * w2) + (m[2, 1] * w1 + m[2, 3] * w3)
-        tz = (m[3, 0] * w0 + m[3, 2] * w2) + (m[3, 1] * w1 + m[3, 3] * w3)
-        thrust_acc = thrust / mass[i]
-        jx, jy, jz = inertia[i, 0], inertia[i, 1], inertia[i, 2]
-        g = gravity[i]
-        # The columns of S (numba compiles no class attributes): position, velocity,
-        # Euler angles, body rates.
-        x, y, z = state[i, 0], state[i, 1], state[i, 2]
-        vx, vy, vz = state[i, 3], state[i, 4], state[i, 5]
-        roll, pitch, yaw = state[i, 6], state[i, 7], state[i, 8]
-        p, q, r = state[i, 9], state[i, 10], state[i, 11]
+    """The loop of :func:`step`, vehicles ``lo`` to ``hi - 1``, in blocks of
+    :data:`_BLOCK` whose states sit in columns for the steps, so that the compiler steps
+    a block's vehicles side by side (SIMD) in each of the ``n`` steps. The thrust, N, and
+    torques, N m, are ``A w^2``; the divisions by the mass and the moments of inertia
+    are taken once per call (their reciprocals), and the Euler angles' sin and cos by
+    :func:`sincos`. A vehicle's numbers do not depend on the others of its batch (nor on
+    its place in it), and agree with numpy's evaluation of the same equations to about
+    1e-15 relative (the tests hold them to 1e-12 over one control period)."""
+    b = _BLOCK
+    cols = np.empty((29, b))
+    x, y, z, vx, vy, vz = cols[0], cols[1], cols[2], cols[3], cols[4], cols[5]
+    roll, pitch, yaw, p, q, r = cols[6], cols[7], cols[8], cols[9], cols[10], cols[11]
+    sr, cr, sp, cp, sy, cy = cols[12], cols[13], cols[14], cols[15], cols[16], cols[17]
+    acc, grav, tx, ty, tz = cols[18], cols[19], cols[20], cols[21], cols[22]
+    ijx, ijy, ijz, jzy, jxz, jyx = cols[23], cols[24], cols[25], cols[26], cols[27], cols[28]
+    for start in range(lo, hi, b):
+        nb = min(b, hi - start)
+        for j in range(nb):
+            i = start + j
+            w0, w1 = rotor_speeds[i, 0] * rotor_speeds[i, 0], rotor_speeds[i, 1] * rotor_speeds[i, 1]
+            w2, w3 = rotor_speeds[i, 2] * rotor_speeds[i, 2], rotor_speeds[i, 3] * rotor_speeds[i, 3]
+            m = mixer[i]
+            acc[j] = ((m[0, 0] * w0 + m[0, 2] * w2) + (m[0, 1] * w1 + m[0, 3] * w3)) / mass[i]
+            tx[j] = (m[1, 0] * w0 + m[1, 2] * w2) + (m[1, 1] * w1 + m[1, 3] * w3)
+            ty[j] = (m[2, 0] * w0 + m[2, 2] * w2) + (m[2, 1] * w1 + m[2, 3] * w3)
+            tz[j] = (m[3, 0] * w0 + m[3, 2] * w2) + (m[3, 1] * w1 + m[3, 3] * w3)
+            jx, jy, jz = inertia[i, 0], inertia[i, 1], inertia[i, 2]
+            ijx[j], ijy[j], ijz[j] = 1.0 / jx, 1.0 / jy, 1.0 / jz
+            jzy[j], jxz[j], jyx[j] = jz - jy, jx - jz, jy - jx
+            grav[j] = gravity[i]
+            # The columns of S (numba compiles no class attributes): position, velocity,
+            # Euler angles, body rates.
+            x[j], y[j], z[j] = state[i, 0], state[i, 1], state[i, 2]
+            vx[j], vy[j], vz[j] = state[i, 3], state[i, 4], state[i, 5]
+            roll[j], pitch[j], yaw[j] = state[i, 6], state[i, 7], state[i, 8]
+            p[j], q[j], r[j] = state[i, 9], state[i, 10], state[i, 11]
         for _ in range(n):
-            sr, cr = math.sin(roll), math.cos(roll)
-            sp, cp = math.sin(pitch), math.cos(pitch)
-            sy, cy = math.sin(yaw), math.cos(yaw)
-            # v += (T/m R e_z - g e_z) dt, then x += v dt
-            vx += thrust_acc * (cy * sp * cr + sy * sr) * dt
-            vy += thrust_acc * (sy * sp * cr - cy * sr) * dt
-            vz += (thrust_acc * (cp * cr) - g) * dt
-            x += vx * dt
-            y += vy * dt
-            z += vz * dt
-            # w += J^-1 (tau - w x J w) dt
-            p_dot = (tx - (jz - jy) * q * r) / jx
-            q_dot = (ty - (jx - jz) * p * r) / jy
-            r_dot = (tz - (jy - jx) * p * q) / jz
-            p += p_dot * dt
-            q += q_dot * dt
-            r += r_dot * dt
-            # Euler angles from the new body rates
-            tp = sp / cp
-            qs_rc = q * sr + r * cr
-            roll += (p + qs_rc * tp) * dt
-            pitch += (q * cr - r * sr) * dt
-            yaw += (qs_rc / cp) * dt
-        state[i, 0], state[i, 1], state[i, 2] = x, y, z
-        state[i, 3], state[i, 4], state[i, 5] = vx, vy, vz
-        state[i, 6], state[i, 7], state[i, 8] = roll, pitch, yaw
-        state[i, 9], state[i, 10], state[i, 11] = p, q, r
+            _trig_block(nb, roll, pitch, yaw, sr, cr, sp, cp, sy, cy)
+            for j in range(nb):
+                a = acc[j]
+                srj, crj, spj, cpj, syj, cyj = sr[j], cr[j], sp[j], cp[j], sy[j], cy[j]
+                # v += (T/m R e_z - g e_z) dt, then x += v dt
+                vxj = vx[j] + a * (cyj * spj * crj + syj * srj) * dt
+                vyj = vy[j] + a * (syj * spj * crj - cyj * srj) * dt
+                vzj = vz[j] + (a * (cpj * crj) - grav[j]) * dt
+                vx[j], vy[j], vz[j] = vxj, vyj, vzj
+                x[j] += vxj * dt
+                y[j] += vyj * dt
+                z[j] += vzj * dt
+                # w += J^-1 (tau - w x J w) dt
+                pj, qj, rj = p[j], q[j], r[j]
+                pj, qj, rj = (
+                    pj + (tx[j] - jzy[j] * qj * rj) * ijx[j] * dt,
+                    qj + (ty[j] - jxz[j] * pj * rj) * ijy[j] * dt,
+                    rj + (tz[j] - jyx[j] * pj * qj) * ijz[j] * dt,
+                )
+                p[j], q[j], r[j] = pj, qj, rj
+                # Euler angles from the new body rates
+                icp = 1.0 / cpj
+                qs_rc = qj * srj + rj * crj
+                roll[j] += (pj + qs_rc * (spj * icp)) * dt
+                pitch[j] += (qj * crj - rj * srj) * dt
+                yaw[j] += (qs_rc * icp) * dt
+        for j in range(nb):
+            i = start + j
+            state[i, 0], state[i, 1], state[i, 2] = x[j], y[j], z[j]
+            state[i, 3], state[i, 4], state[i, 5] = vx[j], vy[j], vz[j]
+            state[i, 6], state[i, 7], state[i, 8] = roll[j], pitch[j], yaw[j]
+            state[i, 9], state[i, 10], state[i, 11] = p[j], q[j], r[j]
 
 
 integrate = _integrate
