@@ -54,8 +54,10 @@ from apf_viz.planning.guides import map_pull
 from apf_viz.planning.model import field_sums_loop
 from apf_viz.planning.solver import MapSolver
 from apf_viz.vehicle import quadrotor
+from apf_viz.vehicle.controller import COLUMNS as CONTROL_COLUMNS
 from apf_viz.vehicle.controller import ControllerParams, Gains, control, control_loop, minimum
-from apf_viz.vehicle.quadrotor import Fleet, QuadrotorParams, S, integrate
+from apf_viz.vehicle.quadrotor import COLUMNS as PHYSICS_COLUMNS
+from apf_viz.vehicle.quadrotor import Fleet, QuadrotorParams, S, integrate, sin_cos
 from apf_viz.worlds import scene as scenes
 from apf_viz.worlds.params import SimParams, override
 from apf_viz.worlds.scene import Scene
@@ -435,12 +437,15 @@ class Simulation:
 
     def advance(self, periods: int) -> int:
         """Up to ``periods`` control periods for every running vehicle (fewer if every
-        vehicle ends first); returns how many were flown. The vehicles that fly by their
-        fields alone (no crew, no governor, nothing pending) fly in one compiled loop
-        (:func:`_periods`) that hands the batch back to Python only for a recorded
-        sample or an event: something newly sensed, a saturated rotor, an outcome, a
-        stall or a limit cycle; the rest fly period by period. Both give the same
-        numbers to the bit."""
+        vehicle ends first); returns how many were flown. Every planner's vehicles fly
+        in one compiled loop (:func:`_periods`; the crews hand it their maps and modes as
+        arrays, :meth:`~apf_viz.planning.planner.Crew.compiled`) that hands the batch
+        back to Python only for a full buffer of samples or an event: a saturated rotor,
+        an outcome, a stall or a limit cycle, or a guided vehicle's change of mode (a
+        new obstacle for its map, an escape begun or left). Those periods, and every
+        period while an outcome is pending or a crew cannot hand its arrays (a map not
+        yet its own after an edit), fly in Python and numpy (:meth:`_step_python`).
+        Both give the same trajectories to the bit (the tests compare them)."""
         done = 0
         while done < periods and self.running:
             guided = None if self._pending else self._guided()
@@ -596,7 +601,7 @@ class Simulation:
             rotors, xy = rotors[~ended], xy[~ended]
         quadrotor.step(w.state, rotors, w.fleet, p.dt, p.substeps)
         moved = w.state[:, S.XY] - xy
-        w.path_length += np.hypot(moved[:, 0], moved[:, 1])
+        w.path_length += np.sqrt(moved[:, 0] * moved[:, 0] + moved[:, 1] * moved[:, 1])  # as the compiled loop adds it
         self._tick += 1
 
     def _steer(self, w: _Working, xy: np.ndarray, vel_xy: np.ndarray, ev: FieldSums) -> None:
@@ -956,7 +961,8 @@ def _check_rows(xy, goal, tolerance, bounds, clearance, tilt_cos, flip_cos, stat
     goal_code, timeout_code, out_code, collision_code, diverged_code = codes[0], codes[1], codes[2], codes[3], codes[4]
     for i in range(lo, hi):
         x, y = xy[i, 0], xy[i, 1]
-        goal_distance = math.hypot(x - goal[i, 0], y - goal[i, 1])
+        gx, gy = x - goal[i, 0], y - goal[i, 1]
+        goal_distance = math.sqrt(gx * gx + gy * gy)
         c = goal_code if goal_distance <= tolerance[i] else 0
         if t_over and c == 0:
             c = timeout_code
@@ -972,7 +978,8 @@ def _check_rows(xy, goal, tolerance, bounds, clearance, tilt_cos, flip_cos, stat
         code[i] = c
 
         # Stall: within stall_radius of one point for stall_samples, a small mean force.
-        if math.hypot(x - anchor[i, 0], y - anchor[i, 1]) > stall_radius:
+        ax, ay = x - anchor[i, 0], y - anchor[i, 1]
+        if ax * ax + ay * ay > stall_radius * stall_radius:
             anchor[i, 0], anchor[i, 1] = x, y
             xy_sum[i, 0] = xy_sum[i, 1] = force_sum[i, 0] = force_sum[i, 1] = 0.0
             count[i] = 0
@@ -982,10 +989,12 @@ def _check_rows(xy, goal, tolerance, bounds, clearance, tilt_cos, flip_cos, stat
         force_sum[i, 1] += force[i, 1]
         count[i] += 1
         if count[i] > stall_samples and c == 0 and not pushing[i]:
-            stalled[i] = math.hypot(force_sum[i, 0], force_sum[i, 1]) / count[i] < stall_force
+            fx, fy = force_sum[i, 0], force_sum[i, 1]
+            stalled[i] = math.sqrt(fx * fx + fy * fy) / count[i] < stall_force
 
         # Limit cycle: within cycle_radius for cycle_samples, no nearer the goal.
-        if math.hypot(x - cycle_anchor[i, 0], y - cycle_anchor[i, 1]) > cycle_radius:
+        cx, cy = x - cycle_anchor[i, 0], y - cycle_anchor[i, 1]
+        if cx * cx + cy * cy > cycle_radius * cycle_radius:
             cycle_anchor[i, 0], cycle_anchor[i, 1] = x, y
             cycle_xy_sum[i, 0] = cycle_xy_sum[i, 1] = 0.0
             cycle_count[i] = 0
@@ -1029,23 +1038,25 @@ def _periods(periods, tick, record_every, control_dt, t_max, substeps, dt,
                   passes, governed_force,
                   steering, law, leave_at, watches, edge_guard, patience, best_distance, best_time,
                   fields, offset, shape, origin, cell, pulled, pulled_potential):  # fmt: skip
-    """Up to ``periods`` control periods of :meth:`Simulation._step_python` for vehicles
-    that fly by their fields alone, in one compiled loop and in the same operations and
-    order (the same numbers to the bit): the field (:func:`~apf_viz.planning.model.field_sums`),
+    """Up to ``periods`` control periods of :meth:`Simulation._step_python`, in one
+    compiled loop and in the same operations: the field (:func:`~apf_viz.planning.model.field_sums`),
     the sensing (a vehicle that senses a new obstacle counts its discs anew, as
-    :meth:`~apf_viz.planning.model.FieldModel.active` does), a saddle's push, the
-    controller, the checks, the physics steps, the path flown, and the samples recorded
-    (into ``records`` ``(K, N, columns)``, as :meth:`Simulation._record` records them).
+    :meth:`~apf_viz.planning.model.FieldModel.active` does), the guided rows' map pull
+    (:func:`~apf_viz.planning.guides.map_pull`) and watch, a saddle's push, the speed
+    governor (:func:`~apf_viz.planning.governor.govern`), the controller, the checks,
+    the physics steps, the path flown, and the samples recorded (into ``records`` ``(K,
+    N, columns)``, as :meth:`Simulation._record` records them).
 
     Returns ``(flown, status, recorded)``: the periods flown whole; :data:`_ALL_FLOWN`
     (all of them, or as many as filled ``records``), :data:`_FRONT` (the next period was
     flown to its checks, whose results are in the output arrays: an outcome, a stall or a
     limit cycle for Python to decide) or :data:`_NEEDS_PYTHON` (the next period saturates
-    a rotor, and nothing of it has been done but the sensing); and the samples in
-    ``records``."""
+    a rotor or changes a guided row's mode, and nothing of it has been done but the
+    sensing); and the samples in ``records``."""
     n = state.shape[0]
     lo, hi = 0, n  # every vehicle: the inner loops take a range
     recorded = 0
+    control_cols, physics_cols = np.empty((CONTROL_COLUMNS, 32)), np.empty((PHYSICS_COLUMNS, 32))
     for flown in range(periods):
         t = (tick + flown) * control_dt
         for i in range(lo, hi):
@@ -1105,7 +1116,7 @@ def _periods(periods, tick, record_every, control_dt, t_max, substeps, dt,
             for j in range(m):
                 closest = minimum(closest, surface[i, j])
             clearance[i] = closest - body_radius[i]
-            tilt_cos[i] = math.cos(state[i, _ROLL]) * math.cos(state[i, _PITCH])
+            tilt_cos[i] = sin_cos(state[i, _ROLL])[1] * sin_cos(state[i, _PITCH])[1]
             force[i, 0], force[i, 1] = out[4, i, 0], out[4, i, 1]
             pushing[i] = t - escape_start[i] < escape_timeout
         any_pushing = False
@@ -1127,8 +1138,9 @@ def _periods(periods, tick, record_every, control_dt, t_max, substeps, dt,
                         body_radius, stop_margin, brake, speed_cap, a_cap, gamma, passes, governed_force)  # fmt: skip
             for i in range(n):
                 force[i, 0], force[i, 1] = governed_force[i, 0], governed_force[i, 1]
-        control_loop(state, force, altitude, mass, gravity, inertia, mixer_inv, speed_min, speed_max, tan_tilt,
-                     kp_z, kd_z, kp_att, kd_att, kp_yaw, kd_yaw, u, w2, rotors, saturated, lo, hi)  # fmt: skip
+        control_loop(control_cols, state, force, altitude, mass, gravity, inertia, mixer_inv, speed_min,
+                     speed_max, tan_tilt, kp_z, kd_z, kp_att, kd_att, kp_yaw, kd_yaw, u, w2, rotors, saturated, lo,
+                     hi)  # fmt: skip
         for i in range(n):
             if saturated[i]:
                 return flown, _NEEDS_PYTHON, recorded
@@ -1149,9 +1161,10 @@ def _periods(periods, tick, record_every, control_dt, t_max, substeps, dt,
             for i in range(n):
                 fill_row(records[recorded], i, t, state, rotors, out, force, potential, clearance)
             recorded += 1
-        integrate(state, rotors, mixer, mass, inertia, gravity, dt, substeps, lo, hi)
+        integrate(physics_cols, state, rotors, mixer, mass, inertia, gravity, dt, substeps, lo, hi)
         for i in range(lo, hi):
-            path_length[i] += math.hypot(state[i, _X] - xy[i, 0], state[i, _Y] - xy[i, 1])
+            mx, my = state[i, _X] - xy[i, 0], state[i, _Y] - xy[i, 1]
+            path_length[i] += math.sqrt(mx * mx + my * my)
         if recorded == records.shape[0]:
             return flown + 1, _ALL_FLOWN, recorded
     return periods, _ALL_FLOWN, recorded

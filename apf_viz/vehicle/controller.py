@@ -191,6 +191,19 @@ _BLOCK = 32
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _control(state, force, altitude, mass, gravity, inertia, mixer_inv, speed_min, speed_max, tan_tilt, kp_z, kd_z,
              kp_att, kd_att, kp_yaw, kd_yaw, u, w2, speeds, saturated, lo, hi):  # fmt: skip
+    """:func:`_control_in` with a scratch of its own."""
+    _control_in(np.empty((COLUMNS, _BLOCK)), state, force, altitude, mass, gravity, inertia, mixer_inv, speed_min,
+                speed_max, tan_tilt, kp_z, kd_z, kp_att, kd_att, kp_yaw, kd_yaw, u, w2, speeds, saturated, lo,
+                hi)  # fmt: skip
+
+
+COLUMNS = 8
+"""Rows of :func:`_control_in`'s scratch ``(COLUMNS, 32)``."""
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _control_in(cols, state, force, altitude, mass, gravity, inertia, mixer_inv, speed_min, speed_max, tan_tilt, kp_z,
+                kd_z, kp_att, kd_att, kp_yaw, kd_yaw, u, w2, speeds, saturated, lo, hi):  # fmt: skip
     """The loop of :func:`control`: the demand ``u`` ``(N, 4)`` (thrust, N; torques,
     N m), the rotor speeds squared ``w2`` it asks for, and the rotor speeds, rad/s, of
     the rows that are not ``saturated`` (those need :func:`prioritised`); vehicles ``lo``
@@ -204,7 +217,6 @@ def _control(state, force, altitude, mass, gravity, inertia, mixer_inv, speed_mi
     about 1e-15 relative (the tests hold them to 1e-12), not to the bit, and a vehicle's
     do not depend on its batch."""
     b = _BLOCK
-    cols = np.empty((8, b))
     a_v_, ax_, ay_, hyp_, tilt_, yaw_err_, pitch_d_, roll_d_ = cols[0], cols[1], cols[2], cols[3], cols[4], cols[5], \
         cols[6], cols[7]  # fmt: skip
     for start in range(lo, hi, b):
@@ -320,7 +332,9 @@ def prioritised(mixer_inv: np.ndarray, u: np.ndarray, lo: np.ndarray, hi: np.nda
     return w2 + q * yaw
 
 
-control_loop = _control
-"""The compiled loop of :func:`control`, for other compiled loops to call."""
+control_loop = _control_in
+"""The compiled loop of :func:`control`, for other compiled loops to call: a scratch
+``np.empty((COLUMNS, 32))`` the caller allocates once for many calls, then
+:func:`_control`'s arguments."""
 minimum = _minimum
 """numpy's ``minimum`` of two floats (NaN if either is NaN), for compiled loops."""

@@ -280,6 +280,16 @@ def _trig_block(nb, roll, pitch, yaw, sr, cr, sp, cp, sy, cy):
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _integrate(state, rotor_speeds, mixer, mass, inertia, gravity, dt, n, lo, hi):
+    """:func:`_integrate_in` with a scratch of its own."""
+    _integrate_in(np.empty((COLUMNS, _BLOCK)), state, rotor_speeds, mixer, mass, inertia, gravity, dt, n, lo, hi)
+
+
+COLUMNS = 29
+"""Rows of :func:`_integrate_in`'s scratch ``(COLUMNS, 32)``."""
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _integrate_in(cols, state, rotor_speeds, mixer, mass, inertia, gravity, dt, n, lo, hi):
     """The loop of :func:`step`, vehicles ``lo`` to ``hi - 1``, in blocks of
     :data:`_BLOCK` whose states sit in columns for the steps, so that the compiler steps
     a block's vehicles side by side (SIMD) in each of the ``n`` steps. The thrust, N, and
@@ -289,7 +299,6 @@ def _integrate(state, rotor_speeds, mixer, mass, inertia, gravity, dt, n, lo, hi
     its place in it), and agree with numpy's evaluation of the same equations to about
     1e-15 relative (the tests hold them to 1e-12 over one control period)."""
     b = _BLOCK
-    cols = np.empty((29, b))
     x, y, z, vx, vy, vz = cols[0], cols[1], cols[2], cols[3], cols[4], cols[5]
     roll, pitch, yaw, p, q, r = cols[6], cols[7], cols[8], cols[9], cols[10], cols[11]
     sr, cr, sp, cp, sy, cy = cols[12], cols[13], cols[14], cols[15], cols[16], cols[17]
@@ -351,7 +360,8 @@ def _integrate(state, rotor_speeds, mixer, mass, inertia, gravity, dt, n, lo, hi
             state[i, 9], state[i, 10], state[i, 11] = p[j], q[j], r[j]
 
 
-integrate = _integrate
-"""The compiled loop of :func:`step`, for other compiled loops to call: ``(state,
-rotor_speeds, mixer, mass, inertia, gravity, dt, n, lo, hi)`` as :class:`Fleet` holds
-them, for vehicles ``lo`` to ``hi - 1``."""
+integrate = _integrate_in
+"""The compiled loop of :func:`step`, for other compiled loops to call: ``(scratch,
+state, rotor_speeds, mixer, mass, inertia, gravity, dt, n, lo, hi)`` as :class:`Fleet`
+holds them, for vehicles ``lo`` to ``hi - 1``, ``scratch`` an ``np.empty((COLUMNS,
+32))`` the caller allocates once for many calls."""
