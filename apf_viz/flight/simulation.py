@@ -467,8 +467,7 @@ class Simulation:
         """The crews' :class:`~apf_viz.planning.planner.Compiled` arrays for the running
         rows, gathered over the batch; None if a crew cannot hand them now."""
         w = self._w
-        n = len(w.ids)
-        g = _Guided.empty(n)
+        g = _Guided(Compiled.empty(len(w.ids)), [])
         if not self.crews:
             return g
         row_of = {vid: row for row, vid in enumerate(w.ids.tolist())}
@@ -481,17 +480,17 @@ class Simulation:
             c = crew.compiled(ids)
             if c is None:
                 return None
-            for name in _GUIDED_ROWS:
-                getattr(g, name)[rows] = getattr(c, name)
-            g.offset[rows] = c.offset + base
+            for name in Compiled.ROWS:
+                getattr(g.rows, name)[rows] = getattr(c, name)
+            g.rows.offset[rows] += base
             fields.append(c.fields)
             base += c.fields.size
             g.parts.append((crew, ids, rows, c))
         key = tuple(id(f) for f in fields)
         if self._packed is None or self._packed[0] != key:  # packed anew only when a map is solved again
-            flat = fields[0] if len(fields) == 1 else np.concatenate(fields) if fields else g.fields
+            flat = fields[0] if len(fields) == 1 else np.concatenate(fields) if fields else g.rows.fields
             self._packed = (key, flat, fields)
-        g.fields = self._packed[1]
+        g.rows.fields = self._packed[1]
         return g
 
     def _compiled(self, periods: int, guided: _Guided) -> tuple[int, Any]:
@@ -499,7 +498,7 @@ class Simulation:
         and None (it flew them all), :data:`_WHOLE` (the next period needs Python from its
         start) or the next period's results up to its checks (for :meth:`_back`)."""
         w, p, model, fleet, gains = self._w, self.params, self._w.model, self._w.fleet, self._w.gains
-        g = guided
+        g = guided.rows
         n, m = len(w.ids), model.obstacle_radii.shape[1]
         xy, vel = np.empty((n, 2)), np.empty((n, 2))
         potential, out, surface = np.empty(n), np.empty((5, n, 2)), np.empty((n, m))
@@ -528,8 +527,8 @@ class Simulation:
             g.steering, g.law, g.leave_at, g.watches, g.edge_guard, g.patience, g.best_distance, g.best_time,
             g.fields, g.offset, g.shape, g.origin, g.cell, g.pulled, g.pulled_potential,
         )  # fmt: skip
-        for crew, ids, rows, c in g.parts:  # the crews' figures back, before Python decides anything
-            for name in _GUIDED_BACK:
+        for crew, ids, rows, c in guided.parts:  # the crews' figures back, before Python decides anything
+            for name in Compiled.WRITTEN:
                 getattr(c, name)[:] = getattr(g, name)[rows]
             crew.flown(ids, c)
         self._tick += flown
@@ -902,39 +901,12 @@ class Simulation:
 
 @dataclass
 class _Guided:
-    """:class:`~apf_viz.planning.planner.Compiled`'s arrays over the running rows (rows
-    of no crew fly their field and watch nothing), with the crews they came from."""
+    """The crews' :class:`~apf_viz.planning.planner.Compiled` gathered over the running
+    rows (rows of no crew fly their field and watch nothing), with where each crew's
+    rows came from: ``(crew, its vehicles, their rows, its Compiled)``."""
 
-    steering: np.ndarray
-    law: np.ndarray
-    leave_at: np.ndarray
-    watches: np.ndarray
-    edge_guard: np.ndarray
-    patience: np.ndarray
-    best_distance: np.ndarray
-    best_time: np.ndarray
-    fields: np.ndarray
-    offset: np.ndarray
-    shape: np.ndarray
-    origin: np.ndarray
-    cell: np.ndarray
-    pulled: np.ndarray
-    pulled_potential: np.ndarray
+    rows: Compiled
     parts: list[tuple[Crew, list[int], np.ndarray, Compiled]]
-
-    @staticmethod
-    def empty(n: int) -> _Guided:
-        return _Guided(np.zeros(n, dtype=np.bool_), np.zeros(n, dtype=np.int64), np.full(n, -np.inf),
-                       np.zeros(n, dtype=np.bool_), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(4),
-                       np.zeros(n, dtype=np.int64), np.full((n, 2), 2, dtype=np.int64), np.zeros((n, 2)), np.ones(n),
-                       np.full((n, 2), np.nan), np.full(n, np.nan), [])  # fmt: skip
-
-
-_GUIDED_ROWS = ("steering", "law", "leave_at", "watches", "edge_guard", "patience", "best_distance", "best_time",
-                "shape", "origin", "cell", "pulled", "pulled_potential")  # fmt: skip
-"""The per-row arrays of :class:`_Guided` copied from each crew's (``offset`` is shifted)."""
-_GUIDED_BACK = ("best_distance", "best_time", "pulled", "pulled_potential")
-"""Those the compiled loop writes, read back into each crew's."""
 
 
 _FIGURES = ("path_length", "min_clearance", "min_tilt_cos")

@@ -487,35 +487,29 @@ class GuidedCrew(Crew):
         return self.guides[vid].trapped(where, known, t, why)
 
     def compiled(self, vids):
-        k = len(vids)
-        steering, watches = np.zeros(k, dtype=np.bool_), np.zeros(k, dtype=np.bool_)
-        law, offset = np.zeros(k, dtype=np.int64), np.zeros(k, dtype=np.int64)
-        leave_at, edge_guard, patience = np.full(k, -np.inf), np.zeros(k), np.zeros(k)
-        best_distance, best_time = np.zeros(k), np.zeros(k)
-        shape, origin, cell = np.full((k, 2), 2, dtype=np.int64), np.zeros((k, 2)), np.ones(k)
-        pulled, pulled_potential = np.full((k, 2), np.nan), np.full(k, np.nan)
+        c = Compiled.empty(len(vids))
         maps: dict[int, tuple[int, np.ndarray]] = {}  # by the field's identity: a shared map packed once
         for r, vid in enumerate(vids):
             guide = self.guides[vid]
             row = guide.compiled_row()
             if row is None:
                 return None
-            steering[r], law[r], leave_at[r], watches[r], edge_guard[r], patience[r] = row
-            best_distance[r], best_time[r] = guide.mode.best_distance, guide.mode.best_time
+            c.steering[r], c.law[r], c.leave_at[r], c.watches[r], c.edge_guard[r], c.patience[r] = row
+            c.best_distance[r], c.best_time[r] = guide.mode.best_distance, guide.mode.best_time
             if guide.last is not None:
-                pulled[r], pulled_potential[r] = guide.last
-            if steering[r]:
+                c.pulled[r], c.pulled_potential[r] = guide.last
+            if c.steering[r]:
                 grid, field = guide.map.grid, guide.map.field
                 assert grid is not None and field is not None
                 packed = maps.setdefault(id(field), (sum(f.size for _, f in maps.values()), field))
-                offset[r], shape[r], origin[r], cell[r] = packed[0], field.shape, (grid.x0, grid.y0), grid.cell
+                c.offset[r], c.shape[r], c.origin[r], c.cell[r] = packed[0], field.shape, (grid.x0, grid.y0), grid.cell
         key = tuple(maps)
         cached = getattr(self, "_packed", None)
         if cached is None or cached[0] != key:  # the maps change when solved again: packed anew then only
             flat = np.concatenate([f.ravel() for _, f in maps.values()]) if maps else np.zeros(4)
             cached = self._packed = (key, flat, [f for _, f in maps.values()])  # the fields kept: ids stay theirs
-        return Compiled(steering, law, leave_at, watches, edge_guard, patience, best_distance, best_time, cached[1],
-                        offset, shape, origin, cell, pulled, pulled_potential)  # fmt: skip
+        c.fields = cached[1]
+        return c
 
     def flown(self, vids, compiled):
         for r, vid in enumerate(vids):
@@ -524,7 +518,7 @@ class GuidedCrew(Crew):
                 guide.mode.best_distance = float(compiled.best_distance[r])
                 guide.mode.best_time = float(compiled.best_time[r])
             if compiled.steering[r]:
-                if math.isfinite(compiled.pulled_potential[r]) or not np.isnan(compiled.pulled[r]).any():
+                if not np.isnan(compiled.pulled[r]).any():  # NaN: no period flown by its map yet
                     guide.last = (compiled.pulled[r].copy(), float(compiled.pulled_potential[r]))
             else:
                 guide.last = None

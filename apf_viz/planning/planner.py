@@ -22,7 +22,7 @@ from __future__ import annotations
 import enum
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
@@ -221,6 +221,21 @@ class Compiled:
     """The last pull each row flew by its map, N, ``(K, 2)`` (the loop writes it)."""
     pulled_potential: np.ndarray
     """Its potential, J, ``(K,)`` (the loop writes it)."""
+
+    ROWS: ClassVar[tuple[str, ...]] = ("steering", "law", "leave_at", "watches", "edge_guard", "patience",
+                                       "best_distance", "best_time", "offset", "shape", "origin", "cell", "pulled",
+                                       "pulled_potential")  # fmt: skip
+    """The per-row arrays (all but :attr:`fields`)."""
+    WRITTEN: ClassVar[tuple[str, ...]] = ("best_distance", "best_time", "pulled", "pulled_potential")
+    """Those the compiled loop writes."""
+
+    @staticmethod
+    def empty(k: int) -> Compiled:
+        """``k`` rows that fly their field and watch nothing, no map (the last pull unknown: NaN)."""
+        return Compiled(np.zeros(k, dtype=np.bool_), np.zeros(k, dtype=np.int64), np.full(k, -np.inf),
+                        np.zeros(k, dtype=np.bool_), np.zeros(k), np.zeros(k), np.zeros(k), np.zeros(k), np.zeros(4),
+                        np.zeros(k, dtype=np.int64), np.full((k, 2), 2, dtype=np.int64), np.zeros((k, 2)), np.ones(k),
+                        np.full((k, 2), np.nan), np.full(k, np.nan))  # fmt: skip
 
 
 class Crew:
