@@ -209,11 +209,11 @@ class Runner:
         done = 0
         while done < n and self.flight.flying and not self.flight.abandoned:
             try:
-                self.flight.step()
+                flown = self.flight.advance(min(8, n - done))  # 8 periods (40 ms simulated) in one compiled run
             except Abandoned:  # a scene is being loaded in its place (:meth:`open`): that step is not done
                 break
-            done += 1
-            if done % 8 == 0 and (time.perf_counter() > deadline or (interruptible and self._wake.is_set())):
+            done += flown
+            if flown == 0 or time.perf_counter() > deadline or (interruptible and self._wake.is_set()):
                 break
         self._dirty = self._dirty or done > 0
         return done * dt
