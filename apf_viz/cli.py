@@ -116,6 +116,9 @@ class Bench:
     browser_nice: int = 10
     """With --view: the nice value (0-19) the browser's session runs at; 0 leaves it as
     started. Headless Chromium renders WebGL in software on the server's own cores."""
+    load: Annotated[int, tyro.conf.arg(metavar="N")] = 0
+    """With --view: N busy processes (a core's worth of pure Python each) spin beside the app while the view's
+    figures are measured; all are ended with the run."""
     only: Annotated[tuple[str, ...], tyro.conf.UseAppendAction, tyro.conf.arg(metavar="FIGURE")] = ()
     """Measure only these figures, repeatable (flip_study, soak, big_upload_memory, single_rtf...; default: all)."""
 
@@ -589,11 +592,15 @@ def bench(cmd: Bench) -> None:
         raise UsageError(f"--repeat: must be >= 1, got {cmd.repeat}")
     if not 0 <= cmd.browser_nice <= 19:
         raise UsageError(f"--browser-nice: must be in 0..19, got {cmd.browser_nice}")
+    if not 0 <= cmd.load <= 64:
+        raise UsageError(f"--load: must be in 0..64, got {cmd.load}")
+    if cmd.load and not cmd.view:
+        raise UsageError("--load: only with --view (the busy processes spin beside the app)")
     if cmd.view:
         from apf_viz.app import bench as view_benchmarks
 
         try:
-            view_benchmarks.main(json_output=cmd.json, repeat=cmd.repeat, browser_nice=cmd.browser_nice)
+            view_benchmarks.main(json_output=cmd.json, repeat=cmd.repeat, browser_nice=cmd.browser_nice, load=cmd.load)
         except (ImportError, RuntimeError) as e:
             raise UsageError(f"--view: {e}") from None
         return

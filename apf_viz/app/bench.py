@@ -31,6 +31,13 @@ Chromium through Playwright, as the browser tests do; both must be installed
   being sent, compare mode, the browser connected; three runs, ms.
 - ``screenshot_ms``: the Screenshot PNG button clicked in the browser to the PNG
   written under the exports folder; the median of three clicks, ms.
+- ``view_pause_ms_p95`` / ``view_reset_ms_p95``: the Pause (Reset) button clicked in the
+  browser while the compare flight flies to the first snapshot published paused (with
+  every vehicle back at its start, t = 0); five clicks each, ms.
+
+``apf-viz bench --view --load N`` measures the view's figures with N busy processes
+(:func:`busy_processes`, a core's worth of pure Python each) spinning beside the app;
+each figure's conditions say how many (``busy_processes``).
 
 Headless Chromium renders WebGL in software on the same cores as the server, which a
 browser with a GPU does not; by default its session is lowered to nice 10 once the page
@@ -42,13 +49,18 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import signal
 import socket
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from apf_viz.app import commands as cmd
 from apf_viz.app.browser import CHROMIUM_ARGS, require_chromium
@@ -57,6 +69,45 @@ from apf_viz.worlds import scene as scenes
 
 GAIN = "k_r"
 """The gain whose slider's run :func:`_gain_runs` times (the repulsion's K_r, N m^2)."""
+
+
+SPINNER = """
+import os, signal, sys
+signal.signal(signal.SIGINT, signal.SIG_IGN)
+parent = int(sys.argv[1])
+while os.getppid() == parent:
+    for _ in range(1_000_000):
+        pass
+"""
+"""A busy process's program: a tight loop of pure Python on one core, for ever (Ctrl-C
+is ignored: :func:`busy_processes` ends it), until its parent is gone (checked every
+million iterations, some 20 ms), however the parent went; the parent's pid is its
+argument (a parent gone before the spinner read its own parent would not be seen going)."""
+
+
+@contextlib.contextmanager
+def busy_processes(count: int) -> Iterator[list[subprocess.Popen]]:
+    """``count`` busy processes (:data:`SPINNER`, each a core's worth of load) beside
+    this one while the block runs; all killed and reaped when it ends, however it ends
+    (an error, Ctrl-C). Yields the processes. Each runs in a session of its own, as
+    another program would: with autogroup scheduling (``/proc/sys/kernel/
+    sched_autogroup_enabled``) the CPUs are shared by session first, so spinners in the
+    app's own session would take their share from the app alone."""
+    if count < 0:
+        raise ValueError(f"busy processes: must be >= 0, got {count}")
+    spinners: list[subprocess.Popen] = []
+    try:
+        for _ in range(count):
+            spinners.append(subprocess.Popen([sys.executable, "-S", "-c", SPINNER, str(os.getpid())], stdin=subprocess.DEVNULL,
+                                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                             start_new_session=True))  # fmt: skip
+        yield spinners
+    finally:
+        for proc in spinners:
+            with contextlib.suppress(OSError):
+                proc.send_signal(signal.SIGKILL)
+        for proc in spinners:
+            proc.wait()
 
 
 def _percentile(values: list[float], q: float) -> float:
@@ -159,6 +210,94 @@ def _screenshots(page: Any, folder: Path, count: int = 3, timeout_s: float = 120
     return out
 
 
+CLICKS_JS = """() => {
+    window.__apfClicks = [];
+    document.addEventListener("click", (e) => {
+        const button = e.target.closest("button");
+        if (button) window.__apfClicks.push([button.innerText.trim(), performance.timeOrigin + performance.now()]);
+    }, true);
+}"""
+"""Records, in the page, when each button is clicked (its text, and the click event's
+dispatch in Unix ms, the clock the server's ``time.time()`` reads on this machine): the
+capture phase on the document, before the button's own handler."""
+
+
+def _click(page: Any, name: str, timeout_s: float = 120.0) -> float:
+    """Click the button ``name`` of the page; when the page dispatched the click, Unix
+    s (:data:`CLICKS_JS`, installed first). Headless Chromium rendering in software can
+    take seconds to find the button in view and steady, and Playwright waits for that
+    before it clicks: the figures run from the click, not from the wait."""
+    button = page.get_by_role("button", name=name, exact=True)
+    before = page.evaluate("() => window.__apfClicks.length")
+    button.click(timeout=timeout_s * 1000, no_wait_after=True)  # a click navigates nowhere
+    clicks = page.evaluate("() => window.__apfClicks")
+    mine = [at for text, at in clicks[before:] if text == name]
+    if not mine:
+        raise RuntimeError(f"the click on {name} was not dispatched in the page")
+    return mine[0] / 1e3
+
+
+def _at_start(snap: Any) -> bool:
+    """Is every vehicle of ``snap`` at the scene's start, the flight at t = 0?"""
+    start = np.asarray(snap.scene.start, dtype=float)
+    return snap.t == 0.0 and all(np.allclose(v.xy, start, atol=1e-9) for v in snap.vehicles)
+
+
+def _transport(app: Any, page: Any, reps: int = 5, flying_s: float = 0.7,
+               timeout_s: float = 30.0) -> tuple[list[float], list[float]]:  # fmt: skip
+    """Latency, ms, of the Pause button and of the Reset button, clicked in the browser
+    while the flight flies, ``reps`` times each: from the page's click event to the first
+    snapshot published paused (after which none is further on in simulated time: that
+    is checked, 0.3 s of them), resp. with every vehicle back at its start at t = 0."""
+    published: list[tuple[float, Any]] = []  # (Unix s, snapshot) of each publication
+    recording = [True]
+    app.runner.subscribe(lambda snap: recording[0] and published.append((time.time(), snap)))
+    page.evaluate(CLICKS_JS)
+
+    def first(since: int, test: Any, what: str) -> tuple[float, Any]:
+        deadline = time.perf_counter() + timeout_s
+        while time.perf_counter() < deadline:
+            found = next(((t, s) for t, s in published[since:] if test(s)), None)
+            if found is not None:
+                return found
+            time.sleep(0.002)
+        snap = app.runner.snapshot
+        raise RuntimeError(
+            f"no snapshot {what} was published within {timeout_s:g} s of the click "
+            f"(the last: t = {snap.t:.2f} s, playing {snap.playing}, flying {snap.flying})"
+        )
+
+    def flying() -> None:
+        """The flight from the start (in this scene every vehicle ends within some 20 s, and
+        a click can take seconds), played, flying ``flying_s``."""
+        app.runner.submit(cmd.Reset())
+        since = len(published)
+        _click(page, "Play")
+        first(since, lambda s: s.playing and s.t > 0.1, "flying")
+        time.sleep(flying_s)
+
+    pauses, resets = [], []
+    try:
+        for _ in range(reps):
+            flying()
+            since = len(published)
+            t0 = _click(page, "Pause")
+            t1, snap = first(since, lambda s: not s.playing, "paused")
+            pauses.append((t1 - t0) * 1e3)
+            time.sleep(0.3)
+            later = max(s.t for _, s in published[since:])
+            if later > snap.t:
+                raise RuntimeError(f"the flight went on after its pause: t = {snap.t:.3f} s, then {later:.3f} s")
+            flying()
+            since = len(published)
+            t0 = _click(page, "Reset")
+            t1, _ = first(since, _at_start, "with every vehicle at its start")
+            resets.append((t1 - t0) * 1e3)
+    finally:
+        recording[0] = False
+    return pauses, resets
+
+
 def _map_times(scene: Any, planner: str, count: int, resolution: int = 101) -> tuple[list[float], list[float]]:
     """Wall time, ms, of the map's heat map, contours and basins together, and of the
     whole map (with the potential grid and its critical points), for ``scene`` on a
@@ -258,9 +397,21 @@ def view_figures(
     fps: float = 60.0,
     browser_nice: int | None = 10,
     viewport: tuple[int, int] = (1280, 800),
+    load: int = 0,
 ) -> dict[str, Any]:
     """The view's figures as ``name -> {value, unit, conditions}``; ``browser_nice``
-    (None: leave it) is the priority the browser's processes are given."""
+    (None: leave it) is the priority the browser's processes are given; ``load`` busy
+    processes (:func:`busy_processes`) spin beside the app all the while, each figure's
+    conditions say how many (``busy_processes``)."""
+    with busy_processes(load):
+        figures = _view_figures(seconds, obstacles, moves, fps, browser_nice, viewport)
+    for f in figures.values():
+        f["conditions"] = {**f["conditions"], "busy_processes": load}
+    return figures
+
+
+def _view_figures(seconds: float, obstacles: int, moves: int, fps: float, browser_nice: int | None,
+                  viewport: tuple[int, int]) -> dict[str, Any]:  # fmt: skip
     try:
         from playwright.sync_api import sync_playwright
     except ImportError:
@@ -307,6 +458,7 @@ def view_figures(
                 isolated = _moves(app, moves, 0.25)
                 dragging = _drag(app, moves, 0.05)
                 gains = _gain_runs(app, GAIN)
+                pauses, resets = _transport(app, page)
                 shots = _screenshots(page, Path(tmp))
                 browser.close()
         finally:
@@ -337,7 +489,15 @@ def view_figures(
              "where": "this process, before the app starts"}  # fmt: skip
     gain_run = {**surf, "gain": GAIN, "values": 10, "spacing_ms": 50, "runs": len(gains) // 10,
                 "schedule": "fixed", "median_ms": statistics.median(gains)}  # fmt: skip
+    transport = {**common, "clicks": len(pauses), "from": "a click on the button in the browser, flying"}
     return {
+        "view_pause_ms_p95": {"value": _percentile(pauses, 0.95), "unit": "ms",
+                              "conditions": {**transport, "to": "the first snapshot published paused",
+                                             "each_ms": [round(x) for x in pauses]}},
+        "view_reset_ms_p95": {"value": _percentile(resets, 0.95), "unit": "ms",
+                              "conditions": {**transport, "to": "the first snapshot published with every vehicle "
+                                                                "at its start",
+                                             "each_ms": [round(x) for x in resets]}},
         "view_gain_ms_p95": {"value": _percentile(gains, 0.95), "unit": "ms", "conditions": gain_run},
         "screenshot_ms": {"value": statistics.median(shots), "unit": "ms",
                           "conditions": {**common, "clicks": len(shots), "each_ms": [round(x) for x in shots],
@@ -376,8 +536,9 @@ def view_figures(
     }  # fmt: skip
 
 
-def main(json_output: bool = False, repeat: int = 3, browser_nice: int = 10) -> None:
-    """``apf-viz bench --view``: the core's figures, then the view's."""
+def main(json_output: bool = False, repeat: int = 3, browser_nice: int = 10, load: int = 0) -> None:
+    """``apf-viz bench --view``: the core's figures, then the view's (``load`` busy
+    processes beside the app while the view's are measured)."""
     from apf_viz.studies import bench
 
     view: dict[str, Any] = {}
@@ -386,7 +547,7 @@ def main(json_output: bool = False, repeat: int = 3, browser_nice: int = 10) -> 
         def measure(_repeat: int, _size: bench.Sizes) -> dict[str, Any]:
             if not view:
                 with contextlib.redirect_stdout(sys.stderr):  # viser's lines: stdout is the figures' (--json)
-                    view.update(view_figures(browser_nice=browser_nice or None))
+                    view.update(view_figures(browser_nice=browser_nice or None, load=load))
             return view[name]
 
         return measure
@@ -397,6 +558,7 @@ def main(json_output: bool = False, repeat: int = 3, browser_nice: int = 10) -> 
         "view_surface_ms_p95", "view_surface_ms_median_no_client", "view_surface_ms_p95_no_client",
         "view_drag_surface_ms_median", "view_drag_surface_ms_p95",
         "view_surface_ms_p95_single", "view_drag_surface_ms_p95_single", "view_gain_ms_p95", "screenshot_ms",
+        "view_pause_ms_p95", "view_reset_ms_p95",
     )  # fmt: skip
     bench.main(json_output, repeat, {**bench.FIGURES, **{n: figure(n) for n in names}})
 
