@@ -322,3 +322,52 @@ def test_the_status_says_when_the_machine_cannot_keep_the_speed_asked(make_app, 
     kept = dataclasses.replace(snap, playing=True, speed=5.0, rate=4.9)
     text = status_text(kept, None)
     assert "x4.9 achieved" in text and "busy" not in text
+
+
+def test_a_new_map_updates_the_nodes_of_the_last_one_in_place(make_app, fig9_trapped):
+    """The map's nodes (heat map, contours, marks, the 3D surface) are updated through
+    their handles when a new map comes, not removed and made again: the same handles,
+    the same node names, no node added, and they hold the new map."""
+    from apf_viz.app.viewstate import ViewOptions
+
+    fig9 = sc.load(FIG9)
+    app = make_app(fig9, planner="modified", options=ViewOptions(field_arrows=True))
+    view = app.view
+    view.notify(app.runner.snapshot)
+    assert view.surfaces.sent(app.runner.snapshot.world_version, timeout=60.0) is not None
+    first = view.drawn
+    before = dict(view._map)
+    glb = view._glb
+    assert glb is not None and all(before[k] is not None for k in ("ground", "/map/contours", "/map/arrows", "minima"))
+    added = Counter()
+    for kind in ("add_image", "add_line_segments", "add_batched_meshes_simple", "add_glb"):
+        made = getattr(view.scene, kind)
+        setattr(view.scene, kind, lambda *a, _made=made, _kind=kind, **kw: (added.update([_kind]), _made(*a, **kw))[1])
+    # The obstacle that makes the trap (as fig9_trapped moves it): another map, other
+    # counts of contour segments and of minima.
+    app.runner.submit(cmd.MoveObstacle(app.runner.snapshot.obstacle_ids[1], 54.6, 50.0))
+    app.runner.advance(0.0)
+    snap = app.runner.snapshot
+    view.notify(snap)
+    assert view.surfaces.sent(snap.world_version, timeout=60.0) is not None
+    drawn = view.drawn
+    assert drawn is not first and len(drawn.minima) != len(first.minima)
+    assert len(drawn.contours) != len(first.contours)
+    assert not added, f"nodes made again: {dict(added)}"
+    for key, handle in before.items():
+        if handle is not None:
+            assert view._map[key] is handle and view._map[key].name == handle.name
+    assert view._glb is glb
+    assert view._map["ground"].image is drawn.image
+    lifted = drawn.contours + np.array([0.0, 0.0, 0.02], dtype=np.float32)
+    assert np.array_equal(view._map["/map/contours"].points, lifted.astype(np.float32))
+    assert np.array_equal(view._map["/map/arrows"].points, drawn.arrows.astype(np.float32))
+    minima = view._map["minima"]
+    assert np.array_equal(minima.batched_positions, drawn.minima.astype(np.float32))
+    assert minima.batched_wxyzs.shape == (len(drawn.minima), 4)
+    # Drawn as the 3D surface: its GLB data replaced in the same node.
+    app.state.update(relief=True)
+    view.notify(snap)
+    wait_for(lambda: view.drawn is not drawn and view.drawn.options.relief, timeout=60.0, what="the 3D surface")
+    assert view.drawn.glb is not None
+    assert view._glb is glb and glb.glb_data == view.drawn.glb and "add_glb" not in added

@@ -644,13 +644,23 @@ class SceneView:
 
     # The potential map ---------------------------------------------------------------
 
-    def _marks(self, name: str, points: np.ndarray, color: tuple[int, int, int], radius: float, visible: bool) -> Any:
-        """Spheres of ``radius``, m, at ``points`` ``(K, 3)``, one batched mesh (a point
+    def _marks(self, key: str, name: str, points: np.ndarray, color: tuple[int, int, int], radius: float,
+               visible: bool) -> Any:  # fmt: skip
+        """Spheres of ``radius``, m, at ``points`` ``(K, 3)``, one batched mesh (the node
+        ``name``, the map's part ``key``) (a point
         cloud of a few points slows headless Chromium's software renderer to 3 frames a
-        second, and its size is in pixels)."""
-        vertices, faces = _sphere(radius)
+        second, and its size is in pixels). The node of the last map is updated in
+        place, however many points (viser's client resizes a batch as its positions
+        do); made only the first time."""
         points = np.asarray(points, dtype=np.float32).reshape(-1, 3)
         wxyzs = np.tile(np.array([1.0, 0.0, 0.0, 0.0], dtype=np.float32), (len(points), 1))
+        old = self._map.get(key)
+        if old is not None:
+            old.batched_wxyzs = wxyzs  # before the positions: the two counts agree once both are set
+            old.batched_positions = points
+            old.visible = visible
+            return old
+        vertices, faces = _sphere(radius)
         return self.scene.add_batched_meshes_simple(
             name, vertices, faces, wxyzs, points,
             batched_colors=color, cast_shadow=False, receive_shadow=False, visible=visible,
@@ -659,14 +669,40 @@ class SceneView:
     def _lines(self, name: str, segments: np.ndarray, color: tuple[int, int, int], thickness: float,
                visible: bool) -> Any:  # fmt: skip
         """Line segments ``(K, 2, 3)``, m, of ``thickness`` px; ``None`` (the node removed)
-        if there are none."""
+        if there are none. The node of the last map is updated in place, however many
+        segments (viser's client builds a line's geometry from its points whatever their
+        count); made when there was none."""
+        old = self._map.get(name)
         if not len(segments):
-            old = self._map.get(name)
             if old is not None:
                 old.remove()
             return None
-        return self.scene.add_line_segments(name, np.asarray(segments, dtype=np.float32), colors=color,
-                                            thickness=thickness, thickness_units="screen", visible=visible)  # fmt: skip
+        segments = np.asarray(segments, dtype=np.float32)
+        if old is not None:
+            old.points = segments
+            old.visible = visible
+            return old
+        return self.scene.add_line_segments(name, segments, colors=color, thickness=thickness,
+                                            thickness_units="screen", visible=visible)  # fmt: skip
+
+    def _ground(self, drawn: surfaces.Drawn, visible: bool) -> Any:
+        """The heat map on the ground, an image over the map's bounds (row 0 at -y); the
+        node of the last map updated in place (its image, bounds and place), made the
+        first time."""
+        xs, ys = drawn.surface.xs, drawn.surface.ys
+        width, height = float(xs[-1] - xs[0]), float(ys[-1] - ys[0])
+        centre = ((xs[0] + xs[-1]) / 2, (ys[0] + ys[-1]) / 2, MAP_Z)
+        old = self._map.get("ground")
+        if old is not None:
+            old.image = drawn.image
+            old.render_width, old.render_height = width, height
+            old.position = centre
+            old.visible = visible
+            return old
+        return self.scene.add_image(
+            "/map/ground", drawn.image, render_width=width, render_height=height, format="jpeg", jpeg_quality=90,
+            cast_shadow=False, receive_shadow=False, visible=visible, position=centre,
+        )  # fmt: skip
 
     @property
     def surface(self) -> surfaces.Surface | None:
@@ -679,36 +715,34 @@ class SceneView:
         return self._drawn
 
     def _show_surface(self, version: int, drawn: surfaces.Drawn) -> None:
-        """Put a computed map on the scene (the surface service's hand-over thread)."""
+        """Put a computed map on the scene (the surface service's hand-over thread): the
+        nodes of the last map are updated in place (:meth:`_ground`, :meth:`_lines`,
+        :meth:`_marks`; the 3D surface's GLB data), not removed and made again."""
         opt = drawn.options
-        xmin, xmax, ymin, ymax = drawn.surface.xs[0], drawn.surface.xs[-1], drawn.surface.ys[0], drawn.surface.ys[-1]
         with self._surface_lock, self.server.atomic():
             shown = self._surface_shown
             handles: dict[str, Any] = {}
             if not opt.relief:  # the ground map: an image lies in its node's xy plane, row 0 at -y
-                handles["ground"] = self.scene.add_image(
-                    "/map/ground", drawn.image, render_width=float(xmax - xmin), render_height=float(ymax - ymin),
-                    format="jpeg", jpeg_quality=90, cast_shadow=False, receive_shadow=False, visible=shown,
-                    position=((xmin + xmax) / 2, (ymin + ymax) / 2, MAP_Z),
-                )  # fmt: skip
+                handles["ground"] = self._ground(drawn, shown)
             elif "ground" in self._map:
                 self._map["ground"].visible = False
             if drawn.glb is not None:
-                self._glb = self.scene.add_glb("/surface/mesh", drawn.glb, visible=shown and opt.relief,
-                                               cast_shadow=False, receive_shadow=False)  # fmt: skip
+                if self._glb is None:
+                    self._glb = self.scene.add_glb("/surface/mesh", drawn.glb, visible=shown and opt.relief,
+                                                   cast_shadow=False, receive_shadow=False)  # fmt: skip
+                else:
+                    self._glb.glb_data = drawn.glb
+                    self._glb.visible = shown and opt.relief
             elif self._glb is not None:
                 self._glb.visible = False
             lifted = drawn.contours + np.array([0.0, 0.0, 0.05 if opt.relief else 0.02], dtype=np.float32)
             handles["/map/contours"] = self._lines("/map/contours", lifted, CONTOUR_COLOR, 1.0, shown)
             handles["/map/arrows"] = self._lines("/map/arrows", drawn.arrows, FIELD_ARROW_COLOR, 1.5, shown)
-            handles["minima"] = self._marks("/surface/minima", drawn.minima, MINIMUM_COLOR, 1.0, shown)
-            handles["saddles"] = self._marks("/surface/saddles", drawn.saddles, SADDLE_COLOR, 0.6, shown)
+            handles["minima"] = self._marks("minima", "/surface/minima", drawn.minima, MINIMUM_COLOR, 1.0, shown)
+            handles["saddles"] = self._marks("saddles", "/surface/saddles", drawn.saddles, SADDLE_COLOR, 0.6, shown)
             marks = np.concatenate([drawn.minima, drawn.saddles])
             stems = np.stack([marks, marks * np.array([1.0, 1.0, 0.0])], axis=1) if opt.relief else np.zeros((0, 2, 3))
             handles["/surface/stems"] = self._lines("/surface/stems", stems, STEM_COLOR, 1.0, shown)
-            for name, old in self._map.items():
-                if name not in handles and old is not None and name != "ground":
-                    old.visible = False
             if "ground" not in handles and "ground" in self._map:
                 handles["ground"] = self._map["ground"]
             self._map = handles
