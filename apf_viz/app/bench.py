@@ -98,9 +98,9 @@ def busy_processes(count: int) -> Iterator[list[subprocess.Popen]]:
     spinners: list[subprocess.Popen] = []
     try:
         for _ in range(count):
-            spinners.append(subprocess.Popen([sys.executable, "-S", "-c", SPINNER, str(os.getpid())], stdin=subprocess.DEVNULL,
-                                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                                             start_new_session=True))  # fmt: skip
+            argv = [sys.executable, "-S", "-c", SPINNER, str(os.getpid())]
+            spinners.append(subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                             stderr=subprocess.DEVNULL, start_new_session=True))  # fmt: skip
         yield spinners
     finally:
         for proc in spinners:
