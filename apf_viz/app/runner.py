@@ -87,6 +87,7 @@ class Runner:
         self._stop = threading.Event()
         self._seq = 0
         self._listeners: list[Callable[[Snapshot], None]] = []
+        self._world_listeners: list[Callable[[World], None]] = []
         self.playing = playing
         self._touched = False
         """Has a Play, Pause or Step been applied?"""
@@ -172,6 +173,14 @@ class Runner:
         """Call ``fn(snapshot)`` on the runner thread after each publication; keep it short."""
         self._listeners.append(fn)
 
+    def on_world(self, fn: Callable[[World], None]) -> None:
+        """Call ``fn(world)`` on the runner thread as soon as an edit makes ``world`` the
+        world, before the flight is rebuilt in it (tens of ms for a compare flight) and
+        published: the potential map depends on the world alone, so it can be drawn
+        meanwhile. Should the flight not be rebuilt after all (a world that cannot be
+        flown), ``fn`` is called again with the world as it stays. Keep it short."""
+        self._world_listeners.append(fn)
+
     def _build(self) -> Snapshot:
         self._seq += 1
         return snapshots.build(self._seq, self.world, self.flight, playing=self.playing, speed=self.speed,
@@ -201,9 +210,9 @@ class Runner:
 
     def _step_for(self, seconds: float, deadline: float = math.inf, interruptible: bool = False) -> float:
         """Step the whole control periods in ``seconds``, stopping early at the
-        wall-clock ``deadline`` or, if ``interruptible``, when a command arrives (an
-        edit is applied within a few control periods); returns the simulated time
-        stepped, s."""
+        wall-clock ``deadline`` or, if ``interruptible``, when a command arrives (a
+        Pause, a Reset or an edit is applied after the control period under way);
+        returns the simulated time stepped, s."""
         dt = self.flight.sim_params.control_dt
         n = int(seconds / dt + 1e-9)
         done = 0
@@ -213,7 +222,9 @@ class Runner:
             except Abandoned:  # a scene is being loaded in its place (:meth:`open`): that step is not done
                 break
             done += 1
-            if done % 8 == 0 and (time.perf_counter() > deadline or (interruptible and self._wake.is_set())):
+            # After every control period (a compare flight's takes milliseconds in Python):
+            # a Pause or a Reset clicked takes effect within one period of its arrival.
+            if time.perf_counter() > deadline or (interruptible and self._wake.is_set()):
                 break
         self._dirty = self._dirty or done > 0
         return done * dt
@@ -353,11 +364,18 @@ class Runner:
         is (or from the start, if ``restart``)."""
         if world is self.world:
             return
+        for fn in self._world_listeners:
+            fn(world)
         flight = self.flight
-        if restart:  # a flight not yet begun keeps its opening (the scene just loaded)
-            flight = Flight(world, loaded=flight.loaded if flight.t == 0 else None)
-        else:
-            flight.rebuild(world)
+        try:
+            if restart:  # a flight not yet begun keeps its opening (the scene just loaded)
+                flight = Flight(world, loaded=flight.loaded if flight.t == 0 else None)
+            else:
+                flight.rebuild(world)
+        except BaseException:  # the world stays as it was
+            for fn in self._world_listeners:
+                fn(self.world)
+            raise
         self.world, self.flight = world, flight
         self._dirty = True
 

@@ -110,6 +110,7 @@ class App:
             open_scene=self.runner.open,
         )
         self.runner.subscribe(self.view.notify)
+        self.runner.on_world(self.view.notify_world)  # the map drawn while the flight is rebuilt
         self._stop = threading.Event()
         self.frames_drawn = 0
         """Frames drawn since the start."""

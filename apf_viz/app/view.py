@@ -27,6 +27,7 @@ from apf_viz.app.commands import Command, MoveGoal, MoveObstacle, MoveStart, rep
 from apf_viz.app.snapshot import Snapshot, VehicleView
 from apf_viz.app.surface_service import SurfaceService
 from apf_viz.app.viewstate import ViewOptions, ViewState
+from apf_viz.flight.world import World
 from apf_viz.output import maps as surfaces
 from apf_viz.output.colours import ARROW_PAINT
 from apf_viz.planning import get_planner
@@ -244,6 +245,9 @@ class SceneView:
         """Held while the surface's handles are replaced or shown."""
         self._surface_snap: Snapshot | None = None
         """The newest snapshot whose surface was asked for."""
+        self._announced = -1
+        """The version of the world last announced by the runner before its flight was
+        rebuilt (:meth:`notify_world`)."""
         self._surface_shown = self.state.options.surface
         self._gestures = itertools.count(1)
         """Ids of drags (their moves are one step to undo)."""
@@ -292,25 +296,47 @@ class SceneView:
         last one asked for. Cheap, from any thread: the runner calls it as it
         publishes, so a rebuild does not wait for the next frame. A snapshot older than
         the one last asked for (a frame drawn while the runner published) stands for
-        the newer one: the map never goes back to an older world."""
-        opt = self.state.options
-        if not opt.surface:
+        the newer one, and one of a world older than the world last announced
+        (:meth:`notify_world`) is not asked for: the map never goes back to an older world."""
+        if not self.state.options.surface:
             return
         with self._surface_lock:
             if self._surface_snap is not None and snap.seq < self._surface_snap.seq:
                 snap = self._surface_snap
             self._surface_snap = snap
+            if snap.world_version < self._announced:  # a newer world's map is asked for already
+                return
+        self._request(snap.world_version, snap.scene, snap.planner, snap.params, snap.loads)
+
+    def notify_world(self, world: World) -> None:
+        """Ask for the map of ``world``, which an edit has just made the world, before
+        the runner has rebuilt the flight in it and published it
+        (:meth:`~apf_viz.app.runner.Runner.on_world`): the map is drawn in the worker
+        meanwhile. From the runner's thread."""
+        if not self.state.options.surface:
+            return
+        with self._surface_lock:
+            self._announced = world.version
+        self._request(world.version, world.as_scene(), world.planner, world.vehicle(world.planner).params,
+                      world.loads)  # fmt: skip
+
+    def _request(self, version: int, scene: Scene, planner: str, params: Any, loads: int) -> None:
+        """Ask the surface service for the map of the world ``version`` (``scene``, its
+        chosen ``planner`` and that planner's ``params``; ``loads`` tells its scene from
+        another's), as the view's options say."""
+        opt = self.state.options
+        with self._surface_lock:
             build_glb = opt.relief or self._glb is None  # the first map has one, so the 3D surface is ready
         options = surfaces.MapOptions(
             resolution=opt.surface_resolution, heat=opt.heat, relief=opt.relief, depth=opt.surface_depth,
             contours=opt.contours, basins=opt.basins, arrows=opt.field_arrows, glb=build_glb,
         )  # fmt: skip
-        key = (snap.world_version, snap.planner, dataclasses.replace(options, glb=False))
+        key = (version, planner, dataclasses.replace(options, glb=False))
         # The planner itself, not its name: it travels to the map worker (a planner a user's
         # script registered is not registered there).
-        args = (snap.scene, get_planner(snap.planner), {"planner": dataclasses.asdict(snap.params)}, options)
+        args = (scene, get_planner(planner), {"planner": dataclasses.asdict(params)}, options)
         # A map of a scene since replaced is not waited for (the loads tell the scenes apart).
-        self.surfaces.request(key, snap.world_version, args, scene=snap.loads)
+        self.surfaces.request(key, version, args, scene=loads)
 
     def _draw_bounds(self, scene: Scene) -> None:
         xmin, xmax, ymin, ymax = scene.bounds
