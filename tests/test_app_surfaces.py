@@ -98,3 +98,44 @@ def test_the_map_of_a_scene_loaded_over_a_big_one_does_not_wait_for_the_big_ones
         service.close()
     assert service.restarts == 1 and shown == [0, 2], (service.restarts, shown)
     assert took < 6.0, f"paper_fig7's map took {took:.1f} s"
+
+
+def test_an_edits_map_is_asked_for_before_the_flight_is_rebuilt_and_never_an_older_one_after(tmp_path):
+    """The map depends on the world alone: it is asked for as soon as an edit makes the
+    world, while the runner rebuilds the flight (tens of ms in compare mode); a frame
+    drawn from the snapshot before the edit asks for no map of the older world."""
+    from apf_viz.app import commands as cmd
+    from apf_viz.app.server import App
+    from apf_viz.worlds import scene as sc
+
+    app = App(sc.random_clutter(seed=10, count=20), port=0, exports=tmp_path, compare=True)
+    try:
+        old = app.runner.snapshot
+        asked: list[tuple[int, int]] = []  # (world version asked for, the runner's flight's world's version then)
+        request = app.view.surfaces.request
+
+        def record(key, tag, args, scene=None):
+            if key != app.view.surfaces._key:  # the service asks only for a map not asked for last
+                asked.append((tag, app.runner.flight.world.version))
+            request(key, tag, args, scene)
+
+        app.view.surfaces.request = record
+        oid, o = old.obstacle_ids[0], old.scene.obstacles[0]
+        app.runner.submit(cmd.MoveObstacle(oid, o.x + 1.5, o.y))
+        app.runner.advance(0.0)
+        new = app.runner.snapshot
+        assert new.world_version == old.world_version + 1
+        # Asked for once, before the flight was rebuilt in the new world; the publication
+        # after asks again for nothing (the same map).
+        assert asked == [(new.world_version, old.world_version)]
+        app.view.notify(old)  # a frame drawn from the snapshot before the edit
+        assert asked == [(new.world_version, old.world_version)]
+        assert app.view.surfaces.sent(new.world_version, timeout=60.0) is not None
+        # While the flight is rebuilt in a world announced, the newest snapshot is of the
+        # world before it: a frame drawn from it asks for no map.
+        future = app.runner.world.with_obstacle_moved(oid, o.x, o.y, None)
+        app.view.notify_world(future)
+        app.view.notify(new)
+        assert [tag for tag, _ in asked] == [new.world_version, future.version]
+    finally:
+        app.stop()
