@@ -27,6 +27,7 @@ from apf_viz.app.commands import Command, MoveGoal, MoveObstacle, MoveStart, rep
 from apf_viz.app.snapshot import Snapshot, VehicleView
 from apf_viz.app.surface_service import SurfaceService
 from apf_viz.app.viewstate import ViewOptions, ViewState
+from apf_viz.flight.world import World
 from apf_viz.output import maps as surfaces
 from apf_viz.output.colours import ARROW_PAINT
 from apf_viz.planning import get_planner
@@ -244,6 +245,9 @@ class SceneView:
         """Held while the surface's handles are replaced or shown."""
         self._surface_snap: Snapshot | None = None
         """The newest snapshot whose surface was asked for."""
+        self._announced = -1
+        """The version of the world last announced by the runner before its flight was
+        rebuilt (:meth:`notify_world`)."""
         self._surface_shown = self.state.options.surface
         self._gestures = itertools.count(1)
         """Ids of drags (their moves are one step to undo)."""
@@ -292,25 +296,47 @@ class SceneView:
         last one asked for. Cheap, from any thread: the runner calls it as it
         publishes, so a rebuild does not wait for the next frame. A snapshot older than
         the one last asked for (a frame drawn while the runner published) stands for
-        the newer one: the map never goes back to an older world."""
-        opt = self.state.options
-        if not opt.surface:
+        the newer one, and one of a world older than the world last announced
+        (:meth:`notify_world`) is not asked for: the map never goes back to an older world."""
+        if not self.state.options.surface:
             return
         with self._surface_lock:
             if self._surface_snap is not None and snap.seq < self._surface_snap.seq:
                 snap = self._surface_snap
             self._surface_snap = snap
+            if snap.world_version < self._announced:  # a newer world's map is asked for already
+                return
+        self._request(snap.world_version, snap.scene, snap.planner, snap.params, snap.loads)
+
+    def notify_world(self, world: World) -> None:
+        """Ask for the map of ``world``, which an edit has just made the world, before
+        the runner has rebuilt the flight in it and published it
+        (:meth:`~apf_viz.app.runner.Runner.on_world`): the map is drawn in the worker
+        meanwhile. From the runner's thread."""
+        if not self.state.options.surface:
+            return
+        with self._surface_lock:
+            self._announced = world.version
+        self._request(world.version, world.as_scene(), world.planner, world.vehicle(world.planner).params,
+                      world.loads)  # fmt: skip
+
+    def _request(self, version: int, scene: Scene, planner: str, params: Any, loads: int) -> None:
+        """Ask the surface service for the map of the world ``version`` (``scene``, its
+        chosen ``planner`` and that planner's ``params``; ``loads`` tells its scene from
+        another's), as the view's options say."""
+        opt = self.state.options
+        with self._surface_lock:
             build_glb = opt.relief or self._glb is None  # the first map has one, so the 3D surface is ready
         options = surfaces.MapOptions(
             resolution=opt.surface_resolution, heat=opt.heat, relief=opt.relief, depth=opt.surface_depth,
             contours=opt.contours, basins=opt.basins, arrows=opt.field_arrows, glb=build_glb,
         )  # fmt: skip
-        key = (snap.world_version, snap.planner, dataclasses.replace(options, glb=False))
+        key = (version, planner, dataclasses.replace(options, glb=False))
         # The planner itself, not its name: it travels to the map worker (a planner a user's
         # script registered is not registered there).
-        args = (snap.scene, get_planner(snap.planner), {"planner": dataclasses.asdict(snap.params)}, options)
+        args = (scene, get_planner(planner), {"planner": dataclasses.asdict(params)}, options)
         # A map of a scene since replaced is not waited for (the loads tell the scenes apart).
-        self.surfaces.request(key, snap.world_version, args, scene=snap.loads)
+        self.surfaces.request(key, version, args, scene=loads)
 
     def _draw_bounds(self, scene: Scene) -> None:
         xmin, xmax, ymin, ymax = scene.bounds
@@ -645,13 +671,23 @@ class SceneView:
 
     # The potential map ---------------------------------------------------------------
 
-    def _marks(self, name: str, points: np.ndarray, color: tuple[int, int, int], radius: float, visible: bool) -> Any:
-        """Spheres of ``radius``, m, at ``points`` ``(K, 3)``, one batched mesh (a point
+    def _marks(self, key: str, name: str, points: np.ndarray, color: tuple[int, int, int], radius: float,
+               visible: bool) -> Any:  # fmt: skip
+        """Spheres of ``radius``, m, at ``points`` ``(K, 3)``, one batched mesh (the node
+        ``name``, the map's part ``key``) (a point
         cloud of a few points slows headless Chromium's software renderer to 3 frames a
-        second, and its size is in pixels)."""
-        vertices, faces = _sphere(radius)
+        second, and its size is in pixels). The node of the last map is updated in
+        place, however many points (viser's client resizes a batch as its positions
+        do); made only the first time."""
         points = np.asarray(points, dtype=np.float32).reshape(-1, 3)
         wxyzs = np.tile(np.array([1.0, 0.0, 0.0, 0.0], dtype=np.float32), (len(points), 1))
+        old = self._map.get(key)
+        if old is not None:
+            old.batched_wxyzs = wxyzs  # before the positions: the two counts agree once both are set
+            old.batched_positions = points
+            old.visible = visible
+            return old
+        vertices, faces = _sphere(radius)
         return self.scene.add_batched_meshes_simple(
             name, vertices, faces, wxyzs, points,
             batched_colors=color, cast_shadow=False, receive_shadow=False, visible=visible,
@@ -660,14 +696,40 @@ class SceneView:
     def _lines(self, name: str, segments: np.ndarray, color: tuple[int, int, int], thickness: float,
                visible: bool) -> Any:  # fmt: skip
         """Line segments ``(K, 2, 3)``, m, of ``thickness`` px; ``None`` (the node removed)
-        if there are none."""
+        if there are none. The node of the last map is updated in place, however many
+        segments (viser's client builds a line's geometry from its points whatever their
+        count); made when there was none."""
+        old = self._map.get(name)
         if not len(segments):
-            old = self._map.get(name)
             if old is not None:
                 old.remove()
             return None
-        return self.scene.add_line_segments(name, np.asarray(segments, dtype=np.float32), colors=color,
-                                            thickness=thickness, thickness_units="screen", visible=visible)  # fmt: skip
+        segments = np.asarray(segments, dtype=np.float32)
+        if old is not None:
+            old.points = segments
+            old.visible = visible
+            return old
+        return self.scene.add_line_segments(name, segments, colors=color, thickness=thickness,
+                                            thickness_units="screen", visible=visible)  # fmt: skip
+
+    def _ground(self, drawn: surfaces.Drawn, visible: bool) -> Any:
+        """The heat map on the ground, an image over the map's bounds (row 0 at -y); the
+        node of the last map updated in place (its image, bounds and place), made the
+        first time."""
+        xs, ys = drawn.surface.xs, drawn.surface.ys
+        width, height = float(xs[-1] - xs[0]), float(ys[-1] - ys[0])
+        centre = ((xs[0] + xs[-1]) / 2, (ys[0] + ys[-1]) / 2, MAP_Z)
+        old = self._map.get("ground")
+        if old is not None:
+            old.image = drawn.image
+            old.render_width, old.render_height = width, height
+            old.position = centre
+            old.visible = visible
+            return old
+        return self.scene.add_image(
+            "/map/ground", drawn.image, render_width=width, render_height=height, format="jpeg", jpeg_quality=90,
+            cast_shadow=False, receive_shadow=False, visible=visible, position=centre,
+        )  # fmt: skip
 
     @property
     def surface(self) -> surfaces.Surface | None:
@@ -680,36 +742,34 @@ class SceneView:
         return self._drawn
 
     def _show_surface(self, version: int, drawn: surfaces.Drawn) -> None:
-        """Put a computed map on the scene (the surface service's hand-over thread)."""
+        """Put a computed map on the scene (the surface service's hand-over thread): the
+        nodes of the last map are updated in place (:meth:`_ground`, :meth:`_lines`,
+        :meth:`_marks`; the 3D surface's GLB data), not removed and made again."""
         opt = drawn.options
-        xmin, xmax, ymin, ymax = drawn.surface.xs[0], drawn.surface.xs[-1], drawn.surface.ys[0], drawn.surface.ys[-1]
         with self._surface_lock, self.server.atomic():
             shown = self._surface_shown
             handles: dict[str, Any] = {}
             if not opt.relief:  # the ground map: an image lies in its node's xy plane, row 0 at -y
-                handles["ground"] = self.scene.add_image(
-                    "/map/ground", drawn.image, render_width=float(xmax - xmin), render_height=float(ymax - ymin),
-                    format="jpeg", jpeg_quality=90, cast_shadow=False, receive_shadow=False, visible=shown,
-                    position=((xmin + xmax) / 2, (ymin + ymax) / 2, MAP_Z),
-                )  # fmt: skip
+                handles["ground"] = self._ground(drawn, shown)
             elif "ground" in self._map:
                 self._map["ground"].visible = False
             if drawn.glb is not None:
-                self._glb = self.scene.add_glb("/surface/mesh", drawn.glb, visible=shown and opt.relief,
-                                               cast_shadow=False, receive_shadow=False)  # fmt: skip
+                if self._glb is None:
+                    self._glb = self.scene.add_glb("/surface/mesh", drawn.glb, visible=shown and opt.relief,
+                                                   cast_shadow=False, receive_shadow=False)  # fmt: skip
+                else:
+                    self._glb.glb_data = drawn.glb
+                    self._glb.visible = shown and opt.relief
             elif self._glb is not None:
                 self._glb.visible = False
             lifted = drawn.contours + np.array([0.0, 0.0, 0.05 if opt.relief else 0.02], dtype=np.float32)
             handles["/map/contours"] = self._lines("/map/contours", lifted, CONTOUR_COLOR, 1.0, shown)
             handles["/map/arrows"] = self._lines("/map/arrows", drawn.arrows, FIELD_ARROW_COLOR, 1.5, shown)
-            handles["minima"] = self._marks("/surface/minima", drawn.minima, MINIMUM_COLOR, 1.0, shown)
-            handles["saddles"] = self._marks("/surface/saddles", drawn.saddles, SADDLE_COLOR, 0.6, shown)
+            handles["minima"] = self._marks("minima", "/surface/minima", drawn.minima, MINIMUM_COLOR, 1.0, shown)
+            handles["saddles"] = self._marks("saddles", "/surface/saddles", drawn.saddles, SADDLE_COLOR, 0.6, shown)
             marks = np.concatenate([drawn.minima, drawn.saddles])
             stems = np.stack([marks, marks * np.array([1.0, 1.0, 0.0])], axis=1) if opt.relief else np.zeros((0, 2, 3))
             handles["/surface/stems"] = self._lines("/surface/stems", stems, STEM_COLOR, 1.0, shown)
-            for name, old in self._map.items():
-                if name not in handles and old is not None and name != "ground":
-                    old.visible = False
             if "ground" not in handles and "ground" in self._map:
                 handles["ground"] = self._map["ground"]
             self._map = handles
