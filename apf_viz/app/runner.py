@@ -211,7 +211,7 @@ class Runner:
     def _step_for(self, seconds: float, deadline: float = math.inf, interruptible: bool = False) -> float:
         """Step the whole control periods in ``seconds``, stopping early at the
         wall-clock ``deadline`` or, if ``interruptible``, when a command arrives (a
-        Pause, a Reset or an edit is applied after the control period under way);
+        Pause, a Reset or an edit is applied after the run of periods under way);
         returns the simulated time stepped, s."""
         dt = self.flight.sim_params.control_dt
         n = int(seconds / dt + 1e-9)
