@@ -44,7 +44,7 @@ def test_the_busy_processes_spin_while_the_block_runs_and_are_all_gone_after():
         spent = [_cpu_s(pid) - b for pid, b in zip(pids, before, strict=True)]
         # Busy, not asleep: each took CPU time (a shared 2-core machine may give them little of the 0.6 s).
         assert all(s > 0.02 for s in spent), spent
-        assert all(os.getsid(pid) == pid for pid in pids)  # each in a session of its own
+        assert all(os.getsid(pid) == os.getsid(0) for pid in pids)  # in this process's session: they load it
     assert all(_gone(pid) for pid in pids)
 
 

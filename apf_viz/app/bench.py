@@ -89,10 +89,11 @@ argument (a parent gone before the spinner read its own parent would not be seen
 def busy_processes(count: int) -> Iterator[list[subprocess.Popen]]:
     """``count`` busy processes (:data:`SPINNER`, each a core's worth of load) beside
     this one while the block runs; all killed and reaped when it ends, however it ends
-    (an error, Ctrl-C). Yields the processes. Each runs in a session of its own, as
-    another program would: with autogroup scheduling (``/proc/sys/kernel/
-    sched_autogroup_enabled``) the CPUs are shared by session first, so spinners in the
-    app's own session would take their share from the app alone."""
+    (an error, Ctrl-C). Yields the processes. They run in this process's session, the
+    app's: with autogroup scheduling (``/proc/sys/kernel/sched_autogroup_enabled``) the
+    CPUs are shared by session first, and spinners in sessions of their own took the
+    browser's session (at nice 10) down to a few per cent of a core, where a click took
+    minutes; so they load the app, which the figures are of."""
     if count < 0:
         raise ValueError(f"busy processes: must be >= 0, got {count}")
     spinners: list[subprocess.Popen] = []
@@ -100,7 +101,7 @@ def busy_processes(count: int) -> Iterator[list[subprocess.Popen]]:
         for _ in range(count):
             argv = [sys.executable, "-S", "-c", SPINNER, str(os.getpid())]
             spinners.append(subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                                             stderr=subprocess.DEVNULL, start_new_session=True))  # fmt: skip
+                                             stderr=subprocess.DEVNULL))  # fmt: skip
         yield spinners
     finally:
         for proc in spinners:
