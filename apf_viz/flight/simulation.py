@@ -57,7 +57,7 @@ from apf_viz.vehicle import quadrotor
 from apf_viz.vehicle.controller import COLUMNS as CONTROL_COLUMNS
 from apf_viz.vehicle.controller import ControllerParams, Gains, control, control_loop, minimum
 from apf_viz.vehicle.quadrotor import COLUMNS as PHYSICS_COLUMNS
-from apf_viz.vehicle.quadrotor import Fleet, QuadrotorParams, S, integrate, sin_cos
+from apf_viz.vehicle.quadrotor import Fleet, QuadrotorParams, S, integrate
 from apf_viz.worlds import scene as scenes
 from apf_viz.worlds.params import SimParams, override
 from apf_viz.worlds.scene import Scene
@@ -339,6 +339,8 @@ class Simulation:
         self._pending: dict[int, int] = {}
         self._packed: tuple[tuple[int, ...], np.ndarray, list[np.ndarray]] | None = None
         """The crews' maps packed into one flat array for the compiled loop, by the maps' identities."""
+        self._plain: _Guided | None = None
+        """The compiled loop's arrays for a batch with no crew (made once for its size)."""
         """Outcomes decided between checks (an escape that finds no path), by vehicle."""
         self._w = _Working(
             ids=np.arange(n),
@@ -467,9 +469,11 @@ class Simulation:
         """The crews' :class:`~apf_viz.planning.planner.Compiled` arrays for the running
         rows, gathered over the batch; None if a crew cannot hand them now."""
         w = self._w
+        if not self.crews:  # every row flies its field: the same arrays each time (the loop writes none it reads)
+            if self._plain is None or len(self._plain.rows.steering) != len(w.ids):
+                self._plain = _Guided(Compiled.empty(len(w.ids)), [])
+            return self._plain
         g = _Guided(Compiled.empty(len(w.ids)), [])
-        if not self.crews:
-            return g
         row_of = {vid: row for row, vid in enumerate(w.ids.tolist())}
         fields, base = [], 0
         for crew, vids in self.crews:
@@ -1088,7 +1092,7 @@ def _periods(periods, tick, record_every, control_dt, t_max, substeps, dt,
             for j in range(m):
                 closest = minimum(closest, surface[i, j])
             clearance[i] = closest - body_radius[i]
-            tilt_cos[i] = sin_cos(state[i, _ROLL])[1] * sin_cos(state[i, _PITCH])[1]
+            tilt_cos[i] = math.cos(state[i, _ROLL]) * math.cos(state[i, _PITCH])
             force[i, 0], force[i, 1] = out[4, i, 0], out[4, i, 1]
             pushing[i] = t - escape_start[i] < escape_timeout
         any_pushing = False
