@@ -358,16 +358,8 @@ def map_pull(law, fields, offset, ny, nx, x0, y0, cell, x, y, vx, vy, goal_x, go
        to say (:mod:`apf_viz.planning.governor`): it brakes for each obstacle by its
        distance and the speed towards it, where a limit by the distance to the nearest
        one in any direction slowed the vehicle to 1 m/s along every corridor."""
-    # Bilinear sample and gradient (navigation.sample), the nearest patch outside.
-    u, v = (x - x0) / cell, (y - y0) / cell
-    j = min(max(int(math.floor(u)), 0), nx - 2)
-    i = min(max(int(math.floor(v)), 0), ny - 2)
-    fu, fv = u - j, v - i
-    base = offset + i * nx + j
-    a, b, c, d = fields[base], fields[base + 1], fields[base + nx], fields[base + nx + 1]
-    value = a * (1 - fu) * (1 - fv) + b * fu * (1 - fv) + c * (1 - fu) * fv + d * fu * fv
-    gx = ((b - a) * (1 - fv) + (d - c) * fv) / cell
-    gy = ((c - a) * (1 - fu) + (d - b) * fu) / cell
+    field = fields[offset : offset + ny * nx].reshape((ny, nx))  # a view of its map
+    value, gx, gy = nav.sample(field, x0, y0, cell, x, y)
     if law == ASCENT_LOG:
         potential = -k_a * d_l * math.log(max(value, 1e-300))
     else:
