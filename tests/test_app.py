@@ -448,6 +448,24 @@ def test_the_flight_waits_for_a_viewer_unless_told_otherwise(fig7):
     assert runner.snapshot.playing is False
 
 
+def test_each_applied_command_is_announced_with_when_it_was_made_before_its_snapshot(fig7):
+    """What the app's latency figures are timed from: a command's ``issued`` (made in a
+    GUI callback), told to ``on_applied`` listeners before the snapshot it leads to."""
+    runner = Runner(fig7)
+    seen: list[tuple[str, float, int]] = []  # (command, issued, seq of the snapshot then)
+    runner.on_applied(lambda c: seen.append((type(c).__name__, c.issued, runner.snapshot.seq)))
+    runner.advance(0.5)
+    before = time.time()
+    runner.submit(cmd.Pause())
+    runner.submit(cmd.SetSpeed(-1.0))  # rejected: announced all the same
+    runner.advance(0.0)
+    assert [name for name, _, _ in seen] == ["Pause", "SetSpeed"]
+    assert all(before <= issued <= time.time() for _, issued, _ in seen)
+    assert all(seq < runner.snapshot.seq for _, _, seq in seen), "announced before the paused snapshot"
+    assert runner.snapshot.playing is False
+    assert cmd.Pause() == cmd.Pause(), "when a command was made is not part of what it asks"
+
+
 def test_switching_the_planner_after_the_flight_ended_flies_the_new_one_from_the_start():
     runner = Runner(sc.load(ROOT / "scenes" / "paper_fig9.toml"), planner="virtual")
     while runner.snapshot.primary.outcome is Outcome.RUNNING:

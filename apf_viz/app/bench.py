@@ -29,11 +29,16 @@ Chromium through Playwright, as the browser tests do; both must be installed
 - ``view_gain_ms_p95``: a slider's run of one gain (``K_r``, 10 values 50 ms apart, as
   a slider dragged at 20 Hz sends them) to the map of each value's world or a later one
   being sent, compare mode, the browser connected; three runs, ms.
-- ``screenshot_ms``: the Screenshot PNG button clicked in the browser to the PNG
-  written under the exports folder; the median of three clicks, ms.
-- ``view_pause_ms_p95`` / ``view_reset_ms_p95``: the Pause (Reset) button clicked in the
-  browser while the compare flight flies to the first snapshot published paused (with
+- ``screenshot_ms``: the Screenshot PNG button clicked in the browser (the page's click
+  event) to the PNG written under the exports folder (the file's modification time);
+  the median of three clicks, ms. Most of it is the browser rendering the frame.
+- ``view_pause_ms_p95`` / ``view_reset_ms_p95``: the app's latency of the Pause (Reset)
+  button clicked in the browser while the compare flight flies: from the command the
+  button's callback made on the server to the first snapshot published paused (with
   every vehicle back at its start, t = 0); five clicks each, ms.
+- ``view_pause_click_ms_p95`` / ``view_reset_click_ms_p95``: the same from the page's
+  click event, the browser's own delay in sending the click included (headless
+  Chromium rendering in software on two loaded cores can take seconds to send it).
 
 ``apf-viz bench --view --load N`` measures the view's figures with N busy processes
 (:func:`busy_processes`, a core's worth of pure Python each) spinning beside the app;
@@ -186,32 +191,28 @@ def _gain_runs(app: Any, key: str, runs: int = 3, values: int = 10, spacing_s: f
 
 
 def _screenshots(page: Any, folder: Path, count: int = 3, timeout_s: float = 120.0) -> list[float]:
-    """Wall time, ms, from a click on the Screenshot button to its PNG written under
-    ``folder`` (complete: a PNG's last chunk, IEND, read back), ``count`` times."""
+    """Wall time, ms, from a click on the Screenshot button (the page's click event,
+    :func:`_click`) to its PNG written under ``folder`` (the file's modification time,
+    once it is complete: a PNG's last chunk, IEND, read back), ``count`` times."""
     out = []
-    button = page.get_by_role("button", name="Screenshot PNG")
+    page.evaluate(CLICKS_JS)
     for _ in range(count):
-        # Found and in view first (headless Chromium's software rendering on a loaded
-        # machine can keep the page from answering for tens of seconds): the figure runs
-        # from the click.
-        button.wait_for(state="visible", timeout=timeout_s * 1000)
-        button.scroll_into_view_if_needed(timeout=timeout_s * 1000)
         before = set(folder.glob("*.png"))
-        t0 = time.perf_counter()
-        button.click(timeout=timeout_s * 1000)
+        t0 = _click(page, "Screenshot PNG", timeout_s)
         while True:
             new = [p for p in set(folder.glob("*.png")) - before if p.read_bytes()[-8:-4] == b"IEND"]
             if new:
-                out.append((time.perf_counter() - t0) * 1e3)
+                out.append((new[0].stat().st_mtime - t0) * 1e3)
                 break
-            if time.perf_counter() - t0 > timeout_s:
-                raise RuntimeError(f"the screenshot was not written within {timeout_s:g} s")
+            if time.time() - t0 > timeout_s:
+                raise RuntimeError(f"the screenshot was not written within {timeout_s:g} s of the click")
             time.sleep(0.01)
         page.wait_for_timeout(500)
     return out
 
 
 CLICKS_JS = """() => {
+    if (window.__apfClicks !== undefined) return;  // installed once
     window.__apfClicks = [];
     document.addEventListener("click", (e) => {
         const button = e.target.closest("button");
@@ -245,14 +246,20 @@ def _at_start(snap: Any) -> bool:
 
 
 def _transport(app: Any, page: Any, reps: int = 5, flying_s: float = 0.7,
-               timeout_s: float = 30.0) -> tuple[list[float], list[float]]:  # fmt: skip
+               timeout_s: float = 30.0) -> tuple[dict[str, list[float]], dict[str, list[float]]]:  # fmt: skip
     """Latency, ms, of the Pause button and of the Reset button, clicked in the browser
-    while the flight flies, ``reps`` times each: from the page's click event to the first
-    snapshot published paused (after which none is further on in simulated time: that
-    is checked, 0.3 s of them), resp. with every vehicle back at its start at t = 0."""
+    while the flight flies, ``reps`` times each, to the first snapshot published paused
+    (after which none is further on in simulated time: that is checked, 0.3 s of them),
+    resp. with every vehicle back at its start at t = 0. Each timed twice: from the
+    page's click event (``"click"``: the browser's own delay in sending it included) and
+    from the command that the button's callback made on the server (``"app"``)."""
     published: list[tuple[float, Any]] = []  # (Unix s, snapshot) of each publication
+    issued: list[tuple[str, float]] = []  # (command, Unix s made) of each Pause and Reset applied
     recording = [True]
     app.runner.subscribe(lambda snap: recording[0] and published.append((time.time(), snap)))
+    app.runner.on_applied(
+        lambda c: recording[0] and isinstance(c, cmd.Pause | cmd.Reset) and issued.append((type(c).__name__, c.issued))
+    )
     page.evaluate(CLICKS_JS)
 
     def first(since: int, test: Any, what: str) -> tuple[float, Any]:
@@ -277,23 +284,33 @@ def _transport(app: Any, page: Any, reps: int = 5, flying_s: float = 0.7,
         first(since, lambda s: s.playing and s.t > 0.1, "flying")
         time.sleep(flying_s)
 
-    pauses, resets = [], []
+    def made(name: str, since: int) -> float:
+        """When the command of the click was made on the server, Unix s."""
+        mine = [at for what, at in issued[since:] if what == name]
+        if not mine:
+            raise RuntimeError(f"the click on {name} reached no command on the server")
+        return mine[0]
+
+    pauses: dict[str, list[float]] = {"click": [], "app": []}
+    resets: dict[str, list[float]] = {"click": [], "app": []}
     try:
         for _ in range(reps):
             flying()
-            since = len(published)
+            since, commands = len(published), len(issued)
             t0 = _click(page, "Pause")
             t1, snap = first(since, lambda s: not s.playing, "paused")
-            pauses.append((t1 - t0) * 1e3)
+            pauses["click"].append((t1 - t0) * 1e3)
+            pauses["app"].append((t1 - made("Pause", commands)) * 1e3)
             time.sleep(0.3)
             later = max(s.t for _, s in published[since:])
             if later > snap.t:
                 raise RuntimeError(f"the flight went on after its pause: t = {snap.t:.3f} s, then {later:.3f} s")
             flying()
-            since = len(published)
+            since, commands = len(published), len(issued)
             t0 = _click(page, "Reset")
             t1, _ = first(since, _at_start, "with every vehicle at its start")
-            resets.append((t1 - t0) * 1e3)
+            resets["click"].append((t1 - t0) * 1e3)
+            resets["app"].append((t1 - made("Reset", commands)) * 1e3)
     finally:
         recording[0] = False
     return pauses, resets
@@ -490,19 +507,29 @@ def _view_figures(seconds: float, obstacles: int, moves: int, fps: float, browse
              "where": "this process, before the app starts"}  # fmt: skip
     gain_run = {**surf, "gain": GAIN, "values": 10, "spacing_ms": 50, "runs": len(gains) // 10,
                 "schedule": "fixed", "median_ms": statistics.median(gains)}  # fmt: skip
-    transport = {**common, "clicks": len(pauses), "from": "a click on the button in the browser, flying"}
+    transport = {**common, "clicks": len(pauses["app"]), "flying": True}
+    clicked = "the page's click event on the button"
+    made = "the command the button's callback made on the server"
+    paused = "the first snapshot published paused"
+    at_start = "the first snapshot published with every vehicle at its start"
     return {
-        "view_pause_ms_p95": {"value": _percentile(pauses, 0.95), "unit": "ms",
-                              "conditions": {**transport, "to": "the first snapshot published paused",
-                                             "each_ms": [round(x) for x in pauses]}},
-        "view_reset_ms_p95": {"value": _percentile(resets, 0.95), "unit": "ms",
-                              "conditions": {**transport, "to": "the first snapshot published with every vehicle "
-                                                                "at its start",
-                                             "each_ms": [round(x) for x in resets]}},
+        "view_pause_ms_p95": {"value": _percentile(pauses["app"], 0.95), "unit": "ms",
+                              "conditions": {**transport, "from": made, "to": paused,
+                                             "each_ms": [round(x) for x in pauses["app"]]}},
+        "view_reset_ms_p95": {"value": _percentile(resets["app"], 0.95), "unit": "ms",
+                              "conditions": {**transport, "from": made, "to": at_start,
+                                             "each_ms": [round(x) for x in resets["app"]]}},
+        "view_pause_click_ms_p95": {"value": _percentile(pauses["click"], 0.95), "unit": "ms",
+                                    "conditions": {**transport, "from": clicked, "to": paused,
+                                                   "each_ms": [round(x) for x in pauses["click"]]}},
+        "view_reset_click_ms_p95": {"value": _percentile(resets["click"], 0.95), "unit": "ms",
+                                    "conditions": {**transport, "from": clicked, "to": at_start,
+                                                   "each_ms": [round(x) for x in resets["click"]]}},
         "view_gain_ms_p95": {"value": _percentile(gains, 0.95), "unit": "ms", "conditions": gain_run},
         "screenshot_ms": {"value": statistics.median(shots), "unit": "ms",
                           "conditions": {**common, "clicks": len(shots), "each_ms": [round(x) for x in shots],
-                                         "from": "a click on Screenshot PNG", "to": "the PNG written in exports/"}},
+                                         "from": "the page's click event on Screenshot PNG",
+                                         "to": "the PNG written in exports/ (its modification time)"}},
         "view_map_layers_ms_median": {"value": statistics.median(layers), "unit": "ms",
                                       "conditions": {**drawn, "layers": "heat map + contours + basins"}},
         "view_map_ms_median": {"value": statistics.median(whole), "unit": "ms",
@@ -559,7 +586,7 @@ def main(json_output: bool = False, repeat: int = 3, browser_nice: int = 10, loa
         "view_surface_ms_p95", "view_surface_ms_median_no_client", "view_surface_ms_p95_no_client",
         "view_drag_surface_ms_median", "view_drag_surface_ms_p95",
         "view_surface_ms_p95_single", "view_drag_surface_ms_p95_single", "view_gain_ms_p95", "screenshot_ms",
-        "view_pause_ms_p95", "view_reset_ms_p95",
+        "view_pause_ms_p95", "view_reset_ms_p95", "view_pause_click_ms_p95", "view_reset_click_ms_p95",
     )  # fmt: skip
     bench.main(json_output, repeat, {**bench.FIGURES, **{n: figure(n) for n in names}})
 

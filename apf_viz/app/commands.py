@@ -9,6 +9,7 @@ applied changes nothing and is reported to its ``reply``.
 from __future__ import annotations
 
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -37,6 +38,9 @@ class Command:
 
     reply: Reply | None = field(default=None, kw_only=True, compare=False)
     """Told if the command is rejected (a notification to the client that sent it)."""
+    issued: float = field(default_factory=time.time, kw_only=True, compare=False, repr=False)
+    """When it was made, Unix s: for a GUI event, when its callback ran on the server
+    (what the app's own latency is timed from)."""
 
 
 @dataclass(frozen=True)

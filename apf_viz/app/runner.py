@@ -88,6 +88,7 @@ class Runner:
         self._seq = 0
         self._listeners: list[Callable[[Snapshot], None]] = []
         self._world_listeners: list[Callable[[World], None]] = []
+        self._applied_listeners: list[Callable[[Command], None]] = []
         self.playing = playing
         self._touched = False
         """Has a Play, Pause or Step been applied?"""
@@ -160,6 +161,8 @@ class Runner:
             finally:
                 if isinstance(cmd, Call):
                     cmd.done.set()
+                for fn in self._applied_listeners:
+                    fn(cmd)
 
     # Snapshots out -------------------------------------------------------------------
 
@@ -180,6 +183,11 @@ class Runner:
         meanwhile. Should the flight not be rebuilt after all (a world that cannot be
         flown), ``fn`` is called again with the world as it stays. Keep it short."""
         self._world_listeners.append(fn)
+
+    def on_applied(self, fn: Callable[[Command], None]) -> None:
+        """Call ``fn(command)`` on the runner thread as each command has been applied (or
+        rejected), before the snapshot it leads to is published. Keep it short."""
+        self._applied_listeners.append(fn)
 
     def _build(self) -> Snapshot:
         self._seq += 1
