@@ -226,12 +226,15 @@ capture phase on the document, before the button's own handler."""
 
 def _click(page: Any, name: str, timeout_s: float = 120.0) -> float:
     """Click the button ``name`` of the page; when the page dispatched the click, Unix
-    s (:data:`CLICKS_JS`, installed first). Headless Chromium rendering in software can
-    take seconds to find the button in view and steady, and Playwright waits for that
-    before it clicks: the figures run from the click, not from the wait."""
+    s (:data:`CLICKS_JS`, installed first). The click is forced once the button is
+    visible: Playwright's own wait for it to stand still takes two animation frames in
+    a row, which headless Chromium rendering in software on two loaded cores may not
+    draw within minutes (the panel's buttons do not move). The figures run from the
+    click, not from the wait."""
     button = page.get_by_role("button", name=name, exact=True)
     before = page.evaluate("() => window.__apfClicks.length")
-    button.click(timeout=timeout_s * 1000, no_wait_after=True)  # a click navigates nowhere
+    button.wait_for(state="visible", timeout=timeout_s * 1000)
+    button.click(timeout=timeout_s * 1000, no_wait_after=True, force=True)  # a click navigates nowhere
     clicks = page.evaluate("() => window.__apfClicks")
     mine = [at for text, at in clicks[before:] if text == name]
     if not mine:
