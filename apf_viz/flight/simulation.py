@@ -337,11 +337,12 @@ class Simulation:
                 self.crews.append((crew, vids))
                 self._crew_of.update({int(vid): crew for vid in vids})
         self._pending: dict[int, int] = {}
-        self._packed: tuple[tuple[int, ...], np.ndarray, list[np.ndarray]] | None = None
-        """The crews' maps packed into one flat array for the compiled loop, by the maps' identities."""
+        """Outcomes decided between checks (an escape that finds no path), by vehicle."""
+        self._packed: tuple[tuple[int, ...], np.ndarray, np.ndarray, np.ndarray, list[np.ndarray]] | None = None
+        """Every crew's maps packed into one flat array for the compiled loop (with each
+        map's start and shape), by the maps' identities."""
         self._plain: _Guided | None = None
         """The compiled loop's arrays for a batch with no crew (made once for its size)."""
-        """Outcomes decided between checks (an escape that finds no path), by vehicle."""
         self._w = _Working(
             ids=np.arange(n),
             state=state,
@@ -471,11 +472,14 @@ class Simulation:
         w = self._w
         if not self.crews:  # every row flies its field: the same arrays each time (the loop writes none it reads)
             if self._plain is None or len(self._plain.rows.steering) != len(w.ids):
-                self._plain = _Guided(Compiled.empty(len(w.ids)), [])
+                self._plain = _Guided(Compiled.empty(len(w.ids)), [], _NO_MAP, np.zeros(len(w.ids), dtype=np.int64),
+                                      np.zeros((len(w.ids), 2), dtype=np.int64))  # fmt: skip
             return self._plain
-        g = _Guided(Compiled.empty(len(w.ids)), [])
+        rows_of = Compiled.empty(len(w.ids))
+        parts: list[tuple[Crew, list[int], np.ndarray, Compiled]] = []
         row_of = {vid: row for row, vid in enumerate(w.ids.tolist())}
-        fields, base = [], 0
+        maps: dict[int, int] = {}  # every crew's maps, by identity: index in ``fields``
+        fields: list[np.ndarray] = []
         for crew, vids in self.crews:
             rows = np.array([row_of[vid] for vid in vids.tolist() if vid in row_of], dtype=np.intp)
             if not len(rows):
@@ -485,17 +489,28 @@ class Simulation:
             if c is None:
                 return None
             for name in Compiled.ROWS:
-                getattr(g.rows, name)[rows] = getattr(c, name)
-            g.rows.offset[rows] += base
-            fields.append(c.fields)
-            base += c.fields.size
-            g.parts.append((crew, ids, rows, c))
-        key = tuple(id(f) for f in fields)
+                getattr(rows_of, name)[rows] = getattr(c, name)
+            index = np.empty(len(c.maps), dtype=np.int64)  # the crew's maps among all
+            for j, f in enumerate(c.maps):
+                if id(f) not in maps:
+                    maps[id(f)] = len(fields)
+                    fields.append(f)
+                index[j] = maps[id(f)]
+            flies = c.map_of >= 0
+            rows_of.map_of[rows[flies]] = index[c.map_of[flies]]
+            parts.append((crew, ids, rows, c))
+        key = tuple(maps)
         if self._packed is None or self._packed[0] != key:  # packed anew only when a map is solved again
-            flat = fields[0] if len(fields) == 1 else np.concatenate(fields) if fields else g.rows.fields
-            self._packed = (key, flat, fields)
-        g.rows.fields = self._packed[1]
-        return g
+            flat = np.concatenate([f.ravel() for f in fields]) if fields else _NO_MAP
+            starts = np.cumsum([0] + [f.size for f in fields])[:-1].astype(np.int64)
+            shapes = np.array([f.shape for f in fields], dtype=np.int64).reshape(len(fields), 2)
+            self._packed = (key, flat, starts, shapes, fields)  # the fields kept: their ids stay theirs
+        _, flat, starts, shapes, _ = self._packed
+        mapped = rows_of.map_of >= 0
+        offset = np.zeros(len(w.ids), dtype=np.int64)
+        shape = np.full((len(w.ids), 2), 2, dtype=np.int64)
+        offset[mapped], shape[mapped] = starts[rows_of.map_of[mapped]], shapes[rows_of.map_of[mapped]]
+        return _Guided(rows_of, parts, flat, offset, shape)
 
     def _compiled(self, periods: int, guided: _Guided) -> tuple[int, Any]:
         """Run :func:`_periods` for at most ``periods`` periods: the periods it flew whole,
@@ -529,7 +544,7 @@ class Simulation:
             w.governed, w.known & model.obstacle_valid, model.obstacle_centres, model.obstacle_radii, w.stop_margin,
             w.brake, w.speed_cap, w.a_cap, governor.GAMMA, governor.PASSES, np.empty((n, 2)),
             g.steering, g.law, g.leave_at, g.watches, g.edge_guard, g.patience, g.best_distance, g.best_time,
-            g.fields, g.offset, g.shape, g.origin, g.cell, g.pulled, g.pulled_potential,
+            guided.fields, guided.offset, guided.shape, g.origin, g.cell, g.pulled, g.pulled_potential,
         )  # fmt: skip
         for crew, ids, rows, c in guided.parts:  # the crews' figures back, before Python decides anything
             for name in Compiled.WRITTEN:
@@ -906,11 +921,22 @@ class Simulation:
 @dataclass
 class _Guided:
     """The crews' :class:`~apf_viz.planning.planner.Compiled` gathered over the running
-    rows (rows of no crew fly their field and watch nothing), with where each crew's
-    rows came from: ``(crew, its vehicles, their rows, its Compiled)``."""
+    rows (rows of no crew fly their field and watch nothing; :attr:`Compiled.map_of`
+    indexes every crew's maps together), with where each crew's rows came from, and
+    the maps packed for the loop."""
 
     rows: Compiled
     parts: list[tuple[Crew, list[int], np.ndarray, Compiled]]
+    """``(crew, its vehicles, their rows, its Compiled)``."""
+    fields: np.ndarray
+    """Every map's nodes, flat, float: row ``k``'s map is ``fields[offset[k]:]`` in
+    ``shape[k]`` nodes (rows, columns), C order."""
+    offset: np.ndarray
+    shape: np.ndarray
+
+
+_NO_MAP = np.zeros(4)
+""":attr:`_Guided.fields` when no row flies by a map (the loop reads none)."""
 
 
 _FIGURES = ("path_length", "min_clearance", "min_tilt_cos")

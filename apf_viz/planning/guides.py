@@ -480,7 +480,7 @@ class GuidedCrew(Crew):
 
     def compiled(self, vids):
         c = Compiled.empty(len(vids))
-        maps: dict[int, tuple[int, np.ndarray]] = {}  # by the field's identity: a shared map packed once
+        maps: dict[int, int] = {}  # the index of each map by the field's identity: a shared map handed once
         for r, vid in enumerate(vids):
             guide = self.guides[vid]
             row = guide.compiled_row()
@@ -493,14 +493,10 @@ class GuidedCrew(Crew):
             if c.steering[r]:
                 grid, field = guide.map.grid, guide.map.field
                 assert grid is not None and field is not None
-                packed = maps.setdefault(id(field), (sum(f.size for _, f in maps.values()), field))
-                c.offset[r], c.shape[r], c.origin[r], c.cell[r] = packed[0], field.shape, (grid.x0, grid.y0), grid.cell
-        key = tuple(maps)
-        cached = getattr(self, "_packed", None)
-        if cached is None or cached[0] != key:  # the maps change when solved again: packed anew then only
-            flat = np.concatenate([f.ravel() for _, f in maps.values()]) if maps else np.zeros(4)
-            cached = self._packed = (key, flat, [f for _, f in maps.values()])  # the fields kept: ids stay theirs
-        c.fields = cached[1]
+                if id(field) not in maps:
+                    maps[id(field)] = len(c.maps)
+                    c.maps.append(field)
+                c.map_of[r], c.origin[r], c.cell[r] = maps[id(field)], (grid.x0, grid.y0), grid.cell
         return c
 
     def flown(self, vids, compiled):

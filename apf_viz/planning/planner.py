@@ -209,12 +209,13 @@ class Compiled:
     updates it and the crew reads it back (:meth:`Crew.flown`), ``(K,)``."""
     best_time: np.ndarray
     """When that was, s, ``(K,)``."""
-    fields: np.ndarray
-    """The maps' nodes, flat, float: row ``k``'s map is ``fields[offset[k]:]`` in
-    ``shape[k]`` (rows, columns), C order, its node ``(0, 0)`` at ``origin[k]``, m, its
-    nodes ``cell[k]`` m apart."""
-    offset: np.ndarray
-    shape: np.ndarray
+    maps: list[np.ndarray]
+    """The maps the rows fly by, each a field of ``(rows, columns)`` nodes, float (a map
+    that several rows fly by is here once); the simulation packs every crew's maps
+    into one flat array for the loop."""
+    map_of: np.ndarray
+    """Each row's map, an index into :attr:`maps` (-1: none), ``(K,)`` int; its node
+    ``(0, 0)`` at ``origin[k]``, m, its nodes ``cell[k]`` m apart."""
     origin: np.ndarray
     cell: np.ndarray
     pulled: np.ndarray
@@ -223,9 +224,9 @@ class Compiled:
     """Its potential, J, ``(K,)`` (the loop writes it)."""
 
     ROWS: ClassVar[tuple[str, ...]] = ("steering", "law", "leave_at", "watches", "edge_guard", "patience",
-                                       "best_distance", "best_time", "offset", "shape", "origin", "cell", "pulled",
+                                       "best_distance", "best_time", "map_of", "origin", "cell", "pulled",
                                        "pulled_potential")  # fmt: skip
-    """The per-row arrays (all but :attr:`fields`)."""
+    """The per-row arrays (all but :attr:`maps`)."""
     WRITTEN: ClassVar[tuple[str, ...]] = ("best_distance", "best_time", "pulled", "pulled_potential")
     """Those the compiled loop writes."""
 
@@ -233,9 +234,9 @@ class Compiled:
     def empty(k: int) -> Compiled:
         """``k`` rows that fly their field and watch nothing, no map (the last pull unknown: NaN)."""
         return Compiled(np.zeros(k, dtype=np.bool_), np.zeros(k, dtype=np.int64), np.full(k, -np.inf),
-                        np.zeros(k, dtype=np.bool_), np.zeros(k), np.zeros(k), np.zeros(k), np.zeros(k), np.zeros(4),
-                        np.zeros(k, dtype=np.int64), np.full((k, 2), 2, dtype=np.int64), np.zeros((k, 2)), np.ones(k),
-                        np.full((k, 2), np.nan), np.full(k, np.nan))  # fmt: skip
+                        np.zeros(k, dtype=np.bool_), np.zeros(k), np.zeros(k), np.zeros(k), np.zeros(k), [],
+                        np.full(k, -1, dtype=np.int64), np.zeros((k, 2)), np.ones(k), np.full((k, 2), np.nan),
+                        np.full(k, np.nan))  # fmt: skip
 
 
 class Crew:
