@@ -511,23 +511,21 @@ def _view_figures(seconds: float, obstacles: int, moves: int, fps: float, browse
     gain_run = {**surf, "gain": GAIN, "values": 10, "spacing_ms": 50, "runs": len(gains) // 10,
                 "schedule": "fixed", "median_ms": statistics.median(gains)}  # fmt: skip
     transport = {**common, "clicks": len(pauses["app"]), "flying": True}
-    clicked = "the page's click event on the button"
-    made = "the command the button's callback made on the server"
-    paused = "the first snapshot published paused"
-    at_start = "the first snapshot published with every vehicle at its start"
+    starts = {  # the timings' key: (the figure's suffix, where they run from)
+        "app": ("", "the command the button's callback made on the server"),
+        "click": ("_click", "the page's click event on the button"),
+    }
+    ends = {"pause": ("the first snapshot published paused", pauses),
+            "reset": ("the first snapshot published with every vehicle at its start", resets)}  # fmt: skip
+    clicks = {
+        f"view_{button}{suffix}_ms_p95": {"value": _percentile(times[key], 0.95), "unit": "ms",
+                                          "conditions": {**transport, "from": since, "to": to,
+                                                         "each_ms": [round(x) for x in times[key]]}}
+        for button, (to, times) in ends.items()
+        for key, (suffix, since) in starts.items()
+    }  # fmt: skip
     return {
-        "view_pause_ms_p95": {"value": _percentile(pauses["app"], 0.95), "unit": "ms",
-                              "conditions": {**transport, "from": made, "to": paused,
-                                             "each_ms": [round(x) for x in pauses["app"]]}},
-        "view_reset_ms_p95": {"value": _percentile(resets["app"], 0.95), "unit": "ms",
-                              "conditions": {**transport, "from": made, "to": at_start,
-                                             "each_ms": [round(x) for x in resets["app"]]}},
-        "view_pause_click_ms_p95": {"value": _percentile(pauses["click"], 0.95), "unit": "ms",
-                                    "conditions": {**transport, "from": clicked, "to": paused,
-                                                   "each_ms": [round(x) for x in pauses["click"]]}},
-        "view_reset_click_ms_p95": {"value": _percentile(resets["click"], 0.95), "unit": "ms",
-                                    "conditions": {**transport, "from": clicked, "to": at_start,
-                                                   "each_ms": [round(x) for x in resets["click"]]}},
+        **clicks,
         "view_gain_ms_p95": {"value": _percentile(gains, 0.95), "unit": "ms", "conditions": gain_run},
         "screenshot_ms": {"value": statistics.median(shots), "unit": "ms",
                           "conditions": {**common, "clicks": len(shots), "each_ms": [round(x) for x in shots],

@@ -472,8 +472,7 @@ class Simulation:
         w = self._w
         if not self.crews:  # every row flies its field: the same arrays each time (the loop writes none it reads)
             if self._plain is None or len(self._plain.rows.steering) != len(w.ids):
-                self._plain = _Guided(Compiled.empty(len(w.ids)), [], _NO_MAP, np.zeros(len(w.ids), dtype=np.int64),
-                                      np.zeros((len(w.ids), 2), dtype=np.int64))  # fmt: skip
+                self._plain = self._packed_for(Compiled.empty(len(w.ids)), [], [])
             return self._plain
         rows_of = Compiled.empty(len(w.ids))
         parts: list[tuple[Crew, list[int], np.ndarray, Compiled]] = []
@@ -499,18 +498,24 @@ class Simulation:
             flies = c.map_of >= 0
             rows_of.map_of[rows[flies]] = index[c.map_of[flies]]
             parts.append((crew, ids, rows, c))
-        key = tuple(maps)
+        return self._packed_for(rows_of, parts, fields)
+
+    def _packed_for(self, rows: Compiled, parts: list[tuple[Crew, list[int], np.ndarray, Compiled]],
+                    fields: list[np.ndarray]) -> _Guided:  # fmt: skip
+        """:class:`_Guided` of ``rows`` (their :attr:`Compiled.map_of` indexing
+        ``fields``): the maps packed flat, each row's start and shape in them."""
+        key = tuple(id(f) for f in fields)
         if self._packed is None or self._packed[0] != key:  # packed anew only when a map is solved again
             flat = np.concatenate([f.ravel() for f in fields]) if fields else _NO_MAP
             starts = np.cumsum([0] + [f.size for f in fields])[:-1].astype(np.int64)
             shapes = np.array([f.shape for f in fields], dtype=np.int64).reshape(len(fields), 2)
             self._packed = (key, flat, starts, shapes, fields)  # the fields kept: their ids stay theirs
         _, flat, starts, shapes, _ = self._packed
-        mapped = rows_of.map_of >= 0
-        offset = np.zeros(len(w.ids), dtype=np.int64)
-        shape = np.full((len(w.ids), 2), 2, dtype=np.int64)
-        offset[mapped], shape[mapped] = starts[rows_of.map_of[mapped]], shapes[rows_of.map_of[mapped]]
-        return _Guided(rows_of, parts, flat, offset, shape)
+        mapped = rows.map_of >= 0
+        offset = np.zeros(len(rows.map_of), dtype=np.int64)
+        shape = np.full((len(rows.map_of), 2), 2, dtype=np.int64)
+        offset[mapped], shape[mapped] = starts[rows.map_of[mapped]], shapes[rows.map_of[mapped]]
+        return _Guided(rows, parts, flat, offset, shape)
 
     def _compiled(self, periods: int, guided: _Guided) -> tuple[int, Any]:
         """Run :func:`_periods` for at most ``periods`` periods: the periods it flew whole,
