@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import time
 from collections import Counter
 from pathlib import Path
 
@@ -303,6 +304,42 @@ def test_a_screenshot_is_the_canvas_size_while_slow_frames_shrink_the_reported_o
     client.camera.report(1000, 900)  # the window made narrower: a new size
     app.exporter.screenshot(client)
     assert client.rendered[-1] == (1000, 900)
+
+
+class _SlowRenderer(_Client):
+    """A browser that takes 0.4 s to render a frame (software WebGL does): it records
+    the frames the app drew while it rendered."""
+
+    def __init__(self, app):
+        super().__init__(1280, 720)
+        self.app = app
+        self.drawn_while: list[int] = []
+
+    def get_render(self, height: int, width: int, **kw) -> np.ndarray:
+        before = self.app.frames_drawn
+        time.sleep(0.4)
+        self.drawn_while.append(self.app.frames_drawn - before)
+        return super().get_render(height, width, **kw)
+
+
+def test_a_screenshot_holds_the_view_while_the_browser_renders_and_the_flight_goes_on(make_app, fig7):
+    """While the browser renders the screenshot, the app draws no frame (the browser
+    renders the frame asked for, not a queue of newer ones); the flight goes on, and
+    the view draws again as soon as the screenshot is taken."""
+    app = make_app(fig7, planner="modified").start()
+    app.runner.submit(cmd.SetSpeed(1.0))
+    app.runner.submit(cmd.Play())
+    deadline = time.monotonic() + 30.0
+    while app.frames_drawn < 5 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    client = _SlowRenderer(app)
+    t0 = app.runner.snapshot.t
+    app.exporter.screenshot(client)
+    assert client.drawn_while == [0]
+    assert app.runner.snapshot.t > t0  # the flight flew on meanwhile
+    after = app.frames_drawn
+    time.sleep(0.5)
+    assert app.frames_drawn > after
 
 
 def test_the_status_says_when_the_machine_cannot_keep_the_speed_asked(make_app, fig7):

@@ -9,6 +9,7 @@ so an export is one consistent instant of the flight.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import io
 import re
@@ -38,14 +39,20 @@ class Exporter:
         call: runs a function on the runner's thread and returns its result
             (:meth:`apf_viz.app.runner.Runner.call`).
         snapshot: the newest snapshot.
+        view_size: a client's view size, px (None: as its camera reports it).
+        hold: keeps the view as drawn while a screenshot renders, and yields the
+            snapshot it shows (:meth:`apf_viz.app.server.App.held`); None: the view
+            is not held, and the legend tells of the newest snapshot.
     """
 
     def __init__(self, folder: Path, call: Callable[[Callable[[Any], Any]], Any], snapshot: Callable[[], Snapshot],
-                 view_size: Callable[[Any], tuple[int, int] | None] | None = None):  # fmt: skip
+                 view_size: Callable[[Any], tuple[int, int] | None] | None = None,
+                 hold: Callable[[], contextlib.AbstractContextManager[Snapshot]] | None = None):  # fmt: skip
         self.folder = Path(folder)
         self._call = call
         self._snapshot = snapshot
         self._view_size = view_size
+        self._hold = hold
 
     @staticmethod
     def slug(scene: Scene) -> str:
@@ -155,8 +162,9 @@ class Exporter:
         size = self._view_size(client) if self._view_size is not None else None
         view_w, view_h = size or _view_size(client)
         width, height = width or view_w, height or view_h
-        image = client.get_render(height=height, width=width, transport_format="png", timeout=RENDER_TIMEOUT_S)
-        snap = self._snapshot()
+        held = self._hold() if self._hold is not None else contextlib.nullcontext(self._snapshot())
+        with held as snap:  # the frame drawn at the click, its legend of the same snapshot
+            image = client.get_render(height=height, width=width, transport_format="png", timeout=RENDER_TIMEOUT_S)
         image = np.asarray(image)
         if snap.compare:  # which colour is which planner, and how each ended
             image = with_legend(image, snap)

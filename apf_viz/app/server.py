@@ -11,6 +11,7 @@ their tracebacks (``logging``, logger ``apf_viz``).
 
 from __future__ import annotations
 
+import contextlib
 import ipaddress
 import logging
 import signal
@@ -18,6 +19,7 @@ import socket
 import tempfile
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -89,7 +91,7 @@ class App:
         self.cameras = Cameras(height=OBSTACLE_HEIGHT)
         """The clients' cameras: presets, following, true view sizes."""
         self.exporter = Exporter(Path(exports), self.runner.call, lambda: self.runner.snapshot,
-                                 view_size=self.cameras.view_size)  # fmt: skip
+                                 view_size=self.cameras.view_size, hold=self.held)  # fmt: skip
         self.view = SceneView(
             self.server,
             self.runner.submit,
@@ -114,6 +116,9 @@ class App:
         self._stop = threading.Event()
         self.frames_drawn = 0
         """Frames drawn since the start."""
+        self._frame_lock = threading.Lock()  # a frame is drawn whole, or held whole
+        self._holds = 0
+        self._shown: Snapshot | None = None  # the snapshot the view shows
         self._thread = threading.Thread(target=self._frame_loop, name="apf-viz-frames", daemon=True)
 
         @self.server.scene.on_click()
@@ -164,6 +169,22 @@ class App:
         self.panels.update(snap)
         self.cameras.follow(list(self.server.get_clients().values()), snap.primary.state[S.POS])
 
+    @contextlib.contextmanager
+    def held(self) -> Iterator[Snapshot]:
+        """The view kept as it is drawn now while the body runs; yields the snapshot it
+        shows. The flight goes on, and the next frame draws its newest snapshot. A
+        screenshot holds the view: a browser that renders a frame in half a second
+        (software WebGL) then renders the frame asked for, not the frames queued behind
+        it."""
+        with self._frame_lock:  # a frame being drawn is finished first
+            self._holds += 1
+            shown = self._shown or self.runner.snapshot
+        try:
+            yield shown
+        finally:
+            with self._frame_lock:
+                self._holds -= 1
+
     def _frame_loop(self) -> None:
         period = 1.0 / self.fps
         next_at = time.perf_counter()
@@ -174,12 +195,14 @@ class App:
             # else changes, and the status must still tell of the new map.
             now = (snap.seq, self.state.version, self.view.drawn)
             if now[:2] != drawn[:2] or now[2] is not drawn[2]:
-                try:
-                    self.draw(snap)
-                except Exception:  # a frame that fails must not end the loop
-                    log.exception("frame not drawn")
-                drawn = now
-                self.frames_drawn += 1
+                with self._frame_lock:
+                    if not self._holds:
+                        try:
+                            self.draw(snap)
+                        except Exception:  # a frame that fails must not end the loop
+                            log.exception("frame not drawn")
+                        drawn, self._shown = now, snap
+                        self.frames_drawn += 1
             next_at += period
             delay = next_at - time.perf_counter()
             if delay > 0:
