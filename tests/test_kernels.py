@@ -265,6 +265,47 @@ def test_a_big_batch_flies_compiled_what_it_flies_in_python(monkeypatch):
         assert np.array_equal(a.trajectory, b.trajectory)
 
 
+def test_a_big_batch_flies_the_same_to_the_bit_in_any_number_of_chunks(monkeypatch):
+    """The wide kernel (the rows cut into chunks, on numba's threads) against the
+    one-chunk kernel: 256 vehicles in three uneven chunks give the same trajectories,
+    events and outcomes to the bit, on any number of threads."""
+    from apf_viz.flight import simulation as simmod
+    from apf_viz.flight.simulation import Simulation, make_vehicle
+    from apf_viz.planning import PAPER_PLANNERS
+    from apf_viz.worlds import scene as sc
+    from apf_viz.worlds.params import SimParams
+
+    vehicles = [make_vehicle(sc.random_clutter(seed, 15), p) for seed in range(64) for p in PAPER_PLANNERS]
+    params = SimParams(t_max=20.0)
+    monkeypatch.setattr(simmod, "_chunks", lambda n: 1)
+    one = Simulation(vehicles, params).run()
+    calls, wide = [], simmod._periods_wide
+
+    def counted(*args):
+        calls.append(args[0])
+        return wide(*args)
+
+    monkeypatch.setattr(simmod, "_chunks", lambda n: 3)
+    monkeypatch.setattr(simmod, "_periods_wide", counted)
+    three = Simulation(vehicles, params).run()
+    assert calls and set(calls) == {3}
+    assert {r.outcome for r in one} != {simmod.Outcome.TIMEOUT}
+    for a, b in zip(one, three, strict=True):
+        assert a.outcome is b.outcome
+        assert [(e.t, e.kind) for e in a.events] == [(e.t, e.kind) for e in b.events]
+        assert np.array_equal(a.trajectory, b.trajectory)
+
+
+def test_a_batch_takes_a_chunk_per_thread_of_enough_vehicles():
+    import numba
+
+    from apf_viz.flight.simulation import WIDE_ROWS, _chunks
+
+    threads = numba.get_num_threads()
+    assert _chunks(1) == 1 and _chunks(WIDE_ROWS * 2 - 1) == 1
+    assert _chunks(WIDE_ROWS * 64) == threads
+
+
 def test_the_compiled_field_sums_are_numpys_field():
     """:func:`~apf_viz.planning.model.field_sums` against :func:`~apf_viz.planning.model.evaluate`
     (numpy, disc by disc) for the paper's planners over clutter: vehicles near and inside

@@ -19,6 +19,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 import math
+import types
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,6 +27,7 @@ from typing import Any
 
 import numba
 import numpy as np
+from numba import prange
 
 from apf_viz.flight import trajectory
 from apf_viz.flight.trajectory import COLUMNS, Col, fill_row
@@ -531,8 +533,9 @@ class Simulation:
         pushing, code = np.zeros(n, dtype=np.bool_), np.zeros(n, dtype=np.int64)
         stalled, cycling = np.zeros(n, dtype=np.bool_), np.zeros(n, dtype=np.bool_)
         records = np.empty((min(_RECORDS, periods // p.record_every + 1), n, len(COLUMNS)))
-        flown, status, recorded = _periods(
-            periods, self._tick, p.record_every, p.control_dt, p.t_max, p.substeps, p.dt,
+        chunks = _chunks(n)
+        flown, status, recorded = (_periods_wide if chunks > 1 else _periods)(
+            chunks, periods, self._tick, p.record_every, p.control_dt, p.t_max, p.substeps, p.dt,
             model.goal, model.k_a, model.d_l, model.damping, model.disc_centres, model.disc_radii, w.active,
             model.obstacle_valid, model.rep_quadratic, model.rep_linear, model.d_o, m, model.sensing_range, w.known,
             model.virtual_parents, model.virtual_valid,
@@ -1028,8 +1031,7 @@ _RECORDS = 32
 """Samples :func:`_periods` records before it hands them to Python."""
 
 
-@numba.njit(cache=True, nogil=True)
-def _periods(periods, tick, record_every, control_dt, t_max, substeps, dt,
+def _periods_py(chunks, periods, tick, record_every, control_dt, t_max, substeps, dt,
                   goal, k_a, d_l, damping, centres, radii, active, valid, quadratic, linear, d_o, m, sensing_range,
                   known, parents, virtual_valid,
                   state, altitude, mass, gravity, inertia, mixer, mixer_inv, speed_min, speed_max, body_radius,
@@ -1061,17 +1063,19 @@ def _periods(periods, tick, record_every, control_dt, t_max, substeps, dt,
     a rotor or changes a guided row's mode, and nothing of it has been done but the
     sensing); and the samples in ``records``."""
     n = state.shape[0]
-    lo, hi = 0, n  # every vehicle: the inner loops take a range
     recorded = 0
-    control_cols, physics_cols = np.empty((CONTROL_COLUMNS, 32)), np.empty((PHYSICS_COLUMNS, 32))
+    # Each chunk of rows its own scratch: the chunks run at once in the wide kernel.
+    control_cols, physics_cols = np.empty((chunks, CONTROL_COLUMNS, 32)), np.empty((chunks, PHYSICS_COLUMNS, 32))
     for flown in range(periods):
         t = (tick + flown) * control_dt
-        for i in range(lo, hi):
-            xy[i, 0], xy[i, 1] = state[i, _X], state[i, _Y]
-            vel[i, 0], vel[i, 1] = state[i, _VX], state[i, _VY]
-        field_sums_loop(xy, vel, goal, k_a, d_l, damping, centres, radii, active, valid, quadratic, linear, d_o,
-                        m, potential, out, surface, lo, hi)  # fmt: skip
-        for i in range(lo, hi):
+        for c in prange(chunks):
+            lo, hi = c * n // chunks, (c + 1) * n // chunks
+            for i in range(lo, hi):
+                xy[i, 0], xy[i, 1] = state[i, _X], state[i, _Y]
+                vel[i, 0], vel[i, 1] = state[i, _VX], state[i, _VY]
+            field_sums_loop(xy, vel, goal, k_a, d_l, damping, centres, radii, active, valid, quadratic, linear, d_o,
+                            m, potential, out, surface, lo, hi)  # fmt: skip
+        for i in range(n):
             sensed = False
             for j in range(m):
                 if surface[i, j] <= sensing_range[i] and not known[i, j]:
@@ -1119,13 +1123,15 @@ def _periods(periods, tick, record_every, control_dt, t_max, substeps, dt,
                 for c in range(2):
                     out[4, i, c] = out[0, i, c] + out[1, i, c] + out[2, i, c] + out[3, i, c]
                 potential[i] = pot
-            closest = np.inf
-            for j in range(m):
-                closest = minimum(closest, surface[i, j])
-            clearance[i] = closest - body_radius[i]
-            tilt_cos[i] = math.cos(state[i, _ROLL]) * math.cos(state[i, _PITCH])
-            force[i, 0], force[i, 1] = out[4, i, 0], out[4, i, 1]
-            pushing[i] = t - escape_start[i] < escape_timeout
+        for c in prange(chunks):
+            for i in range(c * n // chunks, (c + 1) * n // chunks):
+                closest = np.inf
+                for j in range(m):
+                    closest = minimum(closest, surface[i, j])
+                clearance[i] = closest - body_radius[i]
+                tilt_cos[i] = math.cos(state[i, _ROLL]) * math.cos(state[i, _PITCH])
+                force[i, 0], force[i, 1] = out[4, i, 0], out[4, i, 1]
+                pushing[i] = t - escape_start[i] < escape_timeout
         any_pushing = False
         for i in range(n):
             any_pushing |= pushing[i]
@@ -1145,20 +1151,23 @@ def _periods(periods, tick, record_every, control_dt, t_max, substeps, dt,
                         body_radius, stop_margin, brake, speed_cap, a_cap, gamma, passes, governed_force)  # fmt: skip
             for i in range(n):
                 force[i, 0], force[i, 1] = governed_force[i, 0], governed_force[i, 1]
-        control_loop(control_cols, state, force, altitude, mass, gravity, inertia, mixer_inv, speed_min,
-                     speed_max, tan_tilt, kp_z, kd_z, kp_att, kd_att, kp_yaw, kd_yaw, u, w2, rotors, saturated, lo,
-                     hi)  # fmt: skip
+        for c in prange(chunks):
+            control_loop(control_cols[c], state, force, altitude, mass, gravity, inertia, mixer_inv, speed_min,
+                         speed_max, tan_tilt, kp_z, kd_z, kp_att, kd_att, kp_yaw, kd_yaw, u, w2, rotors, saturated,
+                         c * n // chunks, (c + 1) * n // chunks)  # fmt: skip
         for i in range(n):
             if saturated[i]:
                 return flown, _NEEDS_PYTHON, recorded
-        for i in range(lo, hi):
-            min_clearance[i] = minimum(min_clearance[i], clearance[i])
-            min_tilt_cos[i] = minimum(min_tilt_cos[i], tilt_cos[i])
-            code[i], stalled[i], cycling[i] = 0, False, False
-        _check_rows(xy, goal, tolerance, bounds, clearance, tilt_cos, flip_cos, state, state[:, _Z], altitude,
-                    altitude_band, t >= t_max, force, pushing, anchor, xy_sum, force_sum, count, stall_radius,
-                    stall_samples, stall_force, cycle_anchor, cycle_xy_sum, cycle_count, cycle_goal_distance,
-                    cycle_radius, cycle_samples, cycle_progress, codes, code, stalled, cycling, lo, hi)  # fmt: skip
+        for c in prange(chunks):
+            lo, hi = c * n // chunks, (c + 1) * n // chunks
+            for i in range(lo, hi):
+                min_clearance[i] = minimum(min_clearance[i], clearance[i])
+                min_tilt_cos[i] = minimum(min_tilt_cos[i], tilt_cos[i])
+                code[i], stalled[i], cycling[i] = 0, False, False
+            _check_rows(xy, goal, tolerance, bounds, clearance, tilt_cos, flip_cos, state, state[:, _Z], altitude,
+                        altitude_band, t >= t_max, force, pushing, anchor, xy_sum, force_sum, count, stall_radius,
+                        stall_samples, stall_force, cycle_anchor, cycle_xy_sum, cycle_count, cycle_goal_distance,
+                        cycle_radius, cycle_samples, cycle_progress, codes, code, stalled, cycling, lo, hi)  # fmt: skip
         flagged = False
         for i in range(n):
             flagged |= code[i] != 0 or stalled[i] or cycling[i]
@@ -1168,13 +1177,40 @@ def _periods(periods, tick, record_every, control_dt, t_max, substeps, dt,
             for i in range(n):
                 fill_row(records[recorded], i, t, state, rotors, out, force, potential, clearance)
             recorded += 1
-        integrate(physics_cols, state, rotors, mixer, mass, inertia, gravity, dt, substeps, lo, hi)
-        for i in range(lo, hi):
-            mx, my = state[i, _X] - xy[i, 0], state[i, _Y] - xy[i, 1]
-            path_length[i] += math.sqrt(mx * mx + my * my)
+        for c in prange(chunks):
+            lo, hi = c * n // chunks, (c + 1) * n // chunks
+            integrate(physics_cols[c], state, rotors, mixer, mass, inertia, gravity, dt, substeps, lo, hi)
+            for i in range(lo, hi):
+                mx, my = state[i, _X] - xy[i, 0], state[i, _Y] - xy[i, 1]
+                path_length[i] += math.sqrt(mx * mx + my * my)
         if recorded == records.shape[0]:
             return flown + 1, _ALL_FLOWN, recorded
     return periods, _ALL_FLOWN, recorded
+
+
+def _renamed(fn: Any, name: str) -> Any:
+    """``fn`` under another name. numba caches a compiled function under its name and
+    line: compiled twice, with different options, it needs two names."""
+    copy = types.FunctionType(fn.__code__, fn.__globals__, name, fn.__defaults__, fn.__closure__)
+    copy.__qualname__, copy.__doc__, copy.__module__ = name, fn.__doc__, fn.__module__
+    return copy
+
+
+_periods = numba.njit(cache=True, nogil=True)(_periods_py)
+""":func:`_periods_py` compiled, its chunks one after the other (few vehicles: no thread
+is worth waking)."""
+_periods_wide = numba.njit(cache=True, nogil=True, parallel=True)(_renamed(_periods_py, "_periods_wide"))
+""":func:`_periods_py` compiled with its chunks on numba's threads (a big batch)."""
+WIDE_ROWS = 256
+"""Vehicles per thread below which a batch flies on one thread: a thread's wake-up and
+join cost a few microseconds a phase, four phases a period."""
+
+
+def _chunks(n: int) -> int:
+    """The chunks a batch of ``n`` vehicles flies in: one per numba thread of the
+    calling thread (:func:`numba.set_num_threads`), at least :data:`WIDE_ROWS` vehicles
+    each."""
+    return max(1, min(numba.get_num_threads(), n // WIDE_ROWS))
 
 
 _X, _Y, _Z, _VX, _VY, _ROLL, _PITCH = S.X, S.Y, S.Z, S.VX, S.VY, S.ROLL, S.PITCH
