@@ -286,6 +286,7 @@ def test_a_big_batch_flies_the_same_to_the_bit_in_any_number_of_chunks(monkeypat
         return wide(*args)
 
     monkeypatch.setattr(simmod, "_chunks", lambda n: 3)
+    monkeypatch.setattr(simmod._PACE, "wide", lambda: True)  # threads, whatever they cost here
     monkeypatch.setattr(simmod, "_periods_wide", counted)
     three = Simulation(vehicles, params).run()
     assert calls and set(calls) == {3}
@@ -294,6 +295,27 @@ def test_a_big_batch_flies_the_same_to_the_bit_in_any_number_of_chunks(monkeypat
         assert a.outcome is b.outcome
         assert [(e.t, e.kind) for e in a.events] == [(e.t, e.kind) for e in b.events]
         assert np.array_equal(a.trajectory, b.trajectory)
+
+
+def test_a_big_batch_flies_the_faster_way_as_timed_and_times_the_other_again_now_and_then():
+    """Threads first, then one thread, each timed; then the faster (per vehicle-period)
+    on every call but every RETRY-th, which times the other; calls too short to time
+    change nothing; the load turning makes the other the faster."""
+    from apf_viz.flight.simulation import _Pace
+
+    pace = _Pace()
+    assert pace.wide() is True
+    pace.timed(True, pace.TIMED_PERIODS - 1, 1024, 100.0)  # too short: not timed
+    assert pace.wide() is True
+    pace.timed(True, 100, 1024, 100 * 1024 * 2e-7)  # threads: 0.2 us a vehicle-period
+    assert pace.wide() is False
+    pace.timed(False, 100, 1024, 100 * 1024 * 3e-7)  # one thread: 0.3
+    choices = [pace.wide() for _ in range(3 * pace.RETRY)]
+    assert choices.count(False) == 3 and choices.count(True) == 3 * pace.RETRY - 3
+    for _ in range(4):  # a busy machine: threads at 0.5
+        pace.timed(True, 100, 1024, 100 * 1024 * 5e-7)
+    choices = [pace.wide() for _ in range(pace.RETRY)]
+    assert choices.count(True) == 1
 
 
 def test_a_batch_takes_a_chunk_per_thread_of_enough_vehicles():

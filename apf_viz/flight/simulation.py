@@ -19,6 +19,8 @@ from __future__ import annotations
 import dataclasses
 import enum
 import math
+import threading
+import time
 import types
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -534,8 +536,10 @@ class Simulation:
         stalled, cycling = np.zeros(n, dtype=np.bool_), np.zeros(n, dtype=np.bool_)
         records = np.empty((min(_RECORDS, periods // p.record_every + 1), n, len(COLUMNS)))
         chunks = _chunks(n)
-        flown, status, recorded = (_periods_wide if chunks > 1 else _periods)(
-            chunks, periods, self._tick, p.record_every, p.control_dt, p.t_max, p.substeps, p.dt,
+        wide = chunks > 1 and _PACE.wide()
+        started = time.perf_counter()
+        flown, status, recorded = (_periods_wide if wide else _periods)(
+            chunks if wide else 1, periods, self._tick, p.record_every, p.control_dt, p.t_max, p.substeps, p.dt,
             model.goal, model.k_a, model.d_l, model.damping, model.disc_centres, model.disc_radii, w.active,
             model.obstacle_valid, model.rep_quadratic, model.rep_linear, model.d_o, m, model.sensing_range, w.known,
             model.virtual_parents, model.virtual_valid,
@@ -554,6 +558,8 @@ class Simulation:
             g.steering, g.law, g.leave_at, g.watches, g.edge_guard, g.patience, g.best_distance, g.best_time,
             guided.fields, guided.offset, guided.shape, g.origin, g.cell, g.pulled, g.pulled_potential,
         )  # fmt: skip
+        if chunks > 1:
+            _PACE.timed(wide, flown, n, time.perf_counter() - started)
         for crew, ids, rows, c in guided.parts:  # the crews' figures back, before Python decides anything
             for name in Compiled.WRITTEN:
                 getattr(c, name)[:] = getattr(g, name)[rows]
@@ -1204,6 +1210,50 @@ _periods_wide = numba.njit(cache=True, nogil=True, parallel=True)(_renamed(_peri
 WIDE_ROWS = 256
 """Vehicles per thread below which a batch flies on one thread: a thread's wake-up and
 join cost a few microseconds a phase, four phases a period."""
+
+
+class _Pace:
+    """Whether a big batch flies faster on numba's threads or on one, timed as it flies.
+    The threads win on an idle machine (1,024 vehicles on 2 cores: 190-310 against 330
+    us a period) and lose on a busy one (with another process busy on one of the 2
+    cores, every phase waits for the thread that lost its core: 350-390 against 325-335
+    us). Each way's wall time per vehicle-period is smoothed; the faster flies, and the
+    other is timed again every :attr:`RETRY` calls, as the machine's load changes.
+    Either way flies the same runs to the bit."""
+
+    RETRY = 16
+    """Every this many calls of the compiled loop, the slower way is timed again."""
+    TIMED_PERIODS = 10
+    """Calls of fewer periods are not timed (too short to tell the ways apart)."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._cost: dict[bool, float] = {}  # wall s per vehicle-period, smoothed: threads (True) or one
+        self._calls = 0
+
+    def wide(self) -> bool:
+        """Should the next big batch fly on threads? Threads, then one, until both are
+        timed; then the faster, and the other every :attr:`RETRY` calls."""
+        with self._lock:
+            self._calls += 1
+            if len(self._cost) < 2:
+                return True not in self._cost
+            faster = self._cost[True] <= self._cost[False]
+            return not faster if self._calls % self.RETRY == 0 else faster
+
+    def timed(self, wide: bool, periods: int, vehicles: int, seconds: float) -> None:
+        """A call of the compiled loop, on threads or not, flew ``periods`` periods of
+        ``vehicles`` vehicles in ``seconds`` of wall time."""
+        if periods < self.TIMED_PERIODS:
+            return
+        cost = seconds / (periods * vehicles)
+        with self._lock:
+            old = self._cost.get(wide)
+            self._cost[wide] = cost if old is None else (old + cost) / 2
+
+
+_PACE = _Pace()
+"""The process's choice between threads and one thread for a big batch (:class:`_Pace`)."""
 
 
 def _chunks(n: int) -> int:
