@@ -585,6 +585,54 @@ def test_critical_points_of_a_known_function():
     assert saddles.round(6).tolist() == [[0.0, 0.0]]
 
 
+def test_a_few_points_cluster_as_scipys_connected_components_cluster_them():
+    """The compiled pairs-and-unions of up to 256 points against scipy's graph: the same
+    clusters, numbered alike (in the order of their first points)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        n, radius = int(rng.integers(2, 257)), float(rng.uniform(0.05, 1.5))
+        points = rng.uniform(0.0, 10.0, (n, 2))
+        d = np.hypot(*(points[:, None, :] - points[None, :, :]).transpose(2, 0, 1))
+        i, j = np.nonzero(np.triu(d <= radius, k=1))
+        count, label = connected_components(coo_matrix((np.ones(len(i)), (i, j)), shape=(n, n)), directed=False)
+        mine = surfaces._clusters(points, radius)
+        assert mine[0] == count and np.array_equal(mine[1], label)
+
+
+def test_the_contour_lines_are_contourpys_segments_for_segment(fig7):
+    """Marching squares against contourpy (matplotlib's contouring) on two maps: the same
+    segments (to the millimetre, either way round), at the heights asked for."""
+    from contourpy import LineType, contour_generator
+    from scipy.spatial import KDTree
+
+    for scene, planner in ((fig7, "virtual"), (sc.random_clutter(seed=2, count=50), "khatib")):
+        surf = surfaces.compute(scene, planner)
+        mine = surfaces.contour_lines(surf, levels=16)
+        gen = contour_generator(surf.xs, surf.ys, surf.level(), line_type=LineType.SeparateCode)
+        theirs = []
+        for v in np.linspace(0, 1, 18)[1:-1]:
+            for line in gen.lines(v)[0]:  # type: ignore[index]
+                theirs.extend(zip(line[:-1], line[1:], strict=True))
+
+        def canonical(pairs) -> np.ndarray:  # (K, 4): each segment's ends, the lower first
+            ends = np.array([[np.asarray(p, dtype=float)[:2], np.asarray(q, dtype=float)[:2]] for p, q in pairs])
+            first_high = (ends[:, 0, 0] > ends[:, 1, 0]) | (
+                (ends[:, 0, 0] == ends[:, 1, 0]) & (ends[:, 0, 1] > ends[:, 1, 1])
+            )
+            ends[first_high] = ends[first_high][:, ::-1]
+            return ends.reshape(len(ends), 4)
+
+        a, b = canonical(mine), canonical(theirs)
+        for x, y in ((a, b), (b, a)):  # every segment of each has its twin in the other, within 1 mm
+            assert (KDTree(y).query(x)[0] < 1e-3).all()
+        assert len(mine) == len(theirs) and (mine[:, :, 2] == 0).all()
+        lifted = surfaces.contour_lines(surf, levels=16, depth=20.0)
+        assert np.allclose(lifted[:, :, :2], mine[:, :, :2]) and (lifted[:, :, 2] < 0).all()
+
+
 def test_the_height_field_spans_the_depth_below_the_ground(fig7):
     surf = surfaces.compute(fig7, "virtual", resolution=33)
     vertices, faces, colors = surfaces.height_field(surf, depth=20.0)

@@ -180,15 +180,44 @@ def _clusters(points: np.ndarray, radius: float) -> tuple[int, np.ndarray]:
     many, and each point's cluster."""
     if len(points) < 2:
         return len(points), np.zeros(len(points), dtype=np.intp)
-    if len(points) <= 256:  # a few: all the pairs at once is quicker than a tree
-        d = np.hypot(*(points[:, None, :] - points[None, :, :]).transpose(2, 0, 1))
-        i, j = np.nonzero(np.triu(d <= radius, k=1))
-        pairs = np.column_stack([i, j])
-    else:
-        pairs = KDTree(points).query_pairs(radius, output_type="ndarray")
+    if len(points) <= 256:  # a few: every pair, compiled, is quicker than a tree and a graph
+        n, label = _linked(np.ascontiguousarray(points, dtype=np.float64), float(radius))
+        return int(n), label
+    pairs = KDTree(points).query_pairs(radius, output_type="ndarray")
     graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(points), len(points)))
     n, label = connected_components(graph, directed=False)
     return n, label
+
+
+@numba.njit(cache=True, nogil=True)
+def _linked(points, radius):
+    """:func:`_clusters` of a few points: every pair within ``radius`` joined (union and
+    find), the clusters numbered in the order of their first points, as scipy's
+    ``connected_components`` numbers them."""
+    n = len(points)
+    parent = np.arange(n)
+    for i in range(n):
+        for j in range(i + 1, n):
+            if math.hypot(points[i, 0] - points[j, 0], points[i, 1] - points[j, 1]) <= radius:
+                a, b = i, j
+                while parent[a] != a:
+                    a = parent[a]
+                while parent[b] != b:
+                    b = parent[b]
+                if a != b:
+                    parent[max(a, b)] = min(a, b)
+    label = np.empty(n, dtype=np.intp)
+    number = np.full(n, -1, dtype=np.intp)
+    count = 0
+    for i in range(n):
+        r = i
+        while parent[r] != r:
+            r = parent[r]
+        if number[r] < 0:
+            number[r] = count
+            count += 1
+        label[i] = number[r]
+    return count, label
 
 
 def _merged(points: np.ndarray, radius: float) -> np.ndarray:
@@ -420,13 +449,18 @@ def _hex(rgb: np.ndarray) -> str:
 
 
 def colour_bar(surface: Surface, n_stops: int = 11) -> ColourBar:
-    from matplotlib import colormaps
-
-    cmap = colormaps[COLORMAP]
-    stops = tuple(_hex(np.asarray(cmap(x)) * 255) for x in np.linspace(0, 1, n_stops))
     positions = (0.0, 0.25, 0.5, 0.75, SATURATION, 0.97)
     values = surface.display.value(np.array(positions))
-    return ColourBar(stops, tuple(zip(positions, values.tolist(), strict=True)), surface.display.describe())
+    return ColourBar(_stops(n_stops), tuple(zip(positions, values.tolist(), strict=True)), surface.display.describe())
+
+
+@functools.cache
+def _stops(n: int, name: str = COLORMAP) -> tuple[str, ...]:
+    """``n`` colours of the colour map, evenly spaced from its lowest to its highest."""
+    from matplotlib import colormaps
+
+    cmap = colormaps[name]
+    return tuple(_hex(np.asarray(cmap(x)) * 255) for x in np.linspace(0, 1, n))
 
 
 @functools.cache
@@ -492,23 +526,72 @@ def _bilinear(rgb, i0, ty, j0, tx):
 def contour_lines(surface: Surface, levels: int = 16, depth: float | None = None) -> np.ndarray:
     """Contour lines of the display level at ``levels`` evenly spaced levels, as
     ``(K, 2, 3)`` float32 segments, m: on the ground (z = 0), or at the 3D surface's
-    height if ``depth`` is given (a level ``v`` lies at ``(v - 1) depth``)."""
-    from contourpy import LineType, contour_generator
+    height if ``depth`` is given (a level ``v`` lies at ``(v - 1) depth``). Marching
+    squares (:func:`_squares`): a segment for each grid cell a level crosses, its ends
+    interpolated linearly on the cell's edges."""
+    values = np.linspace(0.0, 1.0, levels + 2)[1:-1]
+    level = np.ascontiguousarray(surface.level(), dtype=np.float64)
+    xs, ys = np.asarray(surface.xs, dtype=np.float64), np.asarray(surface.ys, dtype=np.float64)
+    heights = np.zeros(len(values)) if depth is None else (values - 1.0) * depth
+    return _squares(level, xs, ys, values, heights)
 
-    gen = contour_generator(surface.xs, surface.ys, surface.level(), line_type=LineType.ChunkCombinedOffset)
-    out = []
-    for v in np.linspace(0, 1, levels + 2)[1:-1]:
-        points, offsets = gen.lines(v)  # type: ignore[misc]  # ChunkCombinedOffset: two lists
-        for chunk, cut in zip(points, offsets, strict=True):
-            if chunk is None or cut is None or len(chunk) < 2:
-                continue
-            joins = np.ones(len(chunk) - 1, dtype=bool)  # a segment joins two points of one line
-            joins[cut[1:-1] - 1] = False
-            seg = np.empty((int(joins.sum()), 2, 3), dtype=np.float32)
-            seg[:, 0, :2], seg[:, 1, :2] = chunk[:-1][joins], chunk[1:][joins]
-            seg[:, :, 2] = 0.0 if depth is None else (v - 1.0) * depth
-            out.append(seg)
-    return np.concatenate(out) if out else np.zeros((0, 2, 3), dtype=np.float32)
+
+_EDGES = np.array([  # per marching-squares case: the edges its one or two segments join (-1: none)
+    [-1, -1, -1, -1], [3, 0, -1, -1], [0, 1, -1, -1], [3, 1, -1, -1], [1, 2, -1, -1], [3, 0, 1, 2],
+    [0, 2, -1, -1], [3, 2, -1, -1], [2, 3, -1, -1], [0, 2, -1, -1], [0, 1, 2, 3], [1, 2, -1, -1],
+    [1, 3, -1, -1], [0, 1, -1, -1], [3, 0, -1, -1], [-1, -1, -1, -1],
+], dtype=np.int64)  # fmt: skip
+"""Edges 0 bottom (corners 0-1), 1 right (1-2), 2 top (3-2), 3 left (0-3) of a cell
+whose corners 0-3 run (i, j), (i, j+1), (i+1, j+1), (i+1, j); bit k of the case is set
+when corner k is at or above the level. The saddles (5, 10) as if the cell's centre
+were below the level; :func:`_squares` swaps them when it is not."""
+
+
+@numba.njit(cache=True, nogil=True)
+def _squares(level, xs, ys, values, heights):
+    """The segments of :func:`contour_lines`, cell by cell in row-major order, each
+    cell's levels in turn (``values`` rising). A cell with a corner that is not a number
+    has none."""
+    ny, nx = level.shape
+    count = 0
+    out = np.empty((0, 2, 3), dtype=np.float32)
+    for pass_ in range(2):  # count, then fill
+        if pass_ == 1:
+            out = np.empty((count, 2, 3), dtype=np.float32)
+            count = 0
+        for i in range(ny - 1):
+            for j in range(nx - 1):
+                a, b, c, d = level[i, j], level[i, j + 1], level[i + 1, j + 1], level[i + 1, j]
+                if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c) and math.isfinite(d)):
+                    continue
+                lo, hi = min(min(a, b), min(c, d)), max(max(a, b), max(c, d))
+                for k in range(len(values)):
+                    v = values[k]
+                    if v > hi:
+                        break
+                    if v <= lo:
+                        continue
+                    case = (a >= v) * 1 + (b >= v) * 2 + (c >= v) * 4 + (d >= v) * 8
+                    edges = _EDGES[case]
+                    if (case == 5 or case == 10) and (a + b + c + d) / 4.0 >= v:  # the centre above:
+                        edges = _EDGES[15 - case]  # the saddle's other pairing of its edges
+                    for s in range(2):
+                        if edges[2 * s] < 0:
+                            break
+                        if pass_ == 1:
+                            for end in range(2):
+                                e = edges[2 * s + end]
+                                if e == 0:
+                                    x, y = xs[j] + (v - a) / (b - a) * (xs[j + 1] - xs[j]), ys[i]
+                                elif e == 1:
+                                    x, y = xs[j + 1], ys[i] + (v - b) / (c - b) * (ys[i + 1] - ys[i])
+                                elif e == 2:
+                                    x, y = xs[j] + (v - d) / (c - d) * (xs[j + 1] - xs[j]), ys[i + 1]
+                                else:
+                                    x, y = xs[j], ys[i] + (v - a) / (d - a) * (ys[i + 1] - ys[i])
+                                out[count, end, 0], out[count, end, 1], out[count, end, 2] = x, y, heights[k]
+                        count += 1
+    return out
 
 
 def field_arrows(surface: Surface, model: FieldModel, scene: Scene, spacing: float | None = None) -> np.ndarray:
