@@ -331,10 +331,9 @@ class Flight:
         every = max(1, round(TRAIL_DT / self.sim_params.control_dt))
         while done < periods and self.sim is not None:
             sim = self.sim
-            ticks = round(sim.t / self.sim_params.control_dt)
-            flown = sim.advance(min(periods - done, every - ticks % every))
+            flown = sim.advance(min(periods - done, every - sim.ticks % every))
             done += flown
-            if round(sim.t / self.sim_params.control_dt) % every == 0:
+            if sim.ticks % every == 0:
                 self._sample()
             if not sim.running:
                 self._end()

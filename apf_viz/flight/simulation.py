@@ -401,6 +401,11 @@ class Simulation:
         return self._tick * self.params.control_dt
 
     @property
+    def ticks(self) -> int:
+        """Control periods flown."""
+        return self._tick
+
+    @property
     def steps(self) -> int:
         """Physics steps taken."""
         return self._tick * self.params.substeps

@@ -191,12 +191,12 @@ def _batch(vehicles: list, repeat: int, size: Sizes, conditions: dict[str, Any])
         sim = Simulation(vehicles, sim_params)
         sim.step()  # untimed: compiles the physics on a first use
         first = sim.end_tick.copy()
-        first[sim.outcome == 0] = round(sim.t / sim_params.control_dt)
+        first[sim.outcome == 0] = sim.ticks
         t0 = time.perf_counter()
         sim.advance(size.batch_periods)  # as run() flies: compiled periods, Python for samples and events
         elapsed = time.perf_counter() - t0
         last = sim.end_tick.copy()
-        last[sim.outcome == 0] = round(sim.t / sim_params.control_dt)
+        last[sim.outcome == 0] = sim.ticks
         rates.append(int((last - first).sum()) * sim_params.substeps / elapsed)
     return {
         "value": max(rates),
