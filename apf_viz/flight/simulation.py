@@ -1264,7 +1264,9 @@ _PACE = _Pace()
 def _chunks(n: int) -> int:
     """The chunks a batch of ``n`` vehicles flies in: one per numba thread of the
     calling thread (:func:`numba.set_num_threads`), at least :data:`WIDE_ROWS` vehicles
-    each."""
+    each. A smaller batch asks numba nothing (its threads start only when first asked)."""
+    if n < 2 * WIDE_ROWS:
+        return 1
     return max(1, min(numba.get_num_threads(), n // WIDE_ROWS))
 
 
