@@ -615,6 +615,7 @@ def test_the_contour_lines_are_contourpys_segments_for_segment(fig7):
         theirs = []
         for v in np.linspace(0, 1, 18)[1:-1]:
             for line in gen.lines(v)[0]:  # type: ignore[index]
+                assert line is not None
                 theirs.extend(zip(line[:-1], line[1:], strict=True))
 
         def canonical(pairs) -> np.ndarray:  # (K, 4): each segment's ends, the lower first
