@@ -1077,10 +1077,11 @@ def _periods_py(chunks, periods, tick, record_every, control_dt, t_max, substeps
     recorded = 0
     # Each chunk of rows its own scratch: the chunks run at once in the wide kernel.
     control_cols, physics_cols = np.empty((chunks, CONTROL_COLUMNS, 32)), np.empty((chunks, PHYSICS_COLUMNS, 32))
+    cut = np.arange(chunks + 1) * n // chunks  # chunk c is the rows cut[c]:cut[c + 1]
     for flown in range(periods):
         t = (tick + flown) * control_dt
         for c in prange(chunks):
-            lo, hi = c * n // chunks, (c + 1) * n // chunks
+            lo, hi = cut[c], cut[c + 1]
             for i in range(lo, hi):
                 xy[i, 0], xy[i, 1] = state[i, _X], state[i, _Y]
                 vel[i, 0], vel[i, 1] = state[i, _VX], state[i, _VY]
@@ -1135,7 +1136,7 @@ def _periods_py(chunks, periods, tick, record_every, control_dt, t_max, substeps
                     out[4, i, c] = out[0, i, c] + out[1, i, c] + out[2, i, c] + out[3, i, c]
                 potential[i] = pot
         for c in prange(chunks):
-            for i in range(c * n // chunks, (c + 1) * n // chunks):
+            for i in range(cut[c], cut[c + 1]):
                 closest = np.inf
                 for j in range(m):
                     closest = minimum(closest, surface[i, j])
@@ -1165,12 +1166,12 @@ def _periods_py(chunks, periods, tick, record_every, control_dt, t_max, substeps
         for c in prange(chunks):
             control_loop(control_cols[c], state, force, altitude, mass, gravity, inertia, mixer_inv, speed_min,
                          speed_max, tan_tilt, kp_z, kd_z, kp_att, kd_att, kp_yaw, kd_yaw, u, w2, rotors, saturated,
-                         c * n // chunks, (c + 1) * n // chunks)  # fmt: skip
+                         cut[c], cut[c + 1])  # fmt: skip
         for i in range(n):
             if saturated[i]:
                 return flown, _NEEDS_PYTHON, recorded
         for c in prange(chunks):
-            lo, hi = c * n // chunks, (c + 1) * n // chunks
+            lo, hi = cut[c], cut[c + 1]
             for i in range(lo, hi):
                 min_clearance[i] = minimum(min_clearance[i], clearance[i])
                 min_tilt_cos[i] = minimum(min_tilt_cos[i], tilt_cos[i])
@@ -1189,7 +1190,7 @@ def _periods_py(chunks, periods, tick, record_every, control_dt, t_max, substeps
                 fill_row(records[recorded], i, t, state, rotors, out, force, potential, clearance)
             recorded += 1
         for c in prange(chunks):
-            lo, hi = c * n // chunks, (c + 1) * n // chunks
+            lo, hi = cut[c], cut[c + 1]
             integrate(physics_cols[c], state, rotors, mixer, mass, inertia, gravity, dt, substeps, lo, hi)
             for i in range(lo, hi):
                 mx, my = state[i, _X] - xy[i, 0], state[i, _Y] - xy[i, 1]
@@ -1265,9 +1266,9 @@ def _chunks(n: int) -> int:
     """The chunks a batch of ``n`` vehicles flies in: one per numba thread of the
     calling thread (:func:`numba.set_num_threads`), at least :data:`WIDE_ROWS` vehicles
     each. A smaller batch asks numba nothing (its threads start only when first asked)."""
-    if n < 2 * WIDE_ROWS:
+    if n < 2 * WIDE_ROWS:  # a sweep's batches, for one (its workers, one per core, are its parallelism)
         return 1
-    return max(1, min(numba.get_num_threads(), n // WIDE_ROWS))
+    return min(numba.get_num_threads(), n // WIDE_ROWS)
 
 
 _X, _Y, _Z, _VX, _VY, _ROLL, _PITCH = S.X, S.Y, S.Z, S.VX, S.VY, S.ROLL, S.PITCH

@@ -550,7 +550,7 @@ were below the level; :func:`_squares` swaps them when it is not."""
 @numba.njit(cache=True, nogil=True)
 def _squares(level, xs, ys, values, heights):
     """The segments of :func:`contour_lines`, cell by cell in row-major order, each
-    cell's levels in turn (``values`` rising). A cell with a corner that is not a number
+    cell's levels in turn (``values`` rising). A cell with a corner that is not finite
     has none."""
     ny, nx = level.shape
     count = 0

@@ -28,7 +28,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numba
 import numpy as np
 
 from apf_viz.flight.simulation import Outcome, RunResult, Simulation, make_vehicle, sim_params
@@ -524,10 +523,10 @@ class _Executor:
 
     def submit(self, fn: Callable[..., Any], *args: Any) -> Any:
         if self._client is not None:
-            return self._client.submit(_one_thread, fn, *args, pure=False)
+            return self._client.submit(fn, *args, pure=False)
         if self._pool is not None:
-            return self._pool.submit(_one_thread, fn, *args)
-        return _here(_one_thread, fn, *args)
+            return self._pool.submit(fn, *args)
+        return _here(fn, *args)
 
     def as_completed(self, futures: list[Any]) -> Iterable[Any]:
         if self._client is not None:
@@ -543,18 +542,6 @@ class _Executor:
             self._client.close()
         if self._cluster is not None:
             self._cluster.close()
-
-
-def _one_thread(fn: Callable[..., Any], *args: Any) -> Any:
-    """``fn(*args)`` with numba's kernels on the calling thread alone (a big batch would
-    take a thread per core, :func:`apf_viz.flight.simulation._chunks`): a sweep's
-    parallelism is its workers, one per core."""
-    before = numba.get_num_threads()
-    numba.set_num_threads(1)
-    try:
-        return fn(*args)
-    finally:
-        numba.set_num_threads(before)
 
 
 def _here(fn: Callable[..., Any], *args: Any) -> Future:
