@@ -7,6 +7,7 @@ import threading
 import time
 
 import pytest
+from helpers import wait_for
 
 from apf_viz.app import surface_service
 from apf_viz.app.surface_service import SurfaceService
@@ -139,3 +140,54 @@ def test_an_edits_map_is_asked_for_before_the_flight_is_rebuilt_and_never_an_old
         assert [tag for tag, _ in asked] == [new.world_version, future.version]
     finally:
         app.stop()
+
+
+@pytest.mark.slow
+def test_the_worker_survives_a_map_that_fails_and_the_service_a_worker_that_dies(caplog):
+    """A map whose drawing raises in the worker is logged and not shown, and the worker
+    draws the next; a worker that dies (killed) leaves the service drawing in the server."""
+    from apf_viz.output.maps import MapOptions
+    from apf_viz.planning import choose_planner
+    from apf_viz.worlds import scene as sc
+
+    fig7 = sc.load("paper_fig7")
+    args = (fig7, choose_planner(None, fig7.planner), None, MapOptions(glb=False))
+    shown: list[int] = []
+    service = SurfaceService(lambda tag, drawn: shown.append(tag), worker=True)
+    try:
+        service.request("first", 1, args)
+        assert service.sent(1, timeout=60.0) is not None
+        with caplog.at_level("ERROR", logger=surface_service.__name__):
+            service.request("bad", 2, (*args[:3], "not options"))  # the worker's draw raises
+            wait_for(lambda: any("surface not rebuilt" in r.message for r in caplog.records), timeout=30.0,
+                     what="the failed map logged")  # fmt: skip
+            service.request("after", 3, args)
+            assert service.sent(3, timeout=30.0) is not None
+        assert service.in_worker and shown[-1] == 3 and 2 not in shown, shown
+        assert any("not options" in r.exc_text or "AttributeError" in r.exc_text for r in caplog.records if r.exc_text)
+        service._pool.process.kill()  # the worker dies: the next map is drawn here
+        service._pool.process.join(timeout=10)
+        service.request("orphan", 4, args)
+        assert service.sent(4, timeout=30.0) is not None
+        assert not service.in_worker and shown[-1] == 4
+    finally:
+        service.close()
+
+
+def test_the_worker_stays_awake_for_a_while_and_wakes_for_a_request():
+    import multiprocessing
+
+    mine, theirs = multiprocessing.Pipe()
+    try:
+        t0 = time.perf_counter()
+        surface_service._stay_awake(theirs, 0.2)  # nothing comes: awake for 0.2 s, then back
+        idle = time.perf_counter() - t0
+        mine.send("work")
+        t0 = time.perf_counter()
+        surface_service._stay_awake(theirs, 5.0)  # something to read: back at once
+        woken = time.perf_counter() - t0
+    finally:
+        mine.close()
+        theirs.close()
+    assert 0.2 <= idle < 1.0, idle
+    assert woken < 0.5, woken

@@ -7,6 +7,7 @@ the counts, a map that arrives while paused, the screenshot's size on a slow bro
 from __future__ import annotations
 
 import dataclasses
+import io
 import math
 import time
 from collections import Counter
@@ -15,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from helpers import wait_for
+from PIL import Image
 
 from apf_viz.app import commands as cmd
 from apf_viz.flight.simulation import Outcome, Simulation, make_vehicle
@@ -396,6 +398,11 @@ def test_a_new_map_updates_the_nodes_of_the_last_one_in_place(make_app, fig9_tra
             assert view._map[key] is handle and view._map[key].name == handle.name
     assert view._glb is glb
     assert view._map["ground"].image is drawn.image
+    # The browser is sent the JPEG the map's worker encoded, and it is the map's image.
+    ground = view._map["ground"]
+    assert ground._format == "jpeg" and ground._data == drawn.jpeg
+    decoded = np.asarray(Image.open(io.BytesIO(ground._data)).convert("RGB")).astype(int)
+    assert decoded.shape == drawn.image.shape and np.abs(decoded - drawn.image).mean() < 2.0
     lifted = drawn.contours + np.array([0.0, 0.0, 0.02], dtype=np.float32)
     assert np.array_equal(view._map["/map/contours"].points, lifted.astype(np.float32))
     assert np.array_equal(view._map["/map/arrows"].points, drawn.arrows.astype(np.float32))

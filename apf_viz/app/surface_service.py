@@ -9,6 +9,9 @@ the scene the worker already draws the next (a drag's maps come at the pace of t
 slower of the two, not of both in turn), and a map that a newer one overtook before it
 was handed over is dropped. A map of a scene since replaced (a load) is not waited for
 once it has taken :data:`OBSOLETE_AFTER_S`: the worker is stopped and another started.
+The worker has a pipe of its own (no executor's threads between the service's thread
+and the map), and stays awake a moment after each map (:data:`AWAKE_S`), since an
+edit's maps come in bursts.
 The maps a planner's map solves are solved here, where its flights solve the same,
 and handed to the worker with the request (:func:`apf_viz.output.maps.solves_for`).
 It records when each was handed over, for the benchmark and the tests
@@ -29,12 +32,11 @@ import contextlib
 import logging
 import multiprocessing
 import os
+import pickle
 import signal
 import threading
 import time
 from collections.abc import Callable, Hashable
-from concurrent.futures import ProcessPoolExecutor
-from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
 from apf_viz.output import maps as surfaces
@@ -58,6 +60,14 @@ world's map can take the worker tens of seconds). A map of the same scene (a dra
 is always waited for: the next one would take as long."""
 POLL_S = 0.02
 """How often the service checks, while the worker draws, whether that map is obsolete, s."""
+AWAKE_S = 0.3
+"""How long the worker stays awake after a map, s: it polls its pipe, giving the core
+to any other process that wants it (``sched_yield``), instead of sleeping on it. The
+maps of an edit come in bursts (a drag at 20 Hz, a slider's run, moves a few per
+second), and a core that has slept is slow to draw the next one: on the 2-core
+development machine a map drawn 250 ms after the last took 13-14 ms asleep between
+the two and 9.4-9.6 ms awake (the same map, 9 ms back to back); its clock and caches
+stay warm. Past this the worker sleeps until the next request."""
 PARENT_POLL_S = 0.2
 """How often the worker checks that the server that started it is still there, s."""
 
@@ -91,9 +101,9 @@ class SurfaceService:
         self._sent: list[tuple[int, float]] = []
         """``(tag, when handed over)`` of each surface, perf_counter s."""
         self._closed = False
-        self._pool: ProcessPoolExecutor | None = None
+        self._pool: _Worker | None = None
         if worker:
-            self._pool = _worker()
+            self._pool = _Worker()
         self._ready: tuple[int, surfaces.Drawn] | None = None
         """The newest computed map not yet handed over."""
         self._has_ready = threading.Event()
@@ -142,7 +152,7 @@ class SurfaceService:
             if thread.is_alive():
                 thread.join(timeout=10)
         if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool.stop()
 
     def _loop(self) -> None:
         last = 0.0
@@ -196,23 +206,24 @@ class SurfaceService:
                 self._done.notify_all()
 
     def _compute(self, args: tuple[Any, ...], scene: Hashable = None) -> surfaces.Drawn:
-        pool = self._pool
-        if pool is not None:
+        worker = self._pool
+        if worker is not None:
             started = time.perf_counter()
+
+            def give_up() -> bool:  # polled while the worker draws
+                waited = time.perf_counter() - started
+                if waited > WORKER_TIMEOUT_S:
+                    raise TimeoutError
+                return waited > OBSOLETE_AFTER_S and self._scene != scene and not self._closed
+
             try:
-                future = pool.submit(surfaces.draw, *args, solves=self._solves(args))
-                while True:
-                    try:
-                        return future.result(timeout=POLL_S)
-                    except TimeoutError:
-                        now = time.perf_counter()
-                        if now - started > WORKER_TIMEOUT_S:
-                            raise
-                        if now - started > OBSOLETE_AFTER_S and self._scene != scene and not self._closed:
-                            self._restart(pool)
-                            raise _Obsolete from None
-            except (BrokenProcessPool, TimeoutError, OSError) as e:
+                return worker.draw(args, self._solves(args), give_up)
+            except _Obsolete:
+                self._restart(worker)
+                raise
+            except (_WorkerGone, TimeoutError, OSError, EOFError) as e:
                 log.warning("surface worker failed (%s); computing surfaces in the server", type(e).__name__)
+                worker.stop()
                 self._pool = None
         return surfaces.draw(*args)
 
@@ -226,14 +237,10 @@ class SurfaceService:
             log.debug("map solves not shared", exc_info=True)
             return []
 
-    def _restart(self, pool: ProcessPoolExecutor) -> None:
-        """Stop the worker of ``pool`` (it draws an obsolete map) and start another."""
-        processes: dict[Any, Any] = getattr(pool, "_processes", None) or {}  # the executor's own, by pid
-        for process in list(processes.values()):
-            with contextlib.suppress(OSError, AttributeError):
-                process.kill()
-        pool.shutdown(wait=False, cancel_futures=True)
-        self._pool = _worker()
+    def _restart(self, worker: _Worker) -> None:
+        """Stop ``worker`` (it draws an obsolete map) and start another."""
+        worker.stop()
+        self._pool = _Worker()
         self.restarts += 1
 
 
@@ -241,13 +248,75 @@ class _Obsolete(Exception):
     """The map being drawn is of a scene that is gone."""
 
 
-def _worker() -> ProcessPoolExecutor:
-    """The worker process, spawned and started now (not at the first request)."""
-    pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"),
-                               initializer=_worker_starts, initargs=(os.getpid(),))  # fmt: skip
-    with _interrupts_ignored(), main_not_reimported():  # the worker needs only apf_viz.output.maps
-        pool.submit(int)
-    return pool
+class _WorkerGone(Exception):
+    """The worker process ended (it was killed, or it crashed)."""
+
+
+class _Worker:
+    """The worker process, spawned and started now (not at the first request), and the
+    pipe of its own that a map's work goes down and the map comes back up: the thread
+    that asks waits on the pipe itself, with no executor's threads between (each a hand
+    to wait for the interpreter lock while the runner rebuilds a flight)."""
+
+    def __init__(self) -> None:
+        context = multiprocessing.get_context("spawn")
+        self._conn, child = context.Pipe()
+        self.process = context.Process(target=_serve, args=(child, os.getpid()), name="apf-viz-maps", daemon=True)
+        with _interrupts_ignored(), main_not_reimported():  # the worker needs only apf_viz.output.maps
+            self.process.start()
+        child.close()
+
+    def draw(self, args: tuple[Any, ...], solves: list, give_up: Callable[[], bool]) -> surfaces.Drawn:
+        """``surfaces.draw(*args, solves=solves)`` in the worker; raises :class:`_Obsolete`
+        as soon as ``give_up()`` (polled every :data:`POLL_S`) says so, the worker's
+        exception if the map failed, :class:`_WorkerGone` if the worker ended."""
+        self._conn.send((args, solves))
+        while not self._conn.poll(POLL_S):
+            if not self.process.is_alive():
+                raise _WorkerGone
+            if give_up():
+                raise _Obsolete
+        ok, value = self._conn.recv()
+        if not ok:
+            raise value
+        return value
+
+    def stop(self) -> None:
+        """Kill the worker (whatever it draws is not needed) and close its pipe."""
+        with contextlib.suppress(OSError, AttributeError, ValueError):
+            self.process.kill()
+            self.process.join(timeout=5)
+        self._conn.close()
+
+
+def _serve(conn: Any, parent: int) -> None:
+    """The worker's loop: a map's work from ``conn``, its map (or the exception that
+    stopped it) back, until the server closes the pipe."""
+    _worker_starts(parent)
+    while True:
+        _stay_awake(conn, AWAKE_S)
+        try:
+            args, solves = conn.recv()
+        except (EOFError, OSError):  # the server is gone, or closed the pipe
+            return
+        try:
+            reply: tuple[bool, Any] = (True, surfaces.draw(*args, solves=solves))
+        except Exception as e:  # the server logs it, and draws the next map
+            reply = (False, e)
+        try:
+            conn.send(reply)
+        except (pickle.PicklingError, TypeError, AttributeError):  # an exception that does not pickle
+            conn.send((False, RuntimeError(f"{type(reply[1]).__name__}: {reply[1]}")))
+
+
+def _stay_awake(conn: Any, seconds: float) -> None:
+    """Return when ``conn`` has something to read or ``seconds`` have passed, polling
+    and yielding the core meanwhile (:data:`AWAKE_S`): a process that yields runs only
+    while no other process wants the core."""
+    give_way = getattr(os, "sched_yield", None) or (lambda: time.sleep(0))
+    deadline = time.perf_counter() + seconds
+    while time.perf_counter() < deadline and not conn.poll(0):
+        give_way()
 
 
 def _worker_starts(parent: int) -> None:

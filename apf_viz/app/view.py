@@ -721,13 +721,14 @@ class SceneView:
         centre = ((xs[0] + xs[-1]) / 2, (ys[0] + ys[-1]) / 2, MAP_Z)
         old = self._map.get("ground")
         if old is not None:
-            old.image = drawn.image
+            _set_image(old, drawn)
             old.render_width, old.render_height = width, height
             old.position = centre
             old.visible = visible
             return old
         return self.scene.add_image(
-            "/map/ground", drawn.image, render_width=width, render_height=height, format="jpeg", jpeg_quality=90,
+            "/map/ground", drawn.image, render_width=width, render_height=height, format="jpeg",
+            jpeg_quality=surfaces.JPEG_QUALITY,
             cast_shadow=False, receive_shadow=False, visible=visible, position=centre,
         )  # fmt: skip
 
@@ -790,6 +791,19 @@ class SceneView:
     def _surface_handles(self) -> list:
         """Every handle of the map on the scene (the tests read their names)."""
         return [h for h in [*self._map.values(), self._glb] if h is not None]
+
+
+def _set_image(handle: viser.ImageHandle, drawn: surfaces.Drawn) -> None:
+    """Give the ground map's node ``handle`` the image of ``drawn``, sending the JPEG the
+    map's worker encoded (:attr:`~apf_viz.output.maps.Drawn.jpeg`) as viser's own
+    ``image`` setter sends the one it encodes (viser 1.1: the ``_format`` and ``_data``
+    props); without one, through that setter."""
+    if not drawn.jpeg:
+        handle.image = drawn.image
+        return
+    handle._image = drawn.image
+    handle._format = "jpeg"
+    handle._data = drawn.jpeg
 
 
 def _paler(rgb: tuple[int, int, int], keep: float = 0.45) -> tuple[int, int, int]:

@@ -46,6 +46,8 @@ PIXELS_PER_CELL = 3
 """Pixels of the ground map per grid cell (the texture is smoothed between them)."""
 MAX_PIXELS = 512
 """Largest side of the ground map, px."""
+JPEG_QUALITY = 90
+"""The quality of the ground map's JPEG, 0-100 (the browser is sent a JPEG)."""
 
 
 @dataclass(frozen=True)
@@ -440,6 +442,9 @@ class Drawn:
     colour_bar: ColourBar
     options: MapOptions
     timings: dict[str, float]
+    jpeg: bytes = b""
+    """:attr:`image` as the JPEG the browser is sent (:data:`JPEG_QUALITY`), encoded
+    where the map is drawn (the server only hands it on); empty with the 3D surface."""
     """Wall time of each stage, ms: ``potential`` (grid, minima, saddles), ``basins``,
     ``heat_map``, ``contours``, ``arrows``, ``glb``."""
 
@@ -698,6 +703,7 @@ def draw(scene: Scene, planner: str | Planner, overrides: dict | None, options: 
     lap("basins")
     shown = basin if options.basins else None
     image = ground_map(surf, shown, heat=options.heat) if not options.relief else np.zeros((1, 1, 3), np.uint8)
+    jpeg = as_jpeg(image) if not options.relief else b""
     lap("heat_map")
     depth = options.depth if options.relief else None
     contours = contour_lines(surf, depth=depth) if options.contours else np.zeros((0, 2, 3), np.float32)
@@ -723,4 +729,15 @@ def draw(scene: Scene, planner: str | Planner, overrides: dict | None, options: 
         return np.column_stack([points, z])
 
     return Drawn(surf, basin, image, contours, np.asarray(arrows, dtype=np.float32), glb, placed(surf.minima),
-                 placed(surf.saddles), colour_bar(surf), options, timings)  # fmt: skip
+                 placed(surf.saddles), colour_bar(surf), options, timings, jpeg)  # fmt: skip
+
+
+def as_jpeg(image: np.ndarray, quality: int = JPEG_QUALITY) -> bytes:
+    """``image`` ``(H, W, 3)`` uint8 as JPEG bytes, by Pillow directly: a 300 x 300 map
+    in some 0.5 ms, where the route through imageio that viser takes without OpenCV
+    spends 4 ms finding its plugin."""
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(image, dtype=np.uint8)).save(buf, format="jpeg", quality=quality)
+    return buf.getvalue()
