@@ -602,6 +602,23 @@ def test_a_few_points_cluster_as_scipys_connected_components_cluster_them():
         assert mine[0] == count and np.array_equal(mine[1], label)
 
 
+def test_the_basins_block_exactly_the_grid_points_inside_an_obstacle():
+    """The compiled marking of the grid points inside obstacles (on a rim too) against
+    the distances themselves, on crowded random worlds, the grid's edges included."""
+    rng = np.random.default_rng(5)
+    xs, ys = np.linspace(0.0, 100.0, 101), np.linspace(-20.0, 60.0, 81)
+    for _ in range(30):
+        m = int(rng.integers(1, 60))
+        obstacles = np.column_stack([rng.uniform(-10, 110, m), rng.uniform(-30, 70, m), rng.uniform(0.1, 9.0, m)])
+        obstacles[0] = [50.0, 20.0, 3.0]  # grid points on its rim: 3 m from the centre exactly
+        label = np.zeros((len(ys), len(xs)), dtype=np.intp)
+        surfaces._block(label, xs, ys, obstacles)
+        gx, gy = np.meshgrid(xs, ys)
+        inside = (np.hypot(gx[..., None] - obstacles[:, 0], gy[..., None] - obstacles[:, 1]) <= obstacles[:, 2]).any(-1)
+        assert np.array_equal(label == surfaces.BLOCKED, inside)
+        assert label[20 + 20, 53] == surfaces.BLOCKED  # the rim point (53, 20)
+
+
 def test_the_contour_lines_are_contourpys_segments_for_segment(fig7):
     """Marching squares against contourpy (matplotlib's contouring) on two maps: the same
     segments (to the millimetre, either way round), at the heights asked for."""

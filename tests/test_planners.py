@@ -122,3 +122,25 @@ def test_planners_read_only_the_parameters_they_list():
             # in the simulation (apf_viz.planning.guides, apf_viz.planning.governor), not on the field's map
             if f.name not in ("damping", "sensing_range", *GUIDE_FIELDS):
                 assert differs == (f.name in p.uses), (p.name, f.name)
+
+
+def test_the_compiled_gap_test_gives_the_trees_answers():
+    """:func:`_crossed` tries every obstacle against every pair while they are few, and
+    only those a k-d tree finds near the gap past that: the same answers on crowded
+    random worlds (touching, overlapping and far-apart discs alike)."""
+    from scipy.spatial import Delaunay
+
+    from apf_viz.planning.paper import _crossed_all, _crossed_near
+
+    rng = np.random.default_rng(7)
+    crossed = 0
+    for m in (3, 5, 12, 40, 120):
+        for _ in range(20):
+            obstacles = np.column_stack([rng.uniform(0, 100, (m, 2)), rng.uniform(0.2, 8.0, m)])
+            s = Delaunay(obstacles[:, :2]).simplices
+            edges = np.unique(np.sort(np.concatenate([s[:, [0, 1]], s[:, [1, 2]], s[:, [0, 2]]]), axis=1), axis=0)
+            edges = edges.astype(np.intp)
+            near = _crossed_near(obstacles, edges)
+            assert np.array_equal(_crossed_all(obstacles, edges), near), m
+            crossed += int(near.sum())
+    assert crossed > 100  # the worlds cross many gaps: the test compares answers of both kinds

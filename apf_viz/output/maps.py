@@ -374,12 +374,24 @@ def basins(surface: Surface, scene: Scene, goal_cells: float = 2.0) -> Basins:
     counts = np.bincount(cluster, minlength=n)
     centres = np.column_stack([np.bincount(cluster, points[:, k], n) / counts for k in range(2)])
     label = kind[cluster][where].reshape(ny, nx)
-    for o in scene.obstacles:  # each on the window of rows and columns it covers
-        i0, i1 = np.searchsorted(ys, o.y - o.radius), np.searchsorted(ys, o.y + o.radius, side="right")
-        j0, j1 = np.searchsorted(xs, o.x - o.radius), np.searchsorted(xs, o.x + o.radius, side="right")
-        inside = np.hypot(xs[None, j0:j1] - o.x, ys[i0:i1, None] - o.y) <= o.radius
-        label[i0:i1, j0:j1][inside] = BLOCKED
+    _block(label, np.ascontiguousarray(xs, dtype=float), np.ascontiguousarray(ys, dtype=float),
+           np.ascontiguousarray(scene.obstacle_array(), dtype=float).reshape(-1, 3))  # fmt: skip
     return Basins(label, centres[traps].reshape(-1, 2))
+
+
+@numba.njit(cache=True, nogil=True)
+def _block(label, xs, ys, obstacles):
+    """Mark :data:`BLOCKED` the grid points of ``label`` ``(ny, nx)`` inside an obstacle
+    (``(M, 3)``: x, y, radius, m; within the radius, on its edge too), each obstacle on
+    the window of rows and columns it covers."""
+    for m in range(len(obstacles)):
+        ox, oy, r = obstacles[m, 0], obstacles[m, 1], obstacles[m, 2]
+        i0, i1 = np.searchsorted(ys, oy - r), np.searchsorted(ys, oy + r, side="right")
+        j0, j1 = np.searchsorted(xs, ox - r), np.searchsorted(xs, ox + r, side="right")
+        for i in range(i0, i1):
+            for j in range(j0, j1):
+                if math.hypot(xs[j] - ox, ys[i] - oy) <= r:
+                    label[i, j] = BLOCKED
 
 
 # What the view draws --------------------------------------------------------------------

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from apf_viz.checks import ParamError
@@ -94,16 +95,61 @@ def neighbour_pairs(obstacles: np.ndarray) -> np.ndarray:
             direction = np.linalg.svd(along, full_matrices=False)[2][0]
             order = np.argsort(along @ direction, kind="stable")
             edges = np.stack([order[:-1], order[1:]], axis=1)
-        edges = np.unique(np.sort(edges, axis=1), axis=0).astype(np.intp)
-    edges = edges[~_crossed(obstacles, edges)]
-    return edges[np.lexsort((edges[:, 1], edges[:, 0]))]
+        edges = np.sort(edges, axis=1).astype(np.intp)
+        codes = np.unique(edges[:, 0] * m + edges[:, 1])  # each pair once, in order of i then j
+        edges = np.stack([codes // m, codes % m], axis=1)
+    return edges[~_crossed(obstacles, edges)]
 
 
 def _crossed(obstacles: np.ndarray, edges: np.ndarray) -> np.ndarray:
     """For each pair of ``edges``, does a third obstacle reach the segment between the
-    pair's two surfaces (the gap itself)? ``(P,)`` bool."""
+    pair's two surfaces (the gap itself)? ``(P,)`` bool. Every obstacle is tried against
+    every pair in a compiled loop while they are few (:data:`CROSS_ALL_PAIRS`); past
+    that, only those a k-d tree finds within reach of the gap's midpoint."""
     if len(edges) == 0 or len(obstacles) < 3:
         return np.zeros(len(edges), dtype=bool)
+    if len(edges) * len(obstacles) <= CROSS_ALL_PAIRS:
+        return _crossed_all(np.ascontiguousarray(obstacles, dtype=float), np.ascontiguousarray(edges, dtype=np.intp))
+    return _crossed_near(obstacles, edges)
+
+
+CROSS_ALL_PAIRS = 200_000
+"""Up to this many (pair, obstacle) tests, :func:`_crossed` tries them all (some 50 us
+for 50 obstacles, where the tree took 300 us); 500 obstacles' 1,500 pairs are 750,000."""
+
+
+@numba.njit(cache=True, nogil=True)
+def _crossed_all(obstacles, edges):
+    """:func:`_crossed` by every obstacle against every pair, in the operations of
+    :func:`_crossed_near`, and within the same reach of the gap's midpoint (half the
+    gap and the largest radius: the same answers, where the segment between two
+    overlapping discs' surfaces reaches beyond it)."""
+    out = np.zeros(len(edges), dtype=np.bool_)
+    top = obstacles[:, 2].max()
+    for e in range(len(edges)):
+        i, j = edges[e, 0], edges[e, 1]
+        ax, ay = obstacles[j, 0] - obstacles[i, 0], obstacles[j, 1] - obstacles[i, 1]
+        length = math.hypot(ax, ay)
+        ux, uy = ax / max(length, 1e-12), ay / max(length, 1e-12)
+        px, py = obstacles[i, 0] + ux * obstacles[i, 2], obstacles[i, 1] + uy * obstacles[i, 2]
+        qx, qy = obstacles[j, 0] - ux * obstacles[j, 2], obstacles[j, 1] - uy * obstacles[j, 2]
+        dx, dy = qx - px, qy - py
+        dd = max(dx * dx + dy * dy, 1e-24)
+        mx, my = 0.5 * (px + qx), 0.5 * (py + qy)
+        reach = 0.5 * max(length - obstacles[i, 2] - obstacles[j, 2], 0.0) + top + 1e-9
+        for k in range(len(obstacles)):
+            if k == i or k == j or math.hypot(obstacles[k, 0] - mx, obstacles[k, 1] - my) > reach:
+                continue
+            t = min(max(((obstacles[k, 0] - px) * dx + (obstacles[k, 1] - py) * dy) / dd, 0.0), 1.0)
+            if math.hypot(obstacles[k, 0] - (px + t * dx), obstacles[k, 1] - (py + t * dy)) < obstacles[k, 2]:
+                out[e] = True
+                break
+    return out
+
+
+def _crossed_near(obstacles: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """:func:`_crossed` for many: only the obstacles a k-d tree finds within reach of
+    each gap's midpoint are tried."""
     from scipy.spatial import KDTree
 
     a, b = obstacles[edges[:, 0]], obstacles[edges[:, 1]]
