@@ -191,3 +191,26 @@ def test_the_worker_stays_awake_for_a_while_and_wakes_for_a_request():
         theirs.close()
     assert 0.2 <= idle < 1.0, idle
     assert woken < 0.5, woken
+
+
+def test_a_maps_arrays_come_through_shared_memory_or_down_the_pipe_when_they_do_not_fit():
+    from multiprocessing import shared_memory
+
+    import numpy as np
+
+    reply = (True, {"image": np.arange(3 * 4 * 3, dtype=np.uint8).reshape(3, 4, 3), "u": np.linspace(0, 1, 7),
+                    "note": "a map"})  # fmt: skip
+    shared = shared_memory.SharedMemory(create=True, size=1024)
+    try:
+        small = surface_service._packed(reply, shared)
+        assert len(small) < 300  # the arrays' 92 bytes went to shared memory, only their pickle down the pipe
+        ok, got = surface_service._unpacked(small, shared)
+        shared.buf[:128] = bytes(128)  # the worker writes the next map there: what came out is a copy
+        assert ok and got["note"] == "a map"
+        assert np.array_equal(got["image"], reply[1]["image"]) and np.array_equal(got["u"], reply[1]["u"])
+        big = (True, np.ones(1000))  # 8,000 bytes do not fit in 1,024
+        ok, got = surface_service._unpacked(surface_service._packed(big, shared), shared)
+        assert ok and np.array_equal(got, np.ones(1000))
+    finally:
+        shared.close()
+        shared.unlink()

@@ -37,6 +37,7 @@ import signal
 import threading
 import time
 from collections.abc import Callable, Hashable
+from multiprocessing import shared_memory
 from typing import Any
 
 from apf_viz.output import maps as surfaces
@@ -261,7 +262,13 @@ class _Worker:
     def __init__(self) -> None:
         context = multiprocessing.get_context("spawn")
         self._conn, child = context.Pipe()
-        self.process = context.Process(target=_serve, args=(child, os.getpid()), name="apf-viz-maps", daemon=True)
+        try:
+            self._shared: shared_memory.SharedMemory | None = shared_memory.SharedMemory(create=True, size=SHARED_BYTES)
+        except OSError:  # no shared memory here (a small /dev/shm): the maps come down the pipe
+            self._shared = None
+        name = self._shared.name if self._shared is not None else None
+        self.process = context.Process(target=_serve, args=(child, os.getpid(), name), name="apf-viz-maps",
+                                       daemon=True)  # fmt: skip
         with _interrupts_ignored(), main_not_reimported():  # the worker needs only apf_viz.output.maps
             self.process.start()
         child.close()
@@ -276,7 +283,7 @@ class _Worker:
                 raise _WorkerGone
             if give_up():
                 raise _Obsolete
-        ok, value = self._conn.recv()
+        ok, value = _unpacked(self._conn.recv_bytes(), self._shared)
         if not ok:
             raise value
         return value
@@ -287,12 +294,19 @@ class _Worker:
             self.process.kill()
             self.process.join(timeout=5)
         self._conn.close()
+        if self._shared is not None:
+            with contextlib.suppress(OSError):
+                self._shared.close()
+                self._shared.unlink()
+            self._shared = None
 
 
-def _serve(conn: Any, parent: int) -> None:
+def _serve(conn: Any, parent: int, shared_name: str | None = None) -> None:
     """The worker's loop: a map's work from ``conn``, its map (or the exception that
-    stopped it) back, until the server closes the pipe."""
+    stopped it) back, until the server closes the pipe; the map's arrays through the
+    shared memory ``shared_name`` (:func:`_packed`)."""
     _worker_starts(parent)
+    shared = shared_memory.SharedMemory(name=shared_name) if shared_name is not None else None
     while True:
         _stay_awake(conn, AWAKE_S)
         try:
@@ -304,9 +318,47 @@ def _serve(conn: Any, parent: int) -> None:
         except Exception as e:  # the server logs it, and draws the next map
             reply = (False, e)
         try:
-            conn.send(reply)
+            message = _packed(reply, shared)
         except (pickle.PicklingError, TypeError, AttributeError):  # an exception that does not pickle
-            conn.send((False, RuntimeError(f"{type(reply[1]).__name__}: {reply[1]}")))
+            message = _packed((False, RuntimeError(f"{type(reply[1]).__name__}: {reply[1]}")), None)
+        conn.send_bytes(message)
+
+
+SHARED_BYTES = 16 << 20
+"""The shared memory through which a map's arrays come from the worker, bytes (a
+101 x 101 map's are some 0.7 MB; a bigger map comes down the pipe). Through the pipe,
+0.7 MB took 1.6 ms more than a few bytes; a copy out of shared memory takes 0.1 ms."""
+
+
+def _packed(reply: Any, shared: shared_memory.SharedMemory | None) -> bytes:
+    """``reply`` pickled for the pipe, its arrays' data (pickle protocol 5's out-of-band
+    buffers) written into ``shared`` one after another when they fit."""
+    buffers: list[pickle.PickleBuffer] = []
+    data = pickle.dumps(reply, protocol=5, buffer_callback=buffers.append)
+    views = [b.raw() for b in buffers]
+    if shared is None or sum(v.nbytes for v in views) > shared.size:
+        return pickle.dumps((None, pickle.dumps(reply, protocol=5)))
+    buf, at = shared.buf, 0
+    assert buf is not None
+    for v in views:
+        buf[at : at + v.nbytes] = v
+        at += v.nbytes
+    return pickle.dumps(([v.nbytes for v in views], data))
+
+
+def _unpacked(message: bytes, shared: shared_memory.SharedMemory | None) -> Any:
+    """What :func:`_packed` packed: each array's data copied out of ``shared`` (the
+    worker writes the next map there)."""
+    sizes, data = pickle.loads(message)
+    if sizes is None:
+        return pickle.loads(data)
+    buf = shared.buf if shared is not None else None
+    assert buf is not None
+    buffers, at = [], 0
+    for n in sizes:
+        buffers.append(bytearray(buf[at : at + n]))
+        at += n
+    return pickle.loads(data, buffers=buffers)
 
 
 def _stay_awake(conn: Any, seconds: float) -> None:
