@@ -36,6 +36,7 @@ import pickle
 import signal
 import threading
 import time
+import weakref
 from collections.abc import Callable, Hashable
 from multiprocessing import shared_memory
 from typing import Any
@@ -267,6 +268,9 @@ class _Worker:
         except OSError:  # no shared memory here (a small /dev/shm): the maps come down the pipe
             self._shared = None
         name = self._shared.name if self._shared is not None else None
+        # Unlinked when the worker is stopped, or at the latest as the program exits
+        # (a script that never stops its app leaves nothing in /dev/shm, and no warning).
+        self._release = weakref.finalize(self, _release, self._shared)
         self.process = context.Process(target=_serve, args=(child, os.getpid(), name), name="apf-viz-maps",
                                        daemon=True)  # fmt: skip
         with _interrupts_ignored(), main_not_reimported():  # the worker needs only apf_viz.output.maps
@@ -294,11 +298,15 @@ class _Worker:
             self.process.kill()
             self.process.join(timeout=5)
         self._conn.close()
-        if self._shared is not None:
-            with contextlib.suppress(OSError):
-                self._shared.close()
-                self._shared.unlink()
-            self._shared = None
+        self._release()
+
+
+def _release(shared: shared_memory.SharedMemory | None) -> None:
+    """Close and unlink ``shared`` (once: a finalizer)."""
+    if shared is not None:
+        with contextlib.suppress(OSError, BufferError):
+            shared.close()
+            shared.unlink()
 
 
 def _serve(conn: Any, parent: int, shared_name: str | None = None) -> None:
