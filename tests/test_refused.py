@@ -101,6 +101,7 @@ EXAMPLES = {
     "UsageError": ("--port: must be in 0..65535, got 70000",),
     "Abandoned": ("the flight was abandoned: a scene was loaded in its place",),
     "_Obsolete": (),
+    "_WorkerGone": (),
 }
 """An instance of every exception the package defines, by class name (a new one must
 be added here: the test fails on a class it has no example for)."""
