@@ -67,8 +67,8 @@ AWAKE_S = 0.3
 to any other process that wants it (``sched_yield``), instead of sleeping on it. The
 maps of an edit come in bursts (a drag at 20 Hz, a slider's run, moves a few per
 second), and a core that has slept is slow to draw the next one: on the 2-core
-development machine a map drawn 250 ms after the last took 13-14 ms asleep between
-the two and 9.4-9.6 ms awake (the same map, 9 ms back to back); its clock and caches
+development machine a map drawn 250 ms after the last took 13-14.5 ms asleep between
+the two and 9.3-9.9 ms awake (the same map, 8.5-9 ms back to back); its clock and caches
 stay warm. Past this the worker sleeps until the next request."""
 PARENT_POLL_S = 0.2
 """How often the worker checks that the server that started it is still there, s."""
@@ -340,26 +340,26 @@ SHARED_BYTES = 16 << 20
 
 def _packed(reply: Any, shared: shared_memory.SharedMemory | None) -> bytes:
     """``reply`` pickled for the pipe, its arrays' data (pickle protocol 5's out-of-band
-    buffers) written into ``shared`` one after another when they fit."""
+    buffers) written into ``shared`` one after another when they fit, else sent along."""
     buffers: list[pickle.PickleBuffer] = []
     data = pickle.dumps(reply, protocol=5, buffer_callback=buffers.append)
     views = [b.raw() for b in buffers]
-    if shared is None or sum(v.nbytes for v in views) > shared.size:
-        return pickle.dumps((None, pickle.dumps(reply, protocol=5)))
+    if shared is None or sum(v.nbytes for v in views) > shared.size:  # the arrays' data down the pipe too
+        return pickle.dumps((None, data, [bytes(v) for v in views]))
     buf, at = shared.buf, 0
     assert buf is not None
     for v in views:
         buf[at : at + v.nbytes] = v
         at += v.nbytes
-    return pickle.dumps(([v.nbytes for v in views], data))
+    return pickle.dumps(([v.nbytes for v in views], data, None))
 
 
 def _unpacked(message: bytes, shared: shared_memory.SharedMemory | None) -> Any:
     """What :func:`_packed` packed: each array's data copied out of ``shared`` (the
     worker writes the next map there)."""
-    sizes, data = pickle.loads(message)
+    sizes, data, inline = pickle.loads(message)
     if sizes is None:
-        return pickle.loads(data)
+        return pickle.loads(data, buffers=inline)
     buf = shared.buf if shared is not None else None
     assert buf is not None
     buffers, at = [], 0

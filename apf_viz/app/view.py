@@ -797,10 +797,7 @@ def _set_image(handle: viser.ImageHandle, drawn: surfaces.Drawn) -> None:
     """Give the ground map's node ``handle`` the image of ``drawn``, sending the JPEG the
     map's worker encoded (:attr:`~apf_viz.output.maps.Drawn.jpeg`) as viser's own
     ``image`` setter sends the one it encodes (viser 1.1: the ``_format`` and ``_data``
-    props); without one, through that setter."""
-    if not drawn.jpeg:
-        handle.image = drawn.image
-        return
+    props)."""
     handle._image = drawn.image
     handle._format = "jpeg"
     handle._data = drawn.jpeg

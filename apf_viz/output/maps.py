@@ -374,8 +374,7 @@ def basins(surface: Surface, scene: Scene, goal_cells: float = 2.0) -> Basins:
     counts = np.bincount(cluster, minlength=n)
     centres = np.column_stack([np.bincount(cluster, points[:, k], n) / counts for k in range(2)])
     label = kind[cluster][where].reshape(ny, nx)
-    _block(label, np.ascontiguousarray(xs, dtype=float), np.ascontiguousarray(ys, dtype=float),
-           np.ascontiguousarray(scene.obstacle_array(), dtype=float).reshape(-1, 3))  # fmt: skip
+    _block(label, np.ascontiguousarray(xs, dtype=float), np.ascontiguousarray(ys, dtype=float), scene.obstacle_array())
     return Basins(label, centres[traps].reshape(-1, 2))
 
 
@@ -454,11 +453,12 @@ class Drawn:
     colour_bar: ColourBar
     options: MapOptions
     timings: dict[str, float]
-    jpeg: bytes = b""
-    """:attr:`image` as the JPEG the browser is sent (:data:`JPEG_QUALITY`), encoded
-    where the map is drawn (the server only hands it on); empty with the 3D surface."""
     """Wall time of each stage, ms: ``potential`` (grid, minima, saddles), ``basins``,
     ``heat_map``, ``contours``, ``arrows``, ``glb``."""
+    jpeg: bytes
+    """:attr:`image` as the JPEG the browser is sent (:data:`JPEG_QUALITY`), encoded
+    where the map is drawn (the server only hands it on); empty with the 3D surface
+    (no ground map is shown then)."""
 
 
 def _hex(rgb: np.ndarray) -> str:
@@ -746,8 +746,8 @@ def draw(scene: Scene, planner: str | Planner, overrides: dict | None, options: 
 
 def as_jpeg(image: np.ndarray, quality: int = JPEG_QUALITY) -> bytes:
     """``image`` ``(H, W, 3)`` uint8 as JPEG bytes, by Pillow directly: a 300 x 300 map
-    in some 0.5 ms, where the route through imageio that viser takes without OpenCV
-    spends 4 ms finding its plugin."""
+    in some 0.4 ms, where the route through imageio that viser takes without OpenCV
+    took 4.4 ms, most of it finding its plugin."""
     from PIL import Image
 
     buf = io.BytesIO()

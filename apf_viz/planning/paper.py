@@ -114,8 +114,8 @@ def _crossed(obstacles: np.ndarray, edges: np.ndarray) -> np.ndarray:
 
 
 CROSS_ALL_PAIRS = 200_000
-"""Up to this many (pair, obstacle) tests, :func:`_crossed` tries them all (some 50 us
-for 50 obstacles, where the tree took 300 us); 500 obstacles' 1,500 pairs are 750,000."""
+"""Up to this many (pair, obstacle) tests, :func:`_crossed` tries them all (some 60 us
+for 50 obstacles' 137 pairs, where the tree took 320 us); 500 obstacles' 1,500 pairs are 750,000."""
 
 
 @numba.njit(cache=True, nogil=True)
