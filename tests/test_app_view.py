@@ -19,6 +19,7 @@ from helpers import wait_for
 from PIL import Image
 
 from apf_viz.app import commands as cmd
+from apf_viz.app.view import hairlines
 from apf_viz.flight.simulation import Outcome, Simulation, make_vehicle
 from apf_viz.output import maps as surfaces
 from apf_viz.planning import potential_grid
@@ -363,6 +364,28 @@ def test_the_status_says_when_the_machine_cannot_keep_the_speed_asked(make_app, 
     assert "x4.9 achieved" in text and "busy" not in text
 
 
+def test_hairlines_are_the_segments_as_flat_slivers():
+    """Each segment of non-zero length is one triangle whose first edge is the segment
+    and whose third corner lies a thousandth of its length to its left: the triangle
+    faces +z (lit as the ground), and its wireframe draws the segment. A segment of no
+    length is dropped (its triangle would have no normal)."""
+    rng = np.random.default_rng(4)
+    segments = rng.uniform(-50.0, 50.0, (200, 2, 3)).astype(np.float32)
+    segments[:, :, 2] = rng.uniform(0.0, 1.0, (200, 1))  # level segments, at any height
+    segments[7, 1] = segments[7, 0]
+    vertices, faces = hairlines(segments)
+    kept = np.delete(segments, 7, axis=0)
+    assert vertices.dtype == np.float32 and faces.dtype == np.uint32 and faces.shape == (199, 3)
+    a, b, c = (vertices[faces[:, k]] for k in range(3))
+    assert np.array_equal(a, kept[:, 0]) and np.array_equal(b, kept[:, 1])
+    length = np.linalg.norm(kept[:, 1] - kept[:, 0], axis=1)
+    assert np.allclose(np.linalg.norm(c - b, axis=1), 1e-3 * length, rtol=1e-3)
+    normal = np.cross(b - a, c - a)
+    assert (normal[:, 2] > 0).all() and np.allclose(normal[:, :2], 0.0, atol=1e-3 * np.abs(normal[:, 2:]).max())
+    empty_v, empty_f = hairlines(np.zeros((0, 2, 3)))
+    assert empty_v.shape == (0, 3) and empty_f.shape == (0, 3)
+
+
 def test_a_new_map_updates_the_nodes_of_the_last_one_in_place(make_app, fig9_trapped):
     """The map's nodes (heat map, contours, marks, the 3D surface) are updated through
     their handles when a new map comes, not removed and made again: the same handles,
@@ -379,7 +402,7 @@ def test_a_new_map_updates_the_nodes_of_the_last_one_in_place(make_app, fig9_tra
     glb = view._glb
     assert glb is not None and all(before[k] is not None for k in ("ground", "/map/contours", "/map/arrows", "minima"))
     added = Counter()
-    for kind in ("add_image", "add_line_segments", "add_batched_meshes_simple", "add_glb"):
+    for kind in ("add_image", "add_line_segments", "add_mesh_simple", "add_batched_meshes_simple", "add_glb"):
         made = getattr(view.scene, kind)
         setattr(view.scene, kind, lambda *a, _made=made, _kind=kind, **kw: (added.update([_kind]), _made(*a, **kw))[1])
     # The obstacle that makes the trap (as fig9_trapped moves it): another map, other
@@ -404,7 +427,10 @@ def test_a_new_map_updates_the_nodes_of_the_last_one_in_place(make_app, fig9_tra
     decoded = np.asarray(Image.open(io.BytesIO(ground._data)).convert("RGB")).astype(int)
     assert decoded.shape == drawn.image.shape and np.abs(decoded - drawn.image).mean() < 2.0
     lifted = drawn.contours + np.array([0.0, 0.0, 0.02], dtype=np.float32)
-    assert np.array_equal(view._map["/map/contours"].points, lifted.astype(np.float32))
+    vertices, faces = hairlines(lifted)
+    contours = view._map["/map/contours"]
+    assert contours.wireframe and len(faces) == len(drawn.contours)
+    assert np.array_equal(contours.vertices, vertices) and np.array_equal(contours.faces, faces)
     assert np.array_equal(view._map["/map/arrows"].points, drawn.arrows.astype(np.float32))
     minima = view._map["minima"]
     assert np.array_equal(minima.batched_positions, drawn.minima.astype(np.float32))

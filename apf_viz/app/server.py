@@ -3,7 +3,8 @@
 Three threads share the work. The runner (:mod:`apf_viz.app.runner`) steps the flight
 and publishes snapshots; the frame loop (:meth:`App._frame_loop`) draws the newest one
 at ``fps`` frames per second through the view (:mod:`apf_viz.app.view`) and the panels
-(:mod:`apf_viz.app.panels`); the surface service (:mod:`apf_viz.app.surface_service`)
+(:mod:`apf_viz.app.panels`), no faster than the browsers apply them
+(:mod:`apf_viz.app.pacing`); the surface service (:mod:`apf_viz.app.surface_service`)
 has the potential surface computed in a worker process. viser's own threads deliver
 GUI events, which become runner commands. Errors in these threads are logged with
 their tracebacks (``logging``, logger ``apf_viz``).
@@ -28,6 +29,7 @@ import viser
 from apf_viz.app.camera import PRESETS, Cameras
 from apf_viz.app.commands import Play
 from apf_viz.app.exports import Exporter
+from apf_viz.app.pacing import Pacer
 from apf_viz.app.panels import Panels
 from apf_viz.app.runner import Runner
 from apf_viz.app.snapshot import Snapshot
@@ -119,6 +121,8 @@ class App:
         self._frame_lock = threading.Lock()  # a frame is drawn whole, or held whole
         self._holds = 0
         self._shown: Snapshot | None = None  # the snapshot the view shows
+        self.pacer = Pacer(self.server)
+        """Holds the next frame until the browsers have applied the last."""
         self._thread = threading.Thread(target=self._frame_loop, name="apf-viz-frames", daemon=True)
 
         @self.server.scene.on_click()
@@ -135,6 +139,7 @@ class App:
         @self.server.on_client_disconnect
         def _(client: viser.ClientHandle) -> None:
             self.cameras.forget(client)
+            self.pacer.forget(client.client_id)
 
     @property
     def port(self) -> int:
@@ -194,13 +199,15 @@ class App:
             # A map arrives after the snapshot it was asked for: while paused, nothing
             # else changes, and the status must still tell of the new map.
             now = (snap.seq, self.state.version, self.view.drawn)
-            if now[:2] != drawn[:2] or now[2] is not drawn[2]:
+            # A frame waits for the browsers to apply the last (:mod:`apf_viz.app.pacing`).
+            if (now[:2] != drawn[:2] or now[2] is not drawn[2]) and self.pacer.ready():
                 with self._frame_lock:
                     if not self._holds:
                         try:
                             self.draw(snap)
                         except Exception:  # a frame that fails must not end the loop
                             log.exception("frame not drawn")
+                        self.pacer.sent()
                         drawn, self._shown = now, snap
                         self.frames_drawn += 1
             next_at += period

@@ -64,7 +64,9 @@ the rings of vehicles within :data:`RING_NEAR` of one another are :data:`RING_ST
 in radius, so that vehicles stuck in one place are told apart by their nested rings."""
 RING_STEP = 1.5
 RING_NEAR = 3.0
-CONTOUR_COLOR = (25, 25, 25)
+CONTOUR_COLOR = (0, 0, 0)
+"""The map's contour lines: 1-px hairlines (:func:`hairlines`), black (a hairline is
+antialiased lighter than a line of the same width)."""
 FIELD_ARROW_COLOR = (250, 250, 250)
 STEM_COLOR = (60, 60, 60)
 """The thin vertical lines that join a mark on the 3D surface to the ground."""
@@ -131,6 +133,31 @@ def _circle(radius: float, n: int = 72) -> np.ndarray:
     a = np.linspace(0, 2 * math.pi, n + 1)
     p = np.column_stack([radius * np.cos(a), radius * np.sin(a), np.zeros(n + 1)])
     return np.stack([p[:-1], p[1:]], axis=1)
+
+
+def hairlines(segments: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Line segments ``(K, 2, 3)``, m, as a mesh to be drawn as a wireframe (1-px lines
+    of the GPU's own): its vertices ``(3K', 3)`` float32 and faces ``(K', 3)`` uint32,
+    each segment of non-zero length a sliver triangle lying flat (its third corner a
+    thousandth of its length beside its end, to its left, so the triangle faces +z and is
+    lit as the ground is). A sliver's edges are its segment, drawn twice a hair apart, and
+    a stub too short to show.
+
+    Why not viser's line segments: each of those is a quad of 8 vertices through a heavy
+    shader, and the browser's software renderer (no GPU) spent 240 of a frame's 480 ms on
+    a map's 9,714 contour segments; as hairlines they take some 45 ms."""
+    segments = np.asarray(segments, dtype=np.float32).reshape(-1, 2, 3)
+    a, b = segments[:, 0], segments[:, 1]
+    d = b - a
+    keep = np.hypot(d[:, 0], d[:, 1]) > 0.0
+    a, b, d = a[keep], b[keep], d[keep]
+    c = b.copy()
+    c[:, 0] -= 1e-3 * d[:, 1]
+    c[:, 1] += 1e-3 * d[:, 0]
+    k = len(a)
+    vertices = np.concatenate([a, b, c]).astype(np.float32)
+    faces = (np.arange(k, dtype=np.uint32)[:, None] + np.array([0, k, 2 * k], dtype=np.uint32)).astype(np.uint32)
+    return vertices, faces
 
 
 @functools.cache
@@ -391,7 +418,7 @@ class SceneView:
                     receive_shadow=False,
                 )  # fmt: skip
                 edge = self.scene.add_line_segments(
-                    f"/obstacle_edges/{oid}", _circle(max(o.radius + BASE_MARGIN, BASE_MIN_RADIUS), 48),
+                    f"/obstacle_edges/{oid}", _circle(max(o.radius + BASE_MARGIN, BASE_MIN_RADIUS), 32),
                     colors=BASE_EDGE_COLOR, thickness=2.5, thickness_units="screen", position=(o.x, o.y, 0.32),
                 )  # fmt: skip
                 self._bind_obstacle(handle, oid)
@@ -712,6 +739,27 @@ class SceneView:
         return self.scene.add_line_segments(name, segments, colors=color, thickness=thickness,
                                             thickness_units="screen", visible=visible)  # fmt: skip
 
+    def _hairlines(self, name: str, segments: np.ndarray, color: tuple[int, int, int], visible: bool) -> Any:
+        """Line segments ``(K, 2, 3)``, m, as 1-px lines (:func:`hairlines`); ``None``
+        (the node removed) if there are none. The node of the last map is updated in
+        place, its faces and vertices in one message batch (the faces first when they
+        are fewer, so that none points past the vertices); made when there was none."""
+        old = self._map.get(name)
+        vertices, faces = hairlines(segments)
+        if not len(faces):
+            if old is not None:
+                old.remove()
+            return None
+        if old is not None:
+            if len(faces) < len(old.faces):
+                old.faces, old.vertices = faces, vertices
+            else:
+                old.vertices, old.faces = vertices, faces
+            old.visible = visible
+            return old
+        return self.scene.add_mesh_simple(name, vertices, faces, color=color, wireframe=True, visible=visible,
+                                          cast_shadow=False, receive_shadow=False)  # fmt: skip
+
     def _ground(self, drawn: surfaces.Drawn, visible: bool) -> Any:
         """The heat map on the ground, an image over the map's bounds (row 0 at -y); the
         node of the last map updated in place (its image, bounds and place), made the
@@ -744,8 +792,8 @@ class SceneView:
 
     def _show_surface(self, version: int, drawn: surfaces.Drawn) -> None:
         """Put a computed map on the scene (the surface service's hand-over thread): the
-        nodes of the last map are updated in place (:meth:`_ground`, :meth:`_lines`,
-        :meth:`_marks`; the 3D surface's GLB data), not removed and made again."""
+        nodes of the last map are updated in place (:meth:`_ground`, :meth:`_hairlines`,
+        :meth:`_lines`, :meth:`_marks`; the 3D surface's GLB data), not removed and made again."""
         opt = drawn.options
         with self._surface_lock, self.server.atomic():
             shown = self._surface_shown
@@ -764,7 +812,7 @@ class SceneView:
             elif self._glb is not None:
                 self._glb.visible = False
             lifted = drawn.contours + np.array([0.0, 0.0, 0.05 if opt.relief else 0.02], dtype=np.float32)
-            handles["/map/contours"] = self._lines("/map/contours", lifted, CONTOUR_COLOR, 1.0, shown)
+            handles["/map/contours"] = self._hairlines("/map/contours", lifted, CONTOUR_COLOR, shown)
             handles["/map/arrows"] = self._lines("/map/arrows", drawn.arrows, FIELD_ARROW_COLOR, 1.5, shown)
             handles["minima"] = self._marks("minima", "/surface/minima", drawn.minima, MINIMUM_COLOR, 1.0, shown)
             handles["saddles"] = self._marks("saddles", "/surface/saddles", drawn.saddles, SADDLE_COLOR, 0.6, shown)
