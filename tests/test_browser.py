@@ -343,3 +343,54 @@ def test_an_uploaded_scene_joins_the_scene_list_and_reload_undoes_edits(page, ap
     page.get_by_role("button", name="Reload scene").click()
     wait_for(lambda: len(app.runner.snapshot.scene.obstacles) == 2, what="the reloaded scene")
     assert app.runner.snapshot.scene.obstacles == sc.load(ROOT / "scenes" / "paper_fig9.toml").obstacles
+
+
+PINGS_JS = """() => {
+  // Count the app's frame requests that reach the page between two animation frames
+  // (the page applies its queue in its frame, so this is how many frames it takes in one).
+  const m = window.__viserMutable, q = m.messageQueue, push = q.push.bind(q);
+  window.__pings = {since: 0, max: 0, total: 0};
+  q.push = (message) => {
+    if (message.type === "LocalStorageGetItemRequestMessage" && message.request_uuid === "apf-viz-frame") {
+      window.__pings.since += 1; window.__pings.total += 1;
+    }
+    return push(message);
+  };
+  const loop = () => {
+    const p = window.__pings; p.max = Math.max(p.max, p.since); p.since = 0;
+    requestAnimationFrame(loop);
+  };
+  requestAnimationFrame(loop);
+}"""
+
+
+def test_the_app_sends_frames_no_faster_than_the_browser_applies_them(browser, tmp_path):
+    """In compare mode, flying, the app would draw 60 frames a second; a browser that
+    renders in software draws a few. Each frame waits for the page to apply the last:
+    the page never takes more than one frame between two of its own, unless the app
+    gave up waiting (after WAIT_S), and the app's frames are the page's answers."""
+    from apf_viz.app.pacing import WAIT_S
+
+    a = App(sc.load(ROOT / "scenes" / "paper_fig7.toml"), port=0, exports=tmp_path, compare=True).start()
+    try:
+        page = browser.new_page(viewport=VIEWPORT)
+        page.goto(a.url)
+        page.wait_for_function("window.__viserMutable?.nodeRefFromName?.['/vehicles/virtual/body'] !== undefined",
+                               timeout=60_000)  # fmt: skip
+        a.runner.submit(cmd.Play())
+        page.wait_for_timeout(2000)
+        page.evaluate(PINGS_JS)
+        f0, n0, w0 = a.frames_drawn, a.pacer.answers, a.pacer.waits
+        t0 = time.monotonic()
+        page.wait_for_timeout(4000)
+        pings = page.evaluate("() => window.__pings")
+        frames, answers, waits = a.frames_drawn - f0, a.pacer.answers - n0, a.pacer.waits - w0
+        elapsed = time.monotonic() - t0
+        assert a.runner.snapshot.playing and answers >= 3, f"{answers} answers from the page in {elapsed:.1f} s"
+        assert pings["total"] >= answers - 1, pings  # the page saw the requests it answered
+        assert pings["max"] <= 1 + waits, pings
+        assert frames <= answers + waits + 1
+        assert waits <= elapsed / WAIT_S + 1
+        page.close()
+    finally:
+        a.stop()
