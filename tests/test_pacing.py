@@ -77,3 +77,19 @@ def test_no_browser_no_wait_and_no_request():
     pacer = Pacer(server)
     pacer.sent()
     assert pacer.ready() and not server.queued
+
+
+def test_wait_returns_when_the_last_browser_answers_not_at_its_timeout():
+    import threading
+    import time
+
+    server = FakeServer([1, 2])
+    pacer = Pacer(server)
+    pacer.sent()
+    threading.Timer(0.05, server.answer, args=(1,)).start()
+    threading.Timer(0.1, server.answer, args=(2,)).start()
+    t0 = time.monotonic()
+    pacer.wait(30.0)
+    assert time.monotonic() - t0 < 10.0 and pacer.ready()
+    pacer.wait(30.0)  # nothing waited for: at once
+    assert time.monotonic() - t0 < 10.0

@@ -230,16 +230,22 @@ def _click(page: Any, name: str, timeout_s: float = 120.0) -> float:
     visible: Playwright's own wait for it to stand still takes two animation frames in
     a row, which headless Chromium rendering in software on two loaded cores may not
     draw within minutes (the panel's buttons do not move). The figures run from the
-    click, not from the wait."""
+    click, not from the wait.
+
+    A click is tried up to 3 times: on a loaded machine the panel can be rendered anew
+    between the press and the release (a frame's status update), and the browser then
+    sends the click to their common parent, not to the button (nothing happened: a user
+    clicks again)."""
     button = page.get_by_role("button", name=name, exact=True)
-    before = page.evaluate("() => window.__apfClicks.length")
-    button.wait_for(state="visible", timeout=timeout_s * 1000)
-    button.click(timeout=timeout_s * 1000, no_wait_after=True, force=True)  # a click navigates nowhere
-    clicks = page.evaluate("() => window.__apfClicks")
-    mine = [at for text, at in clicks[before:] if text == name]
-    if not mine:
-        raise RuntimeError(f"the click on {name} was not dispatched in the page")
-    return mine[0] / 1e3
+    for _ in range(3):
+        before = page.evaluate("() => window.__apfClicks.length")
+        button.wait_for(state="visible", timeout=timeout_s * 1000)
+        button.click(timeout=timeout_s * 1000, no_wait_after=True, force=True)  # a click navigates nowhere
+        clicks = page.evaluate("() => window.__apfClicks")
+        mine = [at for text, at in clicks[before:] if text == name]
+        if mine:
+            return mine[0] / 1e3
+    raise RuntimeError(f"the click on {name} was not dispatched in the page (3 tries)")
 
 
 def _at_start(snap: Any) -> bool:

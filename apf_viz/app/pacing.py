@@ -54,6 +54,8 @@ class Pacer:
         self._lock = threading.Lock()
         self._waiting: set[int] = set()  # browsers that have not yet applied the last frame
         self._since = -float("inf")  # when the last frame was sent
+        self._answered_all = threading.Event()  # set when no browser is waited for
+        self._answered_all.set()
         self.answers = 0
         """Answers received since the start (a browser's frame applied)."""
         self.waits = 0
@@ -68,8 +70,15 @@ class Pacer:
             if self._clock() - self._since >= WAIT_S:
                 self.waits += 1
                 self._waiting.clear()
+                self._answered_all.set()
                 return True
             return False
+
+    def wait(self, timeout: float) -> None:
+        """Block until every browser has answered, or for ``timeout`` s at most (the frame
+        loop draws as soon as the last answer comes, not at its next tick: a browser
+        that keeps up at 60 frames a second would otherwise get about 30)."""
+        self._answered_all.wait(timeout)
 
     def sent(self) -> None:
         """A frame has been drawn: ask every browser connected now to say when it has
@@ -78,6 +87,8 @@ class Pacer:
         with self._lock:
             self._waiting = clients
             self._since = self._clock()
+            if clients:
+                self._answered_all.clear()
         if clients:
             request = _messages.LocalStorageGetItemRequestMessage(key="apf-viz-frame", request_uuid=REQUEST_ID)
             self._server._websock_server.queue_message(request)
@@ -86,6 +97,8 @@ class Pacer:
         """A browser has gone: no frame waits for it."""
         with self._lock:
             self._waiting.discard(client_id)
+            if not self._waiting:
+                self._answered_all.set()
 
     def _answered(self, client_id: int, message: Any) -> None:
         if message.request_uuid != REQUEST_ID:
@@ -93,3 +106,5 @@ class Pacer:
         with self._lock:
             self.answers += 1
             self._waiting.discard(client_id)
+            if not self._waiting:
+                self._answered_all.set()

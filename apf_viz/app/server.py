@@ -199,8 +199,13 @@ class App:
             # A map arrives after the snapshot it was asked for: while paused, nothing
             # else changes, and the status must still tell of the new map.
             now = (snap.seq, self.state.version, self.view.drawn)
-            # A frame waits for the browsers to apply the last (:mod:`apf_viz.app.pacing`).
-            if (now[:2] != drawn[:2] or now[2] is not drawn[2]) and self.pacer.ready():
+            changed = now[:2] != drawn[:2] or now[2] is not drawn[2]
+            if changed and not self.pacer.ready():
+                # A frame waits for the browsers to apply the last (:mod:`apf_viz.app.pacing`),
+                # and is drawn as soon as they have.
+                self.pacer.wait(period)
+                continue
+            if changed:
                 with self._frame_lock:
                     if not self._holds:
                         try:
