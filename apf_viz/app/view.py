@@ -135,6 +135,14 @@ def _circle(radius: float, n: int = 72) -> np.ndarray:
     return np.stack([p[:-1], p[1:]], axis=1)
 
 
+RADIAL_SEGMENTS = 20
+"""Sides of the cylinders drawn (obstacles, their bases, virtual discs): a 20-gon is
+within 1.2 % of its radius of the circle (4.3 cm for a 3.5 m base ring), with 80
+triangles to viser's default 32-gon's 128. A browser without a GPU spends its frame on
+triangles and draw calls, not pixels: a frame of the 50-obstacle benchmark scene took
+375-393 ms at a sixteenth of its 956 x 800 pixels against 471-490 ms at all of them."""
+
+
 def hairlines(segments: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Line segments ``(K, 2, 3)``, m, as a mesh to be drawn as a wireframe (1-px lines
     of the GPU's own): its vertices ``(3K', 3)`` float32 and faces ``(K', 3)`` uint32,
@@ -147,17 +155,19 @@ def hairlines(segments: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     shader, and the browser's software renderer (no GPU) spent 240 of a frame's 480 ms on
     a map's 9,714 contour segments; as hairlines they take some 45 ms."""
     segments = np.asarray(segments, dtype=np.float32).reshape(-1, 2, 3)
-    a, b = segments[:, 0], segments[:, 1]
-    d = b - a
-    keep = np.hypot(d[:, 0], d[:, 1]) > 0.0
-    a, b, d = a[keep], b[keep], d[keep]
-    c = b.copy()
-    c[:, 0] -= 1e-3 * d[:, 1]
-    c[:, 1] += 1e-3 * d[:, 0]
-    k = len(a)
-    vertices = np.concatenate([a, b, c]).astype(np.float32)
-    faces = (np.arange(k, dtype=np.uint32)[:, None] + np.array([0, k, 2 * k], dtype=np.uint32)).astype(np.uint32)
-    return vertices, faces
+    dx = segments[:, 1, 0] - segments[:, 0, 0]
+    dy = segments[:, 1, 1] - segments[:, 0, 1]
+    if not ((dx != 0.0) | (dy != 0.0)).all():
+        keep = (dx != 0.0) | (dy != 0.0)
+        segments, dx, dy = segments[keep], dx[keep], dy[keep]
+    k = len(segments)
+    vertices = np.empty((3, k, 3), dtype=np.float32)
+    vertices[:2] = segments.transpose(1, 0, 2)
+    vertices[2] = segments[:, 1]
+    vertices[2, :, 0] -= np.float32(1e-3) * dy
+    vertices[2, :, 1] += np.float32(1e-3) * dx
+    faces = np.arange(k, dtype=np.uint32)[:, None] + np.array([0, k, 2 * k], dtype=np.uint32)
+    return vertices.reshape(3 * k, 3), faces
 
 
 @functools.cache
@@ -410,12 +420,12 @@ class SceneView:
                         part.remove()
                 handle = self.scene.add_cylinder(
                     f"/obstacles/{oid}", radius=max(o.radius, 0.05), height=OBSTACLE_HEIGHT, color=color,
-                    position=(o.x, o.y, OBSTACLE_HEIGHT / 2), opacity=opacity,
+                    position=(o.x, o.y, OBSTACLE_HEIGHT / 2), opacity=opacity, radial_segments=RADIAL_SEGMENTS,
                 )  # fmt: skip
                 base = self.scene.add_cylinder(
                     f"/obstacle_bases/{oid}", radius=max(o.radius + BASE_MARGIN, BASE_MIN_RADIUS), height=0.3,
                     color=color, opacity=BASE_OPACITY, position=(o.x, o.y, 0.15), cast_shadow=False,
-                    receive_shadow=False,
+                    receive_shadow=False, radial_segments=RADIAL_SEGMENTS,
                 )  # fmt: skip
                 edge = self.scene.add_line_segments(
                     f"/obstacle_edges/{oid}", _circle(max(o.radius + BASE_MARGIN, BASE_MIN_RADIUS), 32),
@@ -691,6 +701,7 @@ class SceneView:
                 opacity=0.35,
                 position=(float(x), float(y), 0.2),
                 cast_shadow=False,
+                radial_segments=RADIAL_SEGMENTS,
             )  # fmt: skip
             for k, (x, y, r) in enumerate(v.discs)
         ]
