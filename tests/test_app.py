@@ -651,6 +651,41 @@ def test_the_contour_lines_are_contourpys_segments_for_segment(fig7):
         assert np.allclose(lifted[:, :, :2], mine[:, :, :2]) and (lifted[:, :, 2] < 0).all()
 
 
+def test_thinned_contours_stay_within_the_tolerance_and_keep_their_ends(fig7):
+    """Thinned contour lines, on three maps (the second with a 3D surface's heights):
+    every crossing of the marching squares' lines lies within the tolerance of a thinned
+    segment at its own height, every thinned end is one of those crossings, the lines
+    keep their open ends (the points on one segment only) and close the closed ones
+    (every other point is on two), and a smooth field needs far fewer segments."""
+    from scipy.spatial import KDTree
+
+    cases = ((fig7, "virtual", None), (sc.random_clutter(seed=2, count=50), "khatib", 20.0),
+             (sc.random_clutter(seed=10, count=50), "harmonic", None))  # fmt: skip
+    for scene, planner, depth in cases:
+        surf = surfaces.compute(scene, planner)
+        tolerance = 0.1 * float(surf.xs[1] - surf.xs[0])
+        raw = surfaces.contour_lines(surf, depth=depth)
+        thin = surfaces.contour_lines(surf, depth=depth, tolerance=tolerance)
+        assert thin.dtype == np.float32 and thin.shape[1:] == (2, 3) and len(thin) < 0.75 * len(raw)
+        points = raw.reshape(-1, 3).astype(float)
+        assert (KDTree(points).query(thin.reshape(-1, 3).astype(float))[0] == 0.0).all()
+        a, b = thin[:, 0].astype(float), thin[:, 1].astype(float)
+        for level in np.unique(points[:, 2]):  # each level's crossings against its own segments
+            p = points[points[:, 2] == level][:, None, :2]
+            on = (a[:, 2] == level)
+            d = b[on, :2] - a[on, :2]
+            t = np.clip(((p - a[on, :2]) * d).sum(-1) / np.maximum((d * d).sum(-1), 1e-300), 0.0, 1.0)
+            gap = np.linalg.norm(p - (a[on, :2] + t[..., None] * d), axis=-1).min(axis=1)
+            assert gap.max() <= tolerance * (1 + 1e-6), (planner, level, gap.max())
+
+        def ends(segments: np.ndarray) -> set:  # the points on one segment only
+            keys, counts = np.unique(segments.reshape(-1, 3), axis=0, return_counts=True)
+            assert (counts <= 2).all()
+            return {tuple(k) for k in keys[counts == 1]}
+
+        assert ends(thin) == ends(raw)
+
+
 def test_the_height_field_spans_the_depth_below_the_ground(fig7):
     surf = surfaces.compute(fig7, "virtual", resolution=33)
     vertices, faces, colors = surfaces.height_field(surf, depth=20.0)

@@ -48,6 +48,10 @@ MAX_PIXELS = 512
 """Largest side of the ground map, px."""
 JPEG_QUALITY = 90
 """The quality of the ground map's JPEG, 0-100 (the browser is sent a JPEG)."""
+CONTOUR_TOLERANCE = 0.1
+"""How far a drawn contour line may stray from the marching squares' line, in grid
+cells (:func:`contour_lines`): a tenth of a cell is under a pixel in a view of the
+whole map, and halves the segments the browser draws."""
 
 
 @dataclass(frozen=True)
@@ -441,7 +445,8 @@ class Drawn:
     lays an image out in its plane), covering the bounds exactly."""
     contours: np.ndarray
     """Contour lines, ``(K, 2, 3)`` float32 segments, m (on the ground, or on the 3D
-    surface when it is drawn)."""
+    surface when it is drawn): :func:`contour_lines` thinned to within
+    :data:`CONTOUR_TOLERANCE` of a cell."""
     arrows: np.ndarray
     """The field's directions on a sparse grid, ``(A, 2, 3)`` float32 segments, m."""
     glb: bytes | None
@@ -540,17 +545,125 @@ def _bilinear(rgb, i0, ty, j0, tx):
     return out
 
 
-def contour_lines(surface: Surface, levels: int = 16, depth: float | None = None) -> np.ndarray:
+def contour_lines(surface: Surface, levels: int = 16, depth: float | None = None,
+                  tolerance: float | None = None) -> np.ndarray:  # fmt: skip
     """Contour lines of the display level at ``levels`` evenly spaced levels, as
     ``(K, 2, 3)`` float32 segments, m: on the ground (z = 0), or at the 3D surface's
     height if ``depth`` is given (a level ``v`` lies at ``(v - 1) depth``). Marching
     squares (:func:`_squares`): a segment for each grid cell a level crosses, its ends
-    interpolated linearly on the cell's edges."""
+    interpolated linearly on the cell's edges.
+
+    With a ``tolerance``, m, the segments are joined into lines where they share a
+    crossing of a cell's edge, and each line is thinned by Ramer-Douglas-Peucker to
+    within ``tolerance`` (in x and y) of every crossing it drops (:func:`_thinned`):
+    the lines keep their ends and their points are crossings; a closed line stays
+    closed."""
     values = np.linspace(0.0, 1.0, levels + 2)[1:-1]
     level = np.ascontiguousarray(surface.level(), dtype=np.float64)
     xs, ys = np.asarray(surface.xs, dtype=np.float64), np.asarray(surface.ys, dtype=np.float64)
     heights = np.zeros(len(values)) if depth is None else (values - 1.0) * depth
-    return _squares(level, xs, ys, values, heights)
+    segments, crossings = _squares(level, xs, ys, values, heights)
+    if tolerance is None:
+        return segments
+    return _thinned(segments.reshape(-1, 3), crossings, 2 * len(values) * level.size, float(tolerance))
+
+
+@numba.njit(cache=True, nogil=True)
+def _thinned(ends, ids, n_points, tolerance):
+    """The thinned lines of :func:`contour_lines`, ``(K', 2, 3)`` float32: segment
+    ``s`` joins the crossings ``ids[s]`` (of ``n_points``), its ends at ``ends[2 s]``
+    and ``ends[2 s + 1]``. A crossing shared by more than two segments (none, from
+    marching squares) is kept, and lines stop there."""
+    k = len(ids)
+    degree = np.zeros(n_points, np.uint8)  # segments at each crossing (2 or fewer: the first two kept)
+    touching = np.empty((n_points, 2), np.int32)
+    for s in range(k):
+        for e in range(2):
+            p = ids[s, e]
+            if degree[p] < 2:
+                touching[p, degree[p]] = s
+            if degree[p] < 255:
+                degree[p] += 1
+    used = np.zeros(k, np.bool_)
+    out = np.empty((k, 2, 3), np.float32)
+    count = 0
+    line = np.empty(k + 1, np.int64)  # a line's points, as indices into ends
+    keep = np.empty(k + 1, np.bool_)
+    stack = np.empty((k + 1, 2), np.int64)
+    for sweep in range(2):  # lines with an end first, then the closed ones
+        for s0 in range(k):
+            if used[s0]:
+                continue
+            # Start at an end of s0 that is a line's end (or anywhere, on the second sweep).
+            e0 = -1
+            for e in range(2):
+                if degree[ids[s0, e]] != 2:
+                    e0 = e
+                    break
+            if e0 < 0:
+                if sweep == 0:
+                    continue
+                e0 = 0
+            n = 0
+            line[n] = 2 * s0 + e0
+            n += 1
+            s, e = s0, e0
+            while True:  # walk: leave by s's other end
+                used[s] = True
+                p = ids[s, 1 - e]
+                line[n] = 2 * s + 1 - e
+                n += 1
+                if degree[p] != 2:
+                    break
+                nxt = -1
+                for q in range(2):
+                    if not used[touching[p, q]]:
+                        nxt = touching[p, q]
+                        break
+                if nxt < 0:  # back at the start of a closed line
+                    break
+                s = nxt
+                e = 0 if ids[s, 0] == p else 1
+            # Ramer-Douglas-Peucker over line[0:n].
+            for i in range(n):
+                keep[i] = False
+            keep[0] = True
+            keep[n - 1] = True
+            top = 0
+            stack[0, 0], stack[0, 1] = 0, n - 1
+            top = 1
+            while top > 0:
+                top -= 1
+                i0, i1 = stack[top, 0], stack[top, 1]
+                if i1 - i0 < 2:
+                    continue
+                ax, ay = ends[line[i0], 0], ends[line[i0], 1]
+                bx, by = ends[line[i1], 0], ends[line[i1], 1]
+                dx, dy = bx - ax, by - ay
+                length = math.sqrt(dx * dx + dy * dy)
+                far, at = -1.0, i0 + 1
+                for i in range(i0 + 1, i1):
+                    px, py = ends[line[i], 0] - ax, ends[line[i], 1] - ay
+                    if length > 0.0:
+                        d = abs(dx * py - dy * px) / length
+                    else:  # a closed line's chord: the distance from its start
+                        d = math.sqrt(px * px + py * py)
+                    if d > far:
+                        far, at = d, i
+                if far > tolerance:
+                    keep[at] = True
+                    stack[top, 0], stack[top, 1] = i0, at
+                    stack[top + 1, 0], stack[top + 1, 1] = at, i1
+                    top += 2
+            last = line[0]
+            for i in range(1, n):
+                if keep[i]:
+                    for c in range(3):
+                        out[count, 0, c] = ends[last, c]
+                        out[count, 1, c] = ends[line[i], c]
+                    count += 1
+                    last = line[i]
+    return out[:count].copy()
 
 
 _EDGES = np.array([  # per marching-squares case: the edges its one or two segments join (-1: none)
@@ -567,14 +680,18 @@ were below the level; :func:`_squares` swaps them when it is not."""
 @numba.njit(cache=True, nogil=True)
 def _squares(level, xs, ys, values, heights):
     """The segments of :func:`contour_lines`, cell by cell in row-major order, each
-    cell's levels in turn (``values`` rising). A cell with a corner that is not finite
-    has none."""
+    cell's levels in turn (``values`` rising), and the ids of their ends' crossings
+    ``(K, 2)`` int64 (one id per level and edge of the grid: the two cells that share an
+    edge give its crossing the same id). A cell with a corner that is not finite has
+    none."""
     ny, nx = level.shape
     count = 0
     out = np.empty((0, 2, 3), dtype=np.float32)
+    ids = np.empty((0, 2), dtype=np.int64)
     for pass_ in range(2):  # count, then fill
         if pass_ == 1:
             out = np.empty((count, 2, 3), dtype=np.float32)
+            ids = np.empty((count, 2), dtype=np.int64)
             count = 0
         for i in range(ny - 1):
             for j in range(nx - 1):
@@ -607,8 +724,19 @@ def _squares(level, xs, ys, values, heights):
                                 else:
                                     x, y = xs[j], ys[i] + (v - a) / (d - a) * (ys[i + 1] - ys[i])
                                 out[count, end, 0], out[count, end, 1], out[count, end, 2] = x, y, heights[k]
+                                # The crossing's id: its level, its edge (the bottom or
+                                # left edge of a node's cell), horizontal or vertical.
+                                if e == 0:
+                                    node, vertical = i * nx + j, 0
+                                elif e == 1:
+                                    node, vertical = i * nx + j + 1, 1
+                                elif e == 2:
+                                    node, vertical = (i + 1) * nx + j, 0
+                                else:
+                                    node, vertical = i * nx + j, 1
+                                ids[count, end] = 2 * (k * ny * nx + node) + vertical
                         count += 1
-    return out
+    return out, ids
 
 
 def field_arrows(surface: Surface, model: FieldModel, scene: Scene, spacing: float | None = None) -> np.ndarray:
@@ -718,7 +846,10 @@ def draw(scene: Scene, planner: str | Planner, overrides: dict | None, options: 
     jpeg = as_jpeg(image) if not options.relief else b""
     lap("heat_map")
     depth = options.depth if options.relief else None
-    contours = contour_lines(surf, depth=depth) if options.contours else np.zeros((0, 2, 3), np.float32)
+    contours = np.zeros((0, 2, 3), np.float32)
+    if options.contours:
+        cell = min(surf.xs[1] - surf.xs[0], surf.ys[1] - surf.ys[0])
+        contours = contour_lines(surf, depth=depth, tolerance=CONTOUR_TOLERANCE * cell)
     lap("contours")
     arrows = np.zeros((0, 2, 3))
     if options.arrows and get_planner(planner).arrows:  # a planner steered by a map of its own: no field arrows
