@@ -751,7 +751,8 @@ def test_a_frame_drawn_from_an_older_snapshot_does_not_bring_its_surface_back(ap
 class _WireClient:
     """A viewer without a browser: a websocket client that decodes viser's frames (16 bytes
     of sizes, zstd-compressed msgpack, then the raw arrays) and keeps the broadcast scene
-    they describe, node by node."""
+    they describe, node by node. It answers the app's frame requests as viser's client
+    does (:mod:`apf_viz.app.pacing`)."""
 
     def __init__(self, url: str):
         import viser
@@ -792,6 +793,13 @@ class _WireClient:
 
     def _apply(self, m: dict) -> None:
         kind, name = m["type"], m.get("name")
+        if kind == "LocalStorageGetItemRequestMessage":  # as viser's client answers it (nothing stored)
+            import msgspec
+
+            answer = {"type": "LocalStorageGetItemResponseMessage", "value": None, "error": None,
+                      "request_uuid": m["request_uuid"]}  # fmt: skip
+            self.ws.send(msgspec.msgpack.encode(answer))
+            return
         if kind.startswith("Gui") or name is None or m.get("owner", "") != "":
             return  # the panels, and anything drawn for one client alone
         self.last_scene_message = time.monotonic()

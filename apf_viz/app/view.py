@@ -146,14 +146,14 @@ triangles and draw calls, not pixels: a frame of the 50-obstacle benchmark scene
 def hairlines(segments: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Line segments ``(K, 2, 3)``, m, as a mesh to be drawn as a wireframe (1-px lines
     of the GPU's own): its vertices ``(3K', 3)`` float32 and faces ``(K', 3)`` uint32,
-    each segment of non-zero length a sliver triangle lying flat (its third corner a
-    thousandth of its length beside its end, to its left, so the triangle faces +z and is
-    lit as the ground is). A sliver's edges are its segment, drawn twice a hair apart, and
-    a stub too short to show.
+    three vertices to a face. Each segment of non-zero length is a sliver triangle
+    lying flat: its third corner is a thousandth of its length beside its end, to its
+    left, so the triangle faces +z and is lit as the ground is. A sliver's edges are its
+    segment, drawn twice a hair apart, and a stub too short to show.
 
     Why not viser's line segments: each of those is a quad of 8 vertices through a heavy
     shader, and the browser's software renderer (no GPU) spent 240 of a frame's 480 ms on
-    a map's 9,714 contour segments; as hairlines they take some 45 ms."""
+    a map's 9,714 contour segments; as hairlines they took some 45 ms."""
     segments = np.asarray(segments, dtype=np.float32).reshape(-1, 2, 3)
     dx = segments[:, 1, 0] - segments[:, 0, 0]
     dy = segments[:, 1, 1] - segments[:, 0, 1]
@@ -161,13 +161,12 @@ def hairlines(segments: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         keep = (dx != 0.0) | (dy != 0.0)
         segments, dx, dy = segments[keep], dx[keep], dy[keep]
     k = len(segments)
-    vertices = np.empty((3, k, 3), dtype=np.float32)
-    vertices[:2] = segments.transpose(1, 0, 2)
-    vertices[2] = segments[:, 1]
-    vertices[2, :, 0] -= np.float32(1e-3) * dy
-    vertices[2, :, 1] += np.float32(1e-3) * dx
-    faces = np.arange(k, dtype=np.uint32)[:, None] + np.array([0, k, 2 * k], dtype=np.uint32)
-    return vertices.reshape(3 * k, 3), faces
+    vertices = np.empty((k, 3, 3), dtype=np.float32)  # each segment's triangle: its ends, its third corner
+    vertices[:, :2] = segments
+    vertices[:, 2] = segments[:, 1]
+    vertices[:, 2, 0] -= np.float32(1e-3) * dy
+    vertices[:, 2, 1] += np.float32(1e-3) * dx
+    return vertices.reshape(3 * k, 3), np.arange(3 * k, dtype=np.uint32).reshape(k, 3)
 
 
 @functools.cache

@@ -9,6 +9,7 @@ obstacle active), which is where the vehicle's field is heading as it senses it.
 
 from __future__ import annotations
 
+import concurrent.futures
 import functools
 import io
 import math
@@ -459,7 +460,8 @@ class Drawn:
     options: MapOptions
     timings: dict[str, float]
     """Wall time of each stage, ms: ``potential`` (grid, minima, saddles), ``basins``,
-    ``heat_map``, ``contours``, ``arrows``, ``glb``."""
+    ``heat_map``, ``contours`` (the wait for them after the heat map: they are drawn
+    beside the basins and the heat map), ``arrows``, ``glb``."""
     jpeg: bytes
     """:attr:`image` as the JPEG the browser is sent (:data:`JPEG_QUALITY`), encoded
     where the map is drawn (the server only hands it on); empty with the 3D surface
@@ -817,6 +819,14 @@ def solves_for(scene: Scene, planner: str | Planner, overrides: dict | None) -> 
                                         v.quadrotor.body_radius)  # fmt: skip
 
 
+@functools.cache
+def _beside() -> concurrent.futures.ThreadPoolExecutor:
+    """The thread that draws a map's contour lines while :func:`draw` draws its basins
+    and heat map (the compiled loops of both let go of the GIL): on the benchmark's map,
+    the contours' 1.5 ms are then hidden behind the basins' and heat map's 3.2 ms."""
+    return concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="apf-viz-contours")
+
+
 def draw(scene: Scene, planner: str | Planner, overrides: dict | None, options: MapOptions,
          solves: list | tuple = ()) -> Drawn:  # fmt: skip
     """Everything the view sends for a map, computed in one call (the app runs it in
@@ -839,17 +849,18 @@ def draw(scene: Scene, planner: str | Planner, overrides: dict | None, options: 
 
     surf = compute(scene, planner, overrides, resolution=options.resolution)
     lap("potential")
+    depth = options.depth if options.relief else None
+    lines = None
+    if options.contours:  # on a thread of their own, beside the basins and the heat map
+        cell = min(surf.xs[1] - surf.xs[0], surf.ys[1] - surf.ys[0])
+        lines = _beside().submit(contour_lines, surf, depth=depth, tolerance=CONTOUR_TOLERANCE * cell)
     basin = basins(surf, scene)
     lap("basins")
     shown = basin if options.basins else None
     image = ground_map(surf, shown, heat=options.heat) if not options.relief else np.zeros((1, 1, 3), np.uint8)
     jpeg = as_jpeg(image) if not options.relief else b""
     lap("heat_map")
-    depth = options.depth if options.relief else None
-    contours = np.zeros((0, 2, 3), np.float32)
-    if options.contours:
-        cell = min(surf.xs[1] - surf.xs[0], surf.ys[1] - surf.ys[0])
-        contours = contour_lines(surf, depth=depth, tolerance=CONTOUR_TOLERANCE * cell)
+    contours = lines.result() if lines is not None else np.zeros((0, 2, 3), np.float32)
     lap("contours")
     arrows = np.zeros((0, 2, 3))
     if options.arrows and get_planner(planner).arrows:  # a planner steered by a map of its own: no field arrows
