@@ -12,7 +12,7 @@ frame's messages are followed by a read of the browser's local storage, which vi
 client answers when its render loop applies the messages in front of it. The next
 frame is drawn when every browser has answered, or when :data:`WAIT_S` have passed
 (a tab that does not answer holds the others back no longer than that). A browser
-that keeps up (60 frames a second) answers within milliseconds and sees every frame.
+that keeps up answers within one of its frames, and is sent every frame the app draws.
 
 viser 1.1 has no public API for a message the whole audience receives in order with
 the scene's: the read goes through the server's broadcast buffer, and its answer
@@ -75,9 +75,9 @@ class Pacer:
             return False
 
     def wait(self, timeout: float) -> None:
-        """Block until every browser has answered, or for ``timeout`` s at most (the frame
-        loop draws as soon as the last answer comes, not at its next tick: a browser
-        that keeps up at 60 frames a second would otherwise get about 30)."""
+        """Block until every browser has answered, or for ``timeout`` s at most: the frame
+        loop draws as soon as the last answer comes, not at its next tick (waiting for
+        the tick as well could halve the frames of a browser that keeps up)."""
         self._answered_all.wait(timeout)
 
     def sent(self) -> None:
