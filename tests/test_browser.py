@@ -383,9 +383,11 @@ def test_the_app_sends_frames_no_faster_than_the_browser_applies_them(browser, t
         f0, n0, w0 = a.frames_drawn, a.pacer.answers, a.pacer.waits
         t0 = time.monotonic()
         page.wait_for_timeout(4000)
-        pings = page.evaluate("() => window.__pings")
+        # The app's counts first, then the page's: the page has seen every request the app
+        # counts an answer to, but one (in flight when the hook was installed).
         frames, answers, waits = a.frames_drawn - f0, a.pacer.answers - n0, a.pacer.waits - w0
         elapsed = time.monotonic() - t0
+        pings = page.evaluate("() => window.__pings")
         assert a.runner.snapshot.playing and answers >= 3, f"{answers} answers from the page in {elapsed:.1f} s"
         assert pings["total"] >= answers - 1, pings  # the page saw the requests it answered
         assert pings["max"] <= 1 + waits, pings
