@@ -232,10 +232,10 @@ def _click(page: Any, name: str, timeout_s: float = 120.0) -> float:
     draw within minutes (the panel's buttons do not move). The figures run from the
     click, not from the wait.
 
-    A click is tried up to 3 times: on a loaded machine the panel can be rendered anew
-    between the press and the release (a frame's status update), and the browser then
-    sends the click to their common parent, not to the button (nothing happened: a user
-    clicks again)."""
+    A click is tried up to 3 times: once, under ``--load 2``, a forced click on Play
+    reached no button's click event (and nothing happened: a user clicks again). A
+    likely cause, not confirmed: the panel re-rendered between the press and the
+    release, so the click went to their common parent."""
     button = page.get_by_role("button", name=name, exact=True)
     for _ in range(3):
         before = page.evaluate("() => window.__apfClicks.length")

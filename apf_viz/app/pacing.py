@@ -90,7 +90,7 @@ class Pacer:
             if clients:
                 self._answered_all.clear()
         if clients:
-            request = _messages.LocalStorageGetItemRequestMessage(key="apf-viz-frame", request_uuid=REQUEST_ID)
+            request = _messages.LocalStorageGetItemRequestMessage(key=REQUEST_ID, request_uuid=REQUEST_ID)
             self._server._websock_server.queue_message(request)
 
     def forget(self, client_id: int) -> None:

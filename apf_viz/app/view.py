@@ -139,8 +139,10 @@ RADIAL_SEGMENTS = 20
 """Sides of the cylinders drawn (obstacles, their bases, virtual discs): a 20-gon is
 within 1.2 % of its radius of the circle (4.3 cm for a 3.5 m base ring), with 80
 triangles to viser's default 32-gon's 128. A browser without a GPU spends its frame on
-triangles and draw calls, not pixels: a frame of the 50-obstacle benchmark scene took
-375-393 ms at a sixteenth of its 956 x 800 pixels against 471-490 ms at all of them."""
+triangles and line segments, not on pixels or draw calls: a frame of the 50-obstacle
+benchmark scene took 375-393 ms at a sixteenth of its 956 x 800 pixels against
+471-490 ms at all of them, and the same with its obstacles in two batches (110 draw
+calls, not 257)."""
 
 
 def hairlines(segments: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -157,8 +159,8 @@ def hairlines(segments: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     segments = np.asarray(segments, dtype=np.float32).reshape(-1, 2, 3)
     dx = segments[:, 1, 0] - segments[:, 0, 0]
     dy = segments[:, 1, 1] - segments[:, 0, 1]
-    if not ((dx != 0.0) | (dy != 0.0)).all():
-        keep = (dx != 0.0) | (dy != 0.0)
+    keep = (dx != 0.0) | (dy != 0.0)
+    if not keep.all():
         segments, dx, dy = segments[keep], dx[keep], dy[keep]
     k = len(segments)
     vertices = np.empty((k, 3, 3), dtype=np.float32)  # each segment's triangle: its ends, its third corner

@@ -631,7 +631,6 @@ def _thinned(ends, ids, n_points, tolerance):
                 keep[i] = False
             keep[0] = True
             keep[n - 1] = True
-            top = 0
             stack[0, 0], stack[0, 1] = 0, n - 1
             top = 1
             while top > 0:
@@ -852,8 +851,7 @@ def draw(scene: Scene, planner: str | Planner, overrides: dict | None, options: 
     depth = options.depth if options.relief else None
     lines = None
     if options.contours:  # on a thread of their own, beside the basins and the heat map
-        cell = min(surf.xs[1] - surf.xs[0], surf.ys[1] - surf.ys[0])
-        lines = _beside().submit(contour_lines, surf, depth=depth, tolerance=CONTOUR_TOLERANCE * cell)
+        lines = _beside().submit(contour_lines, surf, depth=depth, tolerance=CONTOUR_TOLERANCE * surf.cell)
     basin = basins(surf, scene)
     lap("basins")
     shown = basin if options.basins else None
